@@ -1,0 +1,79 @@
+"""Kinematics, energy, target drift and decay, salvage (Eqs. 5-11, SPEC section 4 steps 1-4).
+
+Each rule is its own pure function on arrays, so each can be tested on hand-computed values.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from apaa_jax.env.actions import action_directions, action_speed_fractions
+
+
+def commanded_velocity(actions, vmax, slow_fraction):
+    """Velocity ``v_i`` commanded by each AUV's action (Sec. 4.2): ``(N_u,)`` -> ``(N_u, 2)``."""
+    dirs = action_directions()[actions]
+    frac = action_speed_fractions(slow_fraction)[actions]
+    return dirs * (frac * vmax)[:, None]
+
+
+def apply_energy(velocity, energy, drag, dt):
+    """Energy cost ``LE_i = k |v_i|^3 dt`` (Eq. 5) and the refusal rule (SPEC 4.1).
+
+    An AUV whose cost would exceed its remaining energy does not propel this step.
+
+    Returns:
+      ``(velocity, cost, new_energy)``: velocity zeroed where refused, the cost paid, and
+      ``energy - cost``.
+    """
+    speed = jnp.linalg.norm(velocity, axis=-1)
+    cost = drag * speed**3 * dt
+    refused = cost > energy
+    velocity = jnp.where(refused[:, None], 0.0, velocity)
+    cost = jnp.where(refused, 0.0, cost)
+    return velocity, cost, energy - cost
+
+
+def move_auvs(pos, velocity, current, region, dt):
+    """``up(t+1) = clip(up(t) + dt (v + C(up(t))), 0, L)`` (Eq. 6)."""
+    return jnp.clip(pos + dt * (velocity + current), 0.0, region)
+
+
+def drift_and_decay(pos, weight, weight0, is_open, current, region, dt, decay, threshold):
+    """Open targets drift with the current (Eq. 11) and dissolve (Eq. 7); others stay frozen.
+
+    ``w(t+1) = max(0, w(t) - alpha w0 dt)``, and a weight below ``threshold * w0`` becomes 0
+    so float rounding cannot keep a target alive (SPEC 4.3).
+    """
+    new_pos = jnp.clip(pos + dt * current, 0.0, region)
+    new_weight = jnp.maximum(0.0, weight - decay * weight0 * dt)
+    new_weight = jnp.where(new_weight < threshold * weight0, 0.0, new_weight)
+    pos = jnp.where(is_open[:, None], new_pos, pos)
+    weight = jnp.where(is_open, new_weight, weight)
+    return pos, weight
+
+
+def pairwise_distance(a, b):
+    """``(A, 2), (B, 2) -> (A, B)`` Euclidean distances (Eq. 9)."""
+    d = a[:, None, :] - b[None, :, :]
+    return jnp.sqrt(jnp.sum(d * d, axis=-1))
+
+
+def salvage(dist, power, weight, candidates, salvage_radius):
+    """Which candidate targets complete this step, and by whom (Eq. 10, SPEC 4.4).
+
+    Args:
+      dist: ``(N_u, N_m)`` distances at ``t+1``.
+      power: ``(N_u,)`` salvage powers.
+      weight: ``(N_m,)`` weights at ``t+1``.
+      candidates: ``(N_m,)`` targets open at ``t`` whose weight at ``t+1`` is still positive
+        (a target that dissolves this very step is gone and cannot be salvaged).
+      salvage_radius: ``R_c``.
+
+    Returns:
+      ``(completed_now (N_m,), salvagers (N_u, N_m))``, both bool.
+    """
+    in_range = dist < salvage_radius
+    total = jnp.sum(jnp.where(in_range, power[:, None], 0.0), axis=0)
+    completed_now = candidates & (total >= weight)
+    return completed_now, in_range & completed_now[None, :]

@@ -1,0 +1,209 @@
+"""The gymnax-style facade: ``reset(key, params)`` and ``step(key, state, actions, params)``.
+
+One step follows SPEC section 4 in order. A step taken on a finished episode returns the state
+unchanged with zero rewards, so episodes of a batch can run side by side to ``max_steps``
+with done masks (SPEC section 9) and no per-step reset.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from apaa_jax.env import dynamics, rewards
+from apaa_jax.env.actions import NUM_ACTIONS
+from apaa_jax.env.current import current_at
+from apaa_jax.env.observation import obs_dim as _obs_dim
+from apaa_jax.env.observation import observe
+from apaa_jax.env.params import EnvParams, EnvState, EpisodeMetrics
+
+
+def reset(key, params: EnvParams):
+    """Initial observation and state of the scenario in ``params``.
+
+    ``key`` is unused (the scenario fixes the initial state) but kept for the gymnax API so a
+    random-scenario wrapper can draw from it.
+    """
+    del key
+    sc = params.scenario
+    n_u, n_m = sc.num_auvs, sc.num_targets
+    state = EnvState(
+        t=jnp.zeros((), jnp.int32),
+        auv_pos=jnp.asarray(sc.auv_pos, jnp.float32),
+        auv_vel=jnp.zeros((n_u, 2), jnp.float32),
+        auv_energy=jnp.asarray(sc.auv_energy, jnp.float32),
+        target_pos=jnp.asarray(sc.target_pos, jnp.float32),
+        target_weight=jnp.asarray(sc.target_weight, jnp.float32),
+        completed=jnp.zeros((n_m,), bool),
+        done=jnp.zeros((), bool),
+        auv_return=jnp.zeros((n_u,), jnp.float32),
+        metrics=EpisodeMetrics.zeros(),
+        task_seq=jnp.full((n_u, n_m), -1, jnp.int32),
+        task_count=jnp.zeros((n_u,), jnp.int32),
+        subtask_reward=jnp.zeros((n_u, n_m), jnp.float32),
+        reward_since_salvage=jnp.zeros((n_u,), jnp.float32),
+    )
+    return observe(state, params), state
+
+
+def _append_salvages(state: EnvState, salvagers, rew):
+    """Append this step's salvages to each AUV's task sequence (SPEC section 8, first bullet).
+
+    Targets completed in the same step enter in index order. The subtask reward of the first
+    one is the AUV's reward since its previous salvage, this step included; a second salvage
+    in the same step covers an empty stretch of steps and gets 0.
+    """
+    n_m = state.task_seq.shape[1]
+    since = state.reward_since_salvage + rew
+    s = salvagers.astype(jnp.int32)  # (N_u, N_m)
+    rank = jnp.cumsum(s, axis=1) - s  # earlier salvages this step
+    slot = state.task_count[:, None] + rank
+    hit = salvagers[:, :, None] & (slot[:, :, None] == jnp.arange(n_m)[None, None, :])
+    targets = jnp.arange(n_m, dtype=jnp.int32)[None, :, None]
+    filled = jnp.any(hit, axis=1)  # (N_u, slots)
+    new_seq = jnp.sum(jnp.where(hit, targets, 0), axis=1)
+    first = hit & (rank == 0)[:, :, None]
+    first_slot = jnp.any(first, axis=1)
+    task_seq = jnp.where(filled, new_seq, state.task_seq)
+    sr = jnp.where(first_slot, since[:, None], jnp.where(filled, 0.0, state.subtask_reward))
+    any_salvage = jnp.any(salvagers, axis=1)
+    return (
+        task_seq,
+        state.task_count + jnp.sum(s, axis=1),
+        sr,
+        jnp.where(any_salvage, 0.0, since),
+    )
+
+
+def step(key, state: EnvState, actions, params: EnvParams):
+    """One joint step ``t -> t+1`` (SPEC section 4, in its order).
+
+    Args:
+      key: unused (the dynamics are deterministic), kept for the gymnax API.
+      state: the current state.
+      actions: ``(N_u,)`` int actions in ``0..16`` (not checked here: see
+        :func:`apaa_jax.env.actions.check_actions`).
+      params: scenario and constants.
+
+    Returns:
+      ``(obs, state, rewards, done, info)`` with ``rewards`` of shape ``(N_u,)`` and ``info``
+      holding ``terminated``, ``truncated``, ``valid`` (the step happened before done), and
+      the reward terms ``r_e``, ``r_m``, ``r_o``, ``r_c``.
+    """
+    del key
+    sc = params.scenario
+    n_u = sc.num_auvs
+    actions = jnp.asarray(actions, jnp.int32)
+    was_open = state.open_targets()
+
+    # One field evaluation for AUVs and targets together.
+    points = jnp.concatenate([state.auv_pos, state.target_pos], axis=0)
+    cur = current_at(points, params)
+    cur_auv, cur_tgt = cur[:n_u], cur[n_u:]
+
+    # 1. Commanded velocity, energy and refusal (Eq. 5).
+    vel = dynamics.commanded_velocity(actions, sc.auv_speed, params.slow_fraction)
+    vel, cost, energy = dynamics.apply_energy(vel, state.auv_energy, params.drag, params.dt)
+    # 2. AUVs move (Eq. 6).
+    auv_pos = dynamics.move_auvs(state.auv_pos, vel, cur_auv, params.region, params.dt)
+    # 3. Open targets drift and decay (Eqs. 7, 11).
+    tgt_pos, weight = dynamics.drift_and_decay(
+        state.target_pos,
+        state.target_weight,
+        sc.target_weight,
+        was_open,
+        cur_tgt,
+        params.region,
+        params.dt,
+        params.decay,
+        params.dissolve_threshold,
+    )
+    # 4. Salvage (Eq. 10).
+    dist_after = dynamics.pairwise_distance(auv_pos, tgt_pos)
+    candidates = was_open & (weight > 0.0)
+    completed_now, salvagers = dynamics.salvage(
+        dist_after, sc.auv_power, weight, candidates, params.salvage_radius
+    )
+    completed = state.completed | completed_now
+    # 5. Rewards (Eqs. 14-18).
+    dist_before = dynamics.pairwise_distance(state.auv_pos, state.target_pos)
+    r_e = rewards.energy_reward(vel, sc.auv_speed, params.energy_reward_coef)
+    r_m = rewards.move_reward(dist_before, dist_after, was_open, params.move_penalty)
+    auv_dist = dynamics.pairwise_distance(auv_pos, auv_pos)
+    r_o, pairs = rewards.collision_reward(auv_dist, params.collision_radius, params.collision_penalty)
+    emerg = rewards.emergency(weight, sc.target_weight, sc.target_emergency)
+    r_c = rewards.completion_reward(emerg, completed_now)
+    rew = (r_e + r_m + r_o + r_c).astype(jnp.float32)
+    # 6. Termination and truncation.
+    t = state.t + 1
+    now_open = ~completed & (weight > 0.0)
+    terminated = ~jnp.any(now_open)
+    truncated = (t >= params.max_steps) & ~terminated
+    done = terminated | truncated
+
+    task_seq, task_count, sr, since = _append_salvages(state, salvagers, rew)
+    m = state.metrics
+    metrics = EpisodeMetrics(
+        tcr=m.tcr + jnp.sum(rew),
+        task_reward=m.task_reward + n_u * r_c,
+        energy_used=m.energy_used + jnp.sum(cost),
+        collisions=m.collisions + pairs,
+        time=m.time + params.dt,
+        salvaged=m.salvaged + jnp.sum(completed_now.astype(jnp.int32)),
+    )
+    new_state = EnvState(
+        t=t,
+        auv_pos=auv_pos,
+        auv_vel=vel,
+        auv_energy=energy,
+        target_pos=tgt_pos,
+        target_weight=weight,
+        completed=completed,
+        done=done,
+        auv_return=state.auv_return + rew,
+        metrics=metrics,
+        task_seq=task_seq,
+        task_count=task_count,
+        subtask_reward=sr,
+        reward_since_salvage=since,
+    )
+    # A finished episode stays as it was (episode-synchronous batches, SPEC section 9).
+    valid = ~state.done
+    new_state = jax.tree.map(lambda new, old: jnp.where(valid, new, old), new_state, state)
+    zero = jnp.zeros_like(rew)
+    info = {
+        "terminated": terminated & valid,
+        "truncated": truncated & valid,
+        "valid": valid,
+        "r_e": jnp.where(valid, r_e, zero),
+        "r_m": jnp.where(valid, r_m, zero),
+        "r_o": jnp.where(valid, r_o, zero),
+        "r_c": jnp.where(valid, r_c, 0.0),
+        "collisions": jnp.where(valid, pairs, 0),
+        "completed_now": completed_now & valid,
+    }
+    obs = observe(new_state, params)
+    return obs, new_state, jnp.where(valid, rew, zero), new_state.done, info
+
+
+class AUVSalvageEnv:
+    """gymnax-like object wrapper around :func:`reset` and :func:`step`.
+
+    Holds no state of its own; every method is a pure function of its arguments.
+    """
+
+    num_actions = NUM_ACTIONS
+
+    def __init__(self, params: EnvParams):
+        self.default_params = params
+
+    @property
+    def obs_dim(self) -> int:
+        p = self.default_params
+        return _obs_dim(p.num_auvs, p.num_targets)
+
+    def reset(self, key, params: EnvParams | None = None):
+        return reset(key, self.default_params if params is None else params)
+
+    def step(self, key, state, actions, params: EnvParams | None = None):
+        return step(key, state, actions, self.default_params if params is None else params)

@@ -1,0 +1,63 @@
+"""Each AUV's observation (Sec. 4.1, SPEC section 5)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from apaa_jax.env.current import current_at
+
+
+def obs_dim(num_auvs: int, num_targets: int) -> int:
+    """Own (pos 2, vel 2, power, energy) + others (pos 2, vel 2) + targets (pos 2, w, emerg,
+    cpl) + current at own position (2)."""
+    return 6 + 4 * (num_auvs - 1) + 5 * num_targets + 2
+
+
+def _others_index(n: int) -> np.ndarray:
+    """``(n, n-1)``: for AUV i, the other AUVs in index order."""
+    return np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.int32).reshape(
+        n, n - 1
+    )
+
+
+def observe(state, params, current=None):
+    """Observations of every AUV, ``(N_u, obs_dim)``, scaled to roughly ``[-1, 1]``.
+
+    Positions map ``[0, L]`` to ``[-1, 1]``; speeds, powers/weights, energies, emergencies and
+    current divide by the ``obs_*_scale`` fields of ``params``.
+
+    Args:
+      current: optional ``(N_u, 2)`` current at the AUVs, when the caller already has it.
+    """
+    sc = params.scenario
+    n_u = state.auv_pos.shape[0]
+    if current is None:
+        current = current_at(state.auv_pos, params)
+    pos = 2.0 * state.auv_pos / params.region - 1.0
+    vel = state.auv_vel / params.obs_speed_scale
+    own = jnp.concatenate(
+        [
+            pos,
+            vel,
+            (sc.auv_power / params.obs_weight_scale)[:, None],
+            (state.auv_energy / params.obs_energy_scale)[:, None],
+        ],
+        axis=1,
+    )
+    others_idx = _others_index(n_u)
+    per_auv = jnp.concatenate([pos, vel], axis=1)  # (N_u, 4)
+    others = per_auv[others_idx].reshape(n_u, -1)
+    emerg = sc.target_emergency * state.target_weight / sc.target_weight
+    targets = jnp.concatenate(
+        [
+            2.0 * state.target_pos / params.region - 1.0,
+            (state.target_weight / params.obs_weight_scale)[:, None],
+            (emerg / params.obs_emergency_scale)[:, None],
+            state.completed.astype(jnp.float32)[:, None],
+        ],
+        axis=1,
+    ).reshape(-1)
+    targets = jnp.broadcast_to(targets, (n_u, targets.shape[0]))
+    cur = current / params.obs_current_scale
+    return jnp.concatenate([own, others, targets, cur], axis=1).astype(jnp.float32)
