@@ -164,8 +164,9 @@ def params_from_dict(data: dict) -> EnvParams:
 def params_to_dict(params: EnvParams) -> dict:
     """The JSON form of a (single, unbatched) :class:`EnvParams`."""
     sc = jax.tree.map(np.asarray, params.scenario)
-    fl = lambda x: round(float(x), 6)  # noqa: E731
-    out = {name: fl(getattr(params, name)) for name in _CONSTANTS}
+    # The shortest decimal that reads back as the same float32, so files round-trip exactly.
+    fl = lambda x: float(str(np.float32(x)))  # noqa: E731
+    out = {name: float(getattr(params, name)) for name in _CONSTANTS}
     out["max_steps"] = int(params.max_steps)
     out["current_model"] = params.current_model
     out["auvs"] = [
@@ -190,6 +191,8 @@ def load_scenario(path: str | os.PathLike) -> EnvParams:
         text = path.read_text()
     except OSError as err:
         raise ScenarioError(f"cannot read scenario file '{path}': {err.strerror or err}") from err
+    except UnicodeDecodeError as err:
+        raise ScenarioError(f"scenario file '{path}' is not valid JSON (not UTF-8 text): {err}") from err
     try:
         data = json.loads(text, parse_constant=lambda c: float(c))
     except json.JSONDecodeError as err:

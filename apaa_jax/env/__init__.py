@@ -1,0 +1,48 @@
+"""The multi-AUV salvage environment (Secs. 2 and 4 of the paper, SPEC sections 1-6)."""
+
+from apaa_jax.env.actions import NUM_ACTIONS, check_actions
+from apaa_jax.env.environment import AUVSalvageEnv, reset, step
+from apaa_jax.env.observation import obs_dim, observe
+from apaa_jax.env.params import EnvParams, EnvState, EpisodeMetrics, Scenario
+from apaa_jax.env.scenario_io import (
+    ScenarioError,
+    load_scenario,
+    params_from_dict,
+    params_to_dict,
+    resolve_scenario,
+    save_scenario,
+)
+from apaa_jax.env.scenarios import (
+    RandomScenarioConfig,
+    make_scenario,
+    paper_params,
+    paper_scenario,
+    random_params,
+    random_scenario,
+)
+
+__all__ = [
+    "NUM_ACTIONS",
+    "AUVSalvageEnv",
+    "EnvParams",
+    "EnvState",
+    "EpisodeMetrics",
+    "RandomScenarioConfig",
+    "Scenario",
+    "ScenarioError",
+    "check_actions",
+    "load_scenario",
+    "make_scenario",
+    "obs_dim",
+    "observe",
+    "paper_params",
+    "paper_scenario",
+    "params_from_dict",
+    "params_to_dict",
+    "random_params",
+    "random_scenario",
+    "reset",
+    "resolve_scenario",
+    "save_scenario",
+    "step",
+]

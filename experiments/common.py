@@ -1,0 +1,64 @@
+"""Helpers shared by the CLI's commands: run directories and JSON files."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+
+class UsageError(Exception):
+    """A bad command-line argument or input file; the CLI prints it and exits with status 2."""
+
+
+def default_run_dir(kind: str) -> Path:
+    """``runs/<kind>-YYYYmmdd-HHMMSS`` (a fresh name, so defaults never overwrite)."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    path = Path("runs") / f"{kind}-{stamp}"
+    k = 1
+    while path.exists():
+        k += 1
+        path = Path("runs") / f"{kind}-{stamp}-{k}"
+    return path
+
+
+def prepare_out_dir(path, overwrite: bool) -> Path:
+    """Create ``path``; refuse a non-empty existing directory unless ``overwrite``."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"--out '{path}' exists and is not a directory")
+    if path.is_dir() and any(path.iterdir()) and not overwrite:
+        raise UsageError(
+            f"--out '{path}' already holds results; pass --overwrite to replace them "
+            "or choose another directory"
+        )
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def check_new_file(path, overwrite: bool) -> Path:
+    """Refuse to replace an existing file unless ``overwrite``; create its parent directory."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise UsageError(f"'{path}' exists; pass --overwrite to replace it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def write_json(path, data) -> None:
+    """Write ``data`` as indented JSON, through a temporary file so a crash leaves no half file."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
+    tmp.replace(path)
+
+
+def read_json(path, what: str):
+    """Read a JSON file; errors name the file and what it was meant to be."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UsageError(f"{what} file '{path}' does not exist") from None
+    except json.JSONDecodeError as err:
+        raise UsageError(f"{what} file '{path}' is not valid JSON: {err}") from None

@@ -1,0 +1,68 @@
+"""Pictures: the rollout figure in the style of the paper's Fig. 10."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import jax.numpy as jnp  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from apaa_jax.env.current import current_at  # noqa: E402
+
+_AUV_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
+               "tab:pink", "tab:olive")
+
+
+def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: int = 21) -> None:
+    """Current field as arrows, AUV paths with start/end markers, target drift and fate.
+
+    ``traj`` is the trajectory JSON dict (:mod:`apaa_jax.env.trajectory`).
+    """
+    L = float(params.region)
+    xs = np.linspace(0.0, L, grid)
+    gx, gy = np.meshgrid(xs, xs)
+    pts = jnp.asarray(np.stack([gx.ravel(), gy.ravel()], axis=-1), jnp.float32)
+    cur = np.asarray(current_at(pts, params))
+    states = [traj["initial"]] + traj["steps"]
+    auv = np.array([s["auv_pos"] for s in states])  # (T+1, N_u, 2)
+    tgt = np.array([s["target_pos"] for s in states])
+    done = np.array(states[-1]["completed"])
+    weight = np.array(states[-1]["target_weight"])
+
+    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    speed = np.hypot(cur[:, 0], cur[:, 1])
+    ax.quiver(pts[:, 0], pts[:, 1], cur[:, 0], cur[:, 1], speed, cmap="Blues", alpha=0.55,
+              angles="xy", width=0.003)
+    for i in range(auv.shape[1]):
+        c = _AUV_COLORS[i % len(_AUV_COLORS)]
+        ax.plot(auv[:, i, 0], auv[:, i, 1], "-", color=c, lw=1.6, label=f"U{i + 1}")
+        ax.plot(*auv[0, i], "o", color=c, ms=7, mec="k")
+        ax.plot(*auv[-1, i], "s", color=c, ms=7, mec="k")
+    for j in range(tgt.shape[1]):
+        ax.plot(tgt[:, j, 0], tgt[:, j, 1], ":", color="0.35", lw=1.0)
+        ax.plot(*tgt[0, j], "^", color="0.35", ms=6)
+        if done[j]:
+            ax.plot(*tgt[-1, j], "*", color="gold", ms=15, mec="k", zorder=5)
+        elif weight[j] <= 0:
+            ax.plot(*tgt[-1, j], "x", color="k", ms=9)
+        ax.annotate(f"T{j + 1}", tgt[0, j], textcoords="offset points", xytext=(4, 4), fontsize=8)
+    ax.plot([], [], "o", color="0.5", mec="k", label="AUV start")
+    ax.plot([], [], "s", color="0.5", mec="k", label="AUV end")
+    ax.plot([], [], "^", color="0.35", label="target start")
+    ax.plot([], [], "*", color="gold", mec="k", ms=12, label="salvaged")
+    ax.plot([], [], "x", color="k", label="dissolved")
+    ax.set_xlim(-0.2, L + 0.2)
+    ax.set_ylim(-0.2, L + 0.2)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m] (east)")
+    ax.set_ylabel("y [m] (north)")
+    m = traj["metrics"]
+    ax.set_title(title or (f"salvaged {m['salvaged']}/{tgt.shape[1]}, task reward "
+                           f"{m['task_reward']:.1f}, TCR {m['tcr']:.1f}, t = {m['time']:.0f} s"),
+                 fontsize=9)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,71 @@
+"""``rollout`` and ``replay``: one episode of a fixed policy or a fixed action sequence."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from apaa_jax.env.actions import check_actions
+from apaa_jax.env.scenario_io import resolve_scenario, save_scenario
+from apaa_jax.env.trajectory import trajectory_to_dict
+from apaa_jax.policies import POLICIES
+from apaa_jax.training.rollout import replay, rollout
+from experiments.common import (
+    UsageError,
+    check_new_file,
+    default_run_dir,
+    prepare_out_dir,
+    read_json,
+    write_json,
+)
+from experiments.plots import plot_trajectory
+
+
+def _print_metrics(m: dict) -> None:
+    print(
+        f"TCR {m['tcr']:.2f} | task reward {m['task_reward']:.2f} | energy {m['energy_used']:.1f} J"
+        f" | collisions {m['collisions']} | time {m['time']:.0f} s | salvaged {m['salvaged']}"
+    )
+
+
+def run_rollout(args) -> dict:
+    params = resolve_scenario(args.scenario, args.seed)
+    out = prepare_out_dir(args.out or default_run_dir("rollout"), args.overwrite)
+    policy = POLICIES[args.policy]
+    run = jax.jit(lambda k: rollout(k, params, policy))
+    s0, sf, traj = run(jax.random.PRNGKey(args.seed))
+    data = trajectory_to_dict(s0, traj, sf)
+    n = len(data["steps"])
+    save_scenario(out / "scenario.json", params)
+    write_json(out / "actions.json", {"actions": np.asarray(traj.actions[:n]).tolist()})
+    write_json(out / "trajectory.json", data)
+    plot_trajectory(params, data, out / "rollout.png")
+    print(f"{args.policy} policy on scenario '{args.scenario}' (seed {args.seed}):")
+    _print_metrics(data["metrics"])
+    print(f"wrote {out}/trajectory.json, actions.json, scenario.json and rollout.png")
+    return data
+
+
+def run_replay(args) -> dict:
+    params = resolve_scenario(args.scenario, args.seed)
+    spec = read_json(args.actions, "actions")
+    if not isinstance(spec, dict) or set(spec) != {"actions"}:
+        raise UsageError(f"actions file '{args.actions}' must be an object with the single key 'actions'")
+    rows = spec["actions"]
+    if not isinstance(rows, list) or not rows:
+        raise UsageError(f"actions file '{args.actions}': 'actions' must be a non-empty list of rows")
+    for k, row in enumerate(rows):
+        if not isinstance(row, list) or len(row) != params.num_auvs:
+            raise UsageError(
+                f"actions file '{args.actions}': row {k} must list {params.num_auvs} actions "
+                f"(one per AUV), got {row!r}"
+            )
+    actions = check_actions(rows, params.num_auvs)
+    out = check_new_file(args.out, args.overwrite)
+    s0, sf, traj = jax.jit(replay)(params, actions)
+    data = trajectory_to_dict(s0, traj, sf)
+    write_json(out, data)
+    print(f"replayed {len(data['steps'])} of {len(rows)} steps:")
+    _print_metrics(data["metrics"])
+    print(f"wrote {out}")
+    return data
