@@ -16,7 +16,6 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 
 from apaa_jax.env import NUM_ACTIONS, paper_params, reset, step
 

@@ -66,3 +66,54 @@ def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: in
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _smooth(y: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average over ``window`` episodes (shorter at the start)."""
+    if window <= 1 or len(y) < 2:
+        return y
+    c = np.cumsum(np.insert(y, 0, 0.0))
+    n = np.arange(1, len(y) + 1)
+    lo = np.maximum(0, n - window)
+    return (c[n] - c[lo]) / (n - lo)
+
+
+def plot_learning_curves(metrics: dict, path, title: str = "", window: int = 50,
+                         evals: dict | None = None) -> None:
+    """TCR, task reward, energy and collisions vs episode: mean over seeds and a band.
+
+    ``metrics`` holds the columns of ``metrics.csv``; the band spans the seeds' min and max of
+    the smoothed curves. Greedy evaluations (``eval.csv``) are drawn as dots when given.
+    """
+    panels = (("tcr", "team cumulative reward"), ("task_reward", "task reward"),
+              ("energy_used", "energy used [J]"), ("collisions", "collisions"))
+    seeds = np.unique(metrics["seed"])
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
+    for ax, (col, label) in zip(axes.ravel(), panels):
+        curves = []
+        for s in seeds:
+            sel = metrics["seed"] == s
+            order = np.argsort(metrics["episode"][sel])
+            ep = metrics["episode"][sel][order]
+            curves.append(_smooth(metrics[col][sel][order].astype(float), window))
+        n = min(len(c) for c in curves)
+        arr = np.stack([c[:n] for c in curves])
+        ep = ep[:n]
+        mean = arr.mean(axis=0)
+        ax.plot(ep, mean, color="tab:blue", lw=1.4, label=f"training (mean of {len(seeds)} seeds)")
+        if len(seeds) > 1:
+            ax.fill_between(ep, arr.min(axis=0), arr.max(axis=0), color="tab:blue", alpha=0.2,
+                            lw=0, label="seed range")
+        if evals and col in evals:
+            e_ep = np.unique(evals["episode"])
+            e_mean = [np.mean(evals[col][evals["episode"] == x]) for x in e_ep]
+            ax.plot(e_ep, e_mean, "o-", color="tab:red", ms=3, lw=0.8, label="greedy eval")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("episode")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(title or f"learning curves ({window}-episode moving average)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """The one command line of apaa_jax.
 
-    python experiments/run.py                      # the main job on defaults
+    python experiments/run.py                      # the main job: a short training run
+    python experiments/run.py train --algo ddqn --scenario paper --episodes 5000 --seeds 5 --out DIR
+    python experiments/run.py eval --run DIR
+    python experiments/run.py plot --run DIR
     python experiments/run.py rollout --scenario paper --policy greedy --out DIR
     python experiments/run.py replay --scenario S.json --actions A.json --out T.json
 
@@ -20,6 +23,9 @@ if __package__ in (None, ""):
 
 from experiments.common import UsageError  # noqa: E402
 
+MAIN_JOB = ["train", "--algo", "ddqn", "--scenario", "paper", "--episodes", "5000", "--seeds", "1"]
+"""What ``python experiments/run.py`` runs with no command: a short run on the paper scenario."""
+
 
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper",
@@ -32,6 +38,33 @@ def build_parser() -> argparse.ArgumentParser:
         prog="run.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     sub = parser.add_subparsers(dest="command")
+
+    from apaa_jax.training.config import ALGOS, describe_fields
+
+    p = sub.add_parser(
+        "train", help="train a learner (seeds vmapped) into a run directory",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="config fields for --set NAME=VALUE (defaults from SPEC sections 7-10):\n"
+        + describe_fields(),
+    )
+    p.add_argument("--algo", default="ddqn", choices=list(ALGOS))
+    _add_scenario_args(p)
+    p.add_argument("--episodes", type=int, default=5000, help="episodes per seed (Table 4)")
+    p.add_argument("--envs", type=int, default=1, help="E: episodes side by side per iteration")
+    p.add_argument("--seeds", type=int, default=1, help="S: independent runs in one program")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="override a config field (repeatable), e.g. --set gamma=0.95")
+    p.add_argument("--out", default=None, help="run directory (default: runs/<algo>-<time>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("eval", help="greedy evaluation of every seed of a run; picture of the best")
+    p.add_argument("--run", required=True, help="run directory written by train")
+
+    p = sub.add_parser("plot", help="learning curves of a run (mean and band over seeds)")
+    p.add_argument("--run", required=True, help="run directory written by train")
+    p.add_argument("--window", type=int, default=50, help="moving-average window in episodes")
 
     p = sub.add_parser("rollout", help="run a non-learning policy for one episode and draw it")
     _add_scenario_args(p)
@@ -50,19 +83,34 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from apaa_jax.env.scenario_io import ScenarioError
+    from apaa_jax.training.checkpoint import CheckpointError
+    from apaa_jax.training.loop import RunDirError
 
+    if args.command is None:
+        args = build_parser().parse_args(MAIN_JOB)
+        print("main job: " + " ".join(MAIN_JOB))
     try:
-        if args.command in (None, "rollout"):
+        if args.command == "train":
+            from experiments.train_cmd import run_train
+
+            run_train(args)
+        elif args.command == "eval":
+            from experiments.train_cmd import run_eval
+
+            run_eval(args)
+        elif args.command == "plot":
+            from experiments.train_cmd import run_plot
+
+            run_plot(args)
+        elif args.command == "rollout":
             from experiments.rollout_cmd import run_rollout
 
-            if args.command is None:
-                args = build_parser().parse_args(["rollout"])
             run_rollout(args)
         elif args.command == "replay":
             from experiments.rollout_cmd import run_replay
 
             run_replay(args)
-    except (UsageError, ScenarioError, ValueError) as err:
+    except (UsageError, ScenarioError, CheckpointError, RunDirError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -1,0 +1,138 @@
+"""Double DQN (Eq. 13) with a shared Q-network, uniform replay and epsilon-greedy (Eq. 34).
+
+Everything is a pure function of a :class:`DQNState`; :func:`make_ddqn` closes over the
+static configuration (network shape, optimiser, batch size).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from apaa_jax.learners import replay_buffer as rb
+from apaa_jax.learners.losses import batched_double_q_td_error, l2_loss, l2_regularization_mask
+from apaa_jax.learners.networks import MLP
+
+
+@struct.dataclass
+class DQNState:
+    params: dict
+    """Online network ``theta``."""
+    target_params: dict
+    """Target network ``theta^-``."""
+    opt_state: optax.OptState
+    buffer: rb.ReplayBuffer
+    """The experience pool ``EP`` shared by all AUVs (Algorithm 1 line 17)."""
+    epsilon: jnp.ndarray
+    """Current exploration rate (Eq. 34)."""
+    updates: jnp.ndarray
+    """Gradient updates so far (int32); the target network follows at multiples of the period."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DDQN:
+    """The DDQN learner's pure functions, bound to one static configuration."""
+
+    network: MLP
+    optimizer: optax.GradientTransformation
+    obs_dim: int
+    num_actions: int
+    batch_size: int
+    gamma: float
+    buffer_size: int
+    target_period: int
+    eps0: float
+    eps_decay: float
+    updates_per_round: int
+    sample: Callable = rb.sample_uniform
+
+    def init(self, key) -> DQNState:
+        params = self.network.init(key, jnp.zeros((self.obs_dim,), jnp.float32))
+        example = rb.Transition(
+            obs=jnp.zeros((self.obs_dim,), jnp.float32),
+            action=jnp.zeros((), jnp.int32),
+            reward=jnp.zeros((), jnp.float32),
+            next_obs=jnp.zeros((self.obs_dim,), jnp.float32),
+            discount=jnp.zeros((), jnp.float32),
+        )
+        return DQNState(
+            params=params,
+            target_params=params,
+            opt_state=self.optimizer.init(params),
+            buffer=rb.init_buffer(example, self.buffer_size),
+            epsilon=jnp.asarray(self.eps0, jnp.float32),
+            updates=jnp.zeros((), jnp.int32),
+        )
+
+    def q_values(self, params, obs):
+        """``(..., obs_dim) -> (..., num_actions)``."""
+        return self.network.apply(params, obs)
+
+    def loss(self, params, target_params, batch: rb.Transition, weights=None):
+        """Mean of ``0.5 td^2`` over the batch (Eq. 13), optionally importance-weighted."""
+        q_tm1 = self.q_values(params, batch.obs)
+        q_t_value = self.q_values(target_params, batch.next_obs)
+        q_t_selector = self.q_values(params, batch.next_obs)
+        td = batched_double_q_td_error(
+            q_tm1, batch.action, batch.reward, batch.discount, q_t_value, q_t_selector
+        )
+        per = l2_loss(td) if weights is None else weights * l2_loss(td)
+        return jnp.mean(per), td
+
+    def apply_gradients(self, state: DQNState, grads) -> DQNState:
+        """One optimiser step, then the periodic target copy (every ``target_period`` updates)."""
+        upd, opt_state = self.optimizer.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, upd)
+        updates = state.updates + 1
+        copy = (updates % self.target_period) == 0
+        target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), params, state.target_params)
+        return state.replace(params=params, target_params=target, opt_state=opt_state, updates=updates)
+
+    def update(self, state: DQNState, key) -> DQNState:
+        """One double-Q update on a fresh uniform batch."""
+        batch = self.sample(state.buffer, key, self.batch_size)
+        grads, _ = jax.grad(self.loss, has_aux=True)(state.params, state.target_params, batch)
+        return self.apply_gradients(state, grads)
+
+    def train_round(self, state: DQNState, key) -> DQNState:
+        """``G`` updates, each on its own batch, then ``eps <- beta eps`` (Eq. 34, SPEC 7)."""
+        keys = jax.random.split(key, self.updates_per_round)
+        state, _ = jax.lax.scan(lambda s, k: (self.update(s, k), None), state, keys)
+        return state.replace(epsilon=state.epsilon * self.eps_decay)
+
+    def epsilon_greedy(self, key, preference, epsilon):
+        """Per AUV: a uniform action with probability ``epsilon``, else ``argmax preference``."""
+        k_explore, k_action = jax.random.split(key)
+        n = preference.shape[0]
+        explore = jax.random.uniform(k_explore, (n,)) < epsilon
+        random_a = jax.random.randint(k_action, (n,), 0, self.num_actions, jnp.int32)
+        return jnp.where(explore, random_a, jnp.argmax(preference, axis=-1).astype(jnp.int32))
+
+
+def make_optimizer(lr: float, l2: float) -> optax.GradientTransformation:
+    """Adam with ``l2 * w`` added to the gradient of every kernel (SPEC section 7)."""
+    return optax.chain(
+        optax.masked(optax.add_decayed_weights(l2), l2_regularization_mask), optax.adam(lr)
+    )
+
+
+def make_ddqn(config, obs_dim: int, num_actions: int) -> DDQN:
+    """Build the learner from a :class:`~apaa_jax.training.config.TrainConfig`."""
+    return DDQN(
+        network=MLP(outputs=num_actions, hidden=config.hidden, layers=config.layers),
+        optimizer=make_optimizer(config.lr, config.l2),
+        obs_dim=obs_dim,
+        num_actions=num_actions,
+        batch_size=config.batch_size,
+        gamma=config.gamma,
+        buffer_size=config.buffer_size,
+        target_period=config.target_period,
+        eps0=config.eps0,
+        eps_decay=config.eps_decay,
+        updates_per_round=config.updates_per_round,
+    )

@@ -1,0 +1,154 @@
+"""Training configuration: every default of SPEC sections 7-10 as a documented field."""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+
+ALGOS = ("ddqn",)
+"""Learners ``--algo`` accepts."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """One training run (per seed). Field docstrings give the paper's table or equation."""
+
+    algo: str = "ddqn"
+    """Learner: ``ddqn`` (Eq. 13)."""
+    episodes: int = 5000
+    """Training episodes per seed (Table 4: EPISODE = 5000)."""
+    num_envs: int = 1
+    """``E``: episodes played side by side per iteration (SPEC section 9; 1 = Algorithm 1)."""
+    num_seeds: int = 1
+    """``S``: independent runs, vmapped into one program."""
+    seed: int = 0
+    """Base random seed; seed ``s`` of a sweep uses ``fold_in(PRNGKey(seed), s)``."""
+    hidden: int = 64
+    """Width of each hidden layer (SPEC section 7)."""
+    layers: int = 2
+    """Hidden layers (Table 3: 2, tanh)."""
+    lr: float = 1e-3
+    """Adam learning rate (Table 3)."""
+    l2: float = 1e-4
+    """L2 coefficient added to the gradient of kernels (MATLAB's L2Regularization, SPEC 7)."""
+    batch_size: int = 300
+    """Transitions per update (Table 3: batch 300)."""
+    gamma: float = 0.99
+    """Discount factor (SPEC section 7)."""
+    buffer_size: int = 100_000
+    """Replay capacity in transitions (SPEC section 7)."""
+    target_period: int = 100
+    """Copy the online network to the target network every this many updates (SPEC 7)."""
+    eps0: float = 0.8
+    """Initial exploration rate ``eps(0)`` (Table 4)."""
+    eps_decay: float = 0.995
+    """``beta`` of Eq. 34: ``eps <- beta * eps`` after each training round (Table 4)."""
+    train_every: int = 1
+    """``L``: a training round follows every ``L`` episodes (Algorithm 1 line 22)."""
+    updates_per_round: int = 3
+    """``G``: double-Q updates per round, each on its own batch (SPEC 7; 1 = paper-literal)."""
+    eval_every: int = 250
+    """Greedy evaluation period in episodes (SPEC section 7)."""
+    iters_per_call: int = 0
+    """``K``: iterations per compiled call; 0 picks ``eval_every / num_envs`` (at least 1)."""
+    keep_checkpoints: int = 3
+    """Orbax checkpoints kept (the newest ones)."""
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the field and the allowed range."""
+
+        def need(ok: bool, name: str, allowed: str):
+            if not ok:
+                raise ValueError(f"config field '{name}' must be {allowed}, got {getattr(self, name)!r}")
+
+        need(self.algo in ALGOS, "algo", f"one of {list(ALGOS)}")
+        for name in ("episodes", "num_envs", "num_seeds", "hidden", "layers", "batch_size",
+                     "buffer_size", "target_period", "train_every", "updates_per_round",
+                     "eval_every", "keep_checkpoints"):
+            need(isinstance(getattr(self, name), int) and getattr(self, name) >= 1, name, "an integer >= 1")
+        need(isinstance(self.iters_per_call, int) and self.iters_per_call >= 0, "iters_per_call",
+             "an integer >= 0")
+        need(self.lr > 0, "lr", "> 0")
+        need(self.l2 >= 0, "l2", ">= 0")
+        need(0 <= self.gamma <= 1, "gamma", "in [0, 1]")
+        need(0 <= self.eps0 <= 1, "eps0", "in [0, 1]")
+        need(0 < self.eps_decay <= 1, "eps_decay", "in (0, 1]")
+        need(self.num_envs % self.train_every == 0, "num_envs", f"a multiple of train_every={self.train_every}")
+
+    @property
+    def iterations(self) -> int:
+        """Training iterations per seed: ``ceil(episodes / E)`` (the last one may overshoot)."""
+        return -(-self.episodes // self.num_envs)
+
+    @property
+    def rounds_per_iteration(self) -> int:
+        """Training rounds after each iteration (``E / L``, SPEC section 9)."""
+        return self.num_envs // self.train_every
+
+    @property
+    def chunk_iterations(self) -> int:
+        """``K``: iterations per compiled host call."""
+        if self.iters_per_call:
+            return self.iters_per_call
+        return max(1, self.eval_every // self.num_envs)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> TrainConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown config field '{unknown[0]}' (known: {', '.join(sorted(names))})")
+        return cls(**data)
+
+    def with_overrides(self, assignments: list[str]) -> TrainConfig:
+        """Apply ``name=value`` strings (the CLI's ``--set``), parsing values by field type."""
+        fields = {f.name: f for f in dataclasses.fields(self)}
+        hints = typing.get_type_hints(type(self))
+        updates = {}
+        for item in assignments:
+            if "=" not in item:
+                raise ValueError(f"--set expects name=value, got {item!r}")
+            name, raw = item.split("=", 1)
+            name = name.strip()
+            if name not in fields:
+                raise ValueError(f"unknown config field '{name}' (known: {', '.join(sorted(fields))})")
+            typ = hints[name]
+            try:
+                if typ is bool:
+                    value = {"true": True, "false": False, "1": True, "0": False}[raw.lower()]
+                elif typ is int:
+                    value = int(raw)
+                elif typ is float:
+                    value = float(raw)
+                else:
+                    value = raw
+            except (KeyError, ValueError):
+                raise ValueError(f"config field '{name}' expects {typ.__name__}, got {raw!r}") from None
+            updates[name] = value
+        return dataclasses.replace(self, **updates)
+
+
+def describe_fields() -> str:
+    """``name (default): docstring`` per field, for ``--help``."""
+    import ast
+    import inspect
+
+    src = inspect.getsource(TrainConfig)
+    tree = ast.parse(src)
+    docs = {}
+    body = tree.body[0].body
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(
+            getattr(nxt, "value", None), ast.Constant
+        ):
+            docs[node.target.id] = " ".join(str(nxt.value.value).split())
+    lines = []
+    for f in dataclasses.fields(TrainConfig):
+        lines.append(f"  {f.name} = {f.default!r}: {docs.get(f.name, '')}")
+    return "\n".join(lines)

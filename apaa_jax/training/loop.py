@@ -1,0 +1,152 @@
+"""The host loop: compiled chunks of iterations, progress, CSV logs, checkpoints, resume.
+
+Only this module talks to the file system during training; each chunk is one call of a
+jitted, seed-vmapped program, so no host round-trip happens inside an iteration.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from apaa_jax.env.scenario_io import params_to_dict
+from apaa_jax.training import metrics_log
+from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.make_train import make_train, seed_keys
+
+# Fields that may change when a run is resumed (they do not alter what was computed).
+_RESUMABLE = {"episodes", "keep_checkpoints"}
+_OWN_FILES = ("config.json", "metrics.csv", "eval.csv", "summary.json")
+
+
+class RunDirError(RuntimeError):
+    """The run directory cannot be used as asked (exists, or holds nothing to resume)."""
+
+
+def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite: bool) -> dict:
+    record = {"config": config.to_dict(), "scenario": params_to_dict(env_params)}
+    cfg_path = out / "config.json"
+    if resume:
+        if not cfg_path.exists():
+            raise RunDirError(f"--resume: '{out}' holds no config.json, so there is no run to resume")
+        stored = json.loads(cfg_path.read_text())
+        for name, value in record["config"].items():
+            old = stored.get("config", {}).get(name)
+            if name not in _RESUMABLE and old != value:
+                raise CheckpointError(
+                    f"--resume: config field '{name}' is {value!r} but the run in '{out}' used "
+                    f"{old!r}; resume with the same settings or start a new run"
+                )
+        if stored.get("scenario") != record["scenario"]:
+            raise CheckpointError(f"--resume: the scenario differs from the one the run in '{out}' used")
+        stored["config"]["episodes"] = config.episodes
+        stored["config"]["keep_checkpoints"] = config.keep_checkpoints
+        cfg_path.write_text(json.dumps(stored, indent=1))
+        return stored
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise RunDirError(
+                f"'{out}' already holds results; pass --resume to continue that run or "
+                "--overwrite to replace it"
+            )
+        for name in _OWN_FILES:
+            (out / name).unlink(missing_ok=True)
+        shutil.rmtree(out / "checkpoints", ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_path.write_text(json.dumps(record, indent=1))
+    return record
+
+
+def _scheduled_eval(prev_episodes: int, episodes: int, eval_every: int) -> bool:
+    """A chunk that ends past a multiple of ``eval_every`` is followed by an evaluation."""
+    return episodes // eval_every > prev_episodes // eval_every
+
+
+def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = False,
+                 overwrite: bool = False, progress: bool = True, log=print) -> dict:
+    """Train ``config.num_seeds`` seeds on ``env_params`` into ``out_dir``.
+
+    Writes ``config.json``, ``metrics.csv`` (one row per seed and episode), ``eval.csv``
+    (greedy episode per seed every ``eval_every`` episodes, and at the end), ``summary.json``
+    and ``checkpoints/`` (Orbax, one per chunk). ``resume`` continues from the newest
+    checkpoint and reproduces an uninterrupted run exactly.
+    """
+    from tqdm.auto import tqdm
+
+    out = Path(out_dir)
+    _prepare(out, config, env_params, resume, overwrite)
+    train = make_train(config, env_params)
+    E, S, K = config.num_envs, config.num_seeds, config.chunk_iterations
+    total = config.iterations
+    ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
+
+    rs = jax.vmap(train.init)(seed_keys(config))
+    done = 0
+    if resume:
+        rs = ck.restore(rs)
+        episodes_done = int(np.asarray(rs.episodes)[0])
+        done = episodes_done // E
+        metrics_log.truncate(out / "metrics.csv", lambda r: int(r["episode"]) <= episodes_done)
+        # An evaluation at the checkpoint itself stays only if an uninterrupted run (chunks
+        # of K from the start) would have made it too, not just as a shorter run's final one.
+        keep_last = done % K == 0 and _scheduled_eval((done - K) * E, done * E, config.eval_every)
+        metrics_log.truncate(
+            out / "eval.csv",
+            lambda r: int(r["episode"]) < episodes_done
+            or (int(r["episode"]) == episodes_done and keep_last),
+        )
+        log(f"resuming '{out}' at episode {episodes_done} of {total * E}")
+
+    chunk_fns = {}
+
+    def chunk_fn(k):
+        if k not in chunk_fns:
+            chunk_fns[k] = jax.jit(jax.vmap(lambda r: train.chunk(r, k)))
+        return chunk_fns[k]
+
+    eval_fn = jax.jit(jax.vmap(train.evaluate))
+    bar = tqdm(total=total * E, initial=done * E, unit="ep", disable=not progress, file=sys.stderr,
+               dynamic_ncols=True, desc=f"{config.algo} x{S} seeds")
+    t_start = time.perf_counter()
+    compile_s = 0.0
+    while done < total:
+        k = min(K, total - done)
+        t0 = time.perf_counter()
+        if k not in chunk_fns:
+            t_c = time.perf_counter()
+            fn = chunk_fn(k).lower(rs).compile()
+            chunk_fns[k] = fn
+            compile_s += time.perf_counter() - t_c
+            t0 = time.perf_counter()
+        rs, outs = chunk_fns[k](rs)
+        jax.block_until_ready(outs)
+        dt = time.perf_counter() - t0
+        metrics_log.append_rows(out / "metrics.csv", metrics_log.TRAIN_COLUMNS,
+                                metrics_log.training_rows(outs["metrics"], outs["epsilon"], done * E))
+        prev_ep = done * E
+        done += k
+        ep = done * E
+        if _scheduled_eval(prev_ep, ep, config.eval_every) or done == total:
+            ev = eval_fn(rs.agent)
+            metrics_log.append_rows(out / "eval.csv", metrics_log.EVAL_COLUMNS,
+                                    metrics_log.eval_rows(ev.metrics, ep))
+        ck.save(done, rs)
+        tcr = float(np.mean(np.asarray(outs["metrics"].tcr)))
+        eps = float(np.mean(np.asarray(outs["epsilon"])[:, -1]))
+        bar.set_postfix(tcr=f"{tcr:.1f}", eps=f"{eps:.3f}", eps_per_s=f"{k * E * S / max(dt, 1e-9):.0f}",
+                        refresh=False)
+        bar.update(k * E)
+    bar.close()
+    ck.close()
+    wall = time.perf_counter() - t_start
+    summary = {"episodes": total * E, "seeds": S, "wall_s": wall, "compile_s": compile_s,
+               "episodes_per_s": (total * E * S) / max(wall - compile_s, 1e-9)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary

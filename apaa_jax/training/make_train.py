@@ -1,0 +1,118 @@
+"""``make_train(config, env_params)``: the whole training iteration as one XLA program.
+
+PureJaxRL-style: everything below is pure and jittable. One *iteration* plays ``E`` episodes
+side by side from reset to ``max_steps`` (done-masked, SPEC section 9), then hands them to the
+agent's ``learn``. ``chunk`` scans ``K`` iterations; ``jax.vmap`` over the runner state makes
+``S`` seeds one program.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from apaa_jax.env.actions import NUM_ACTIONS
+from apaa_jax.env.environment import reset, step
+from apaa_jax.env.observation import obs_dim, observe
+from apaa_jax.learners.replay_buffer import Transition
+from apaa_jax.training.agents import EpisodeBatch, make_agent
+from apaa_jax.training.rollout import rollout
+
+
+@struct.dataclass
+class RunnerState:
+    agent: object
+    """The agent's state (networks, optimiser, buffer, exploration, amendment...)."""
+    key: jnp.ndarray
+    """PRNG key, split every iteration and never reused."""
+    episodes: jnp.ndarray
+    """Episodes played so far (int32): the counter ``n`` of Algorithm 1."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Train:
+    """The pure pieces of one training run; see :func:`make_train`."""
+
+    config: object
+    env_params: object
+    agent: object
+
+    def init(self, key) -> RunnerState:
+        k_agent, k_run = jax.random.split(key)
+        return RunnerState(agent=self.agent.init(k_agent), key=k_run,
+                           episodes=jnp.zeros((), jnp.int32))
+
+    def collect(self, agent_state, key, first_episode):
+        """Play ``E`` episodes side by side; returns an :class:`EpisodeBatch`."""
+        params = self.env_params
+        num_envs = self.config.num_envs
+        gamma = self.config.gamma
+        episode = first_episode + 1 + jnp.arange(num_envs, dtype=jnp.int32)
+        k_reset, k_steps = jax.random.split(key)
+        obs, state = jax.vmap(reset, in_axes=(0, None))(jax.random.split(k_reset, num_envs), params)
+
+        def env_step(obs, state, k, ep):
+            k_act, k_env = jax.random.split(k)
+            actions = self.agent.act(agent_state, k_act, obs, state, ep)
+            nobs, nstate, rew, _, info = step(k_env, state, actions, params)
+            discount = jnp.where(info["terminated"], 0.0, gamma) * jnp.ones_like(rew)
+            tr = Transition(obs=obs, action=actions, reward=rew, next_obs=nobs, discount=discount)
+            return nobs, nstate, tr, info["valid"]
+
+        def body(carry, k):
+            obs, state = carry
+            keys = jax.random.split(k, num_envs)
+            nobs, nstate, tr, valid = jax.vmap(env_step)(obs, state, keys, episode)
+            return (nobs, nstate), (tr, valid)
+
+        (_, final), (tr, valid) = jax.lax.scan(
+            body, (obs, state), jax.random.split(k_steps, params.max_steps)
+        )
+        # Scan stacks time first; the pool wants each episode's steps together.
+        tr = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), tr)
+        return EpisodeBatch(transitions=tr, valid=valid.T, final_state=final, episode=episode)
+
+    def iteration(self, rs: RunnerState):
+        """One compiled training iteration: E episodes, then ``learn``."""
+        key, k_collect, k_learn = jax.random.split(rs.key, 3)
+        eps = self.agent.epsilon(rs.agent)
+        batch = self.collect(rs.agent, k_collect, rs.episodes)
+        agent_state = self.agent.learn(rs.agent, k_learn, batch)
+        out = {"metrics": batch.final_state.metrics, "epsilon": jnp.full((self.config.num_envs,), eps)}
+        rs = RunnerState(agent=agent_state, key=key, episodes=rs.episodes + self.config.num_envs)
+        return rs, out
+
+    def chunk(self, rs: RunnerState, num_iterations: int):
+        """``num_iterations`` iterations as one ``lax.scan``; outputs stacked ``(K, E)``."""
+        return jax.lax.scan(lambda s, _: self.iteration(s), rs, None, length=num_iterations)
+
+    def train(self, key):
+        """The whole run from ``key``: ``config.iterations`` iterations in one program."""
+        return self.chunk(self.init(key), self.config.iterations)
+
+    def evaluate(self, agent_state, greedy=None):
+        """One greedy episode (``eps = 0``) on the scenario; returns its final state."""
+        greedy = greedy or self.agent.greedy
+        params = self.env_params
+
+        def policy(key, state, p):
+            del key
+            return greedy(agent_state, observe(state, p), state)
+
+        _, final, _ = rollout(jax.random.PRNGKey(0), params, policy)
+        return final
+
+
+def make_train(config, env_params) -> Train:
+    """Bind a :class:`~apaa_jax.training.config.TrainConfig` to a scenario."""
+    agent = make_agent(config, obs_dim(env_params.num_auvs, env_params.num_targets), NUM_ACTIONS)
+    return Train(config=config, env_params=env_params, agent=agent)
+
+
+def seed_keys(config) -> jnp.ndarray:
+    """``(S, 2)`` keys: seed ``s`` uses ``fold_in(PRNGKey(config.seed), s)``."""
+    base = jax.random.PRNGKey(config.seed)
+    return jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.arange(config.num_seeds))

@@ -1,0 +1,131 @@
+"""``train``, ``eval`` and ``plot``: one learner, S seeds vmapped, into a run directory."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from apaa_jax.env.scenario_io import params_from_dict, resolve_scenario
+from apaa_jax.env.trajectory import METRIC_NAMES, metrics_to_dict, trajectory_to_dict
+from apaa_jax.training import metrics_log
+from apaa_jax.training.checkpoint import Checkpointer
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.loop import run_training
+from apaa_jax.training.make_train import make_train, seed_keys
+from apaa_jax.training.rollout import rollout
+from experiments.common import UsageError, default_run_dir, write_json
+from experiments.plots import plot_learning_curves, plot_trajectory
+
+REPORTED = ("task_reward", "collisions", "energy_used", "time", "salvaged")
+
+
+def config_from_args(args) -> TrainConfig:
+    base = TrainConfig(algo=args.algo, episodes=args.episodes, num_envs=args.envs,
+                       num_seeds=args.seeds, seed=args.seed)
+    return base.with_overrides(args.set or [])
+
+
+def last_evals(evals: dict, count: int = 4) -> dict:
+    """Per metric: mean over seeds of each seed's mean over its last ``count`` evaluations
+    (SPEC section 7), and the sd over seeds."""
+    out = {}
+    for col in METRIC_NAMES:
+        per_seed = []
+        for s in np.unique(evals["seed"]):
+            sel = evals["seed"] == s
+            order = np.argsort(evals["episode"][sel])
+            per_seed.append(np.mean(evals[col][sel][order][-count:]))
+        out[col] = (float(np.mean(per_seed)), float(np.std(per_seed)))
+    return out
+
+
+def _print_eval_table(title: str, summary: dict) -> None:
+    print(title)
+    print("  " + " | ".join(f"{c} {summary[c][0]:.2f} ± {summary[c][1]:.2f}" for c in REPORTED))
+
+
+def run_train(args) -> dict:
+    config = config_from_args(args)
+    params = resolve_scenario(args.scenario, args.seed)
+    out = Path(args.out) if args.out else default_run_dir(config.algo)
+    summary = run_training(config, params, out, resume=args.resume, overwrite=args.overwrite,
+                           progress=not args.no_progress)
+    metrics = metrics_log.read_csv(out / "metrics.csv")
+    evals = metrics_log.read_csv(out / "eval.csv")
+    plot_learning_curves(metrics, out / "learning_curves.png",
+                         title=f"{config.algo} on '{args.scenario}', {config.num_seeds} seed(s)",
+                         evals=evals)
+    last = metrics["episode"] > metrics["episode"].max() - min(500, metrics["episode"].max() // 2)
+    summary["last_500_tcr"] = float(np.mean(metrics["tcr"][last]))
+    summary["greedy_eval_last4"] = last_evals(evals)
+    write_json(out / "summary.json", summary)
+    print(f"trained {summary['episodes']} episodes x {summary['seeds']} seed(s) in "
+          f"{summary['wall_s']:.1f} s (compile {summary['compile_s']:.1f} s)")
+    print(f"mean TCR of the last episodes: {summary['last_500_tcr']:.2f}")
+    _print_eval_table("greedy evaluation (mean of the last 4 per seed, ± sd over seeds):",
+                      summary["greedy_eval_last4"])
+    print(f"wrote {out}/metrics.csv, eval.csv, summary.json and learning_curves.png")
+    return summary
+
+
+def load_run(run_dir):
+    """``(config, env_params, train, runner_state)`` of the newest checkpoint in ``run_dir``."""
+    run = Path(run_dir)
+    cfg_path = run / "config.json"
+    if not cfg_path.exists():
+        raise UsageError(f"--run '{run}' holds no config.json (not a training run directory)")
+    stored = json.loads(cfg_path.read_text())
+    config = TrainConfig.from_dict(stored["config"])
+    params = params_from_dict(stored["scenario"])
+    train = make_train(config, params)
+    template = jax.vmap(train.init)(seed_keys(config))
+    ck = Checkpointer(run / "checkpoints", keep=config.keep_checkpoints)
+    state = ck.restore(template)
+    ck.close()
+    return config, params, train, state
+
+
+def run_eval(args) -> dict:
+    config, params, train, rs = load_run(args.run)
+    finals = jax.jit(jax.vmap(train.evaluate))(rs.agent)
+    m = {k: np.asarray(getattr(finals.metrics, k)) for k in METRIC_NAMES}
+    print(f"greedy policy (eps = 0) of each seed on the run's scenario, after "
+          f"{int(np.asarray(rs.episodes)[0])} episodes:")
+    print(f"{'seed':>4} " + " ".join(f"{c:>12}" for c in ("tcr", *REPORTED)))
+    for s in range(config.num_seeds):
+        print(f"{s:>4} " + " ".join(f"{m[c][s]:>12.2f}" for c in ("tcr", *REPORTED)))
+    best = int(np.argmax(m["tcr"]))
+    agent_state = jax.tree.map(lambda x: x[best], rs.agent)
+
+    def policy(key, state, p):
+        from apaa_jax.env.observation import observe
+
+        return train.agent.greedy(agent_state, observe(state, p), state)
+
+    s0, sf, traj = jax.jit(lambda k: rollout(k, params, policy))(jax.random.PRNGKey(0))
+    data = trajectory_to_dict(s0, traj, sf)
+    run = Path(args.run)
+    write_json(run / "eval_best_trajectory.json", data)
+    plot_trajectory(params, data, run / "eval_best.png",
+                    title=f"{config.algo}, best seed {best}: task reward "
+                          f"{data['metrics']['task_reward']:.1f}, TCR {data['metrics']['tcr']:.1f}")
+    result = {"per_seed": [metrics_to_dict(jax.tree.map(lambda x, s=s: x[s], finals.metrics))
+                           for s in range(config.num_seeds)], "best_seed": best}
+    write_json(run / "eval_summary.json", result)
+    print(f"wrote {run}/eval_best.png (seed {best}), eval_best_trajectory.json, eval_summary.json")
+    return result
+
+
+def run_plot(args) -> Path:
+    run = Path(args.run)
+    if not (run / "metrics.csv").exists():
+        raise UsageError(f"--run '{run}' holds no metrics.csv")
+    metrics = metrics_log.read_csv(run / "metrics.csv")
+    evals = metrics_log.read_csv(run / "eval.csv") if (run / "eval.csv").exists() else None
+    path = run / "learning_curves.png"
+    plot_learning_curves(metrics, path, window=args.window, evals=evals)
+    print(f"wrote {path}")
+    return path
