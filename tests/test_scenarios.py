@@ -1,0 +1,411 @@
+"""Scenario presets (Tables 6-8), the random generator (Sec. 6.1) and the JSON format (SPEC 6)."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import re
+
+import jax
+import numpy as np
+import pytest
+
+from apaa_jax.env import scenario_io
+from apaa_jax.env.params import EnvParams
+from apaa_jax.env.scenario_io import (
+    ScenarioError,
+    load_scenario,
+    params_from_dict,
+    params_to_dict,
+    resolve_scenario,
+    save_scenario,
+)
+from apaa_jax.env.scenarios import (
+    RandomScenarioConfig,
+    paper_params,
+    random_params,
+    random_scenario,
+)
+
+# ---------------------------------------------------------------------------------------------
+# Paper scenario: Tables 6-8 and SPEC section 6, written out from the tables.
+
+PAPER_SCENARIO = {
+    "auv_pos": [[5, 1], [10, 3], [3, 6]],
+    "auv_power": [5, 2, 2],
+    "auv_speed": [1, 3, 3],
+    "auv_energy": [600, 600, 600],
+    "target_pos": [[5, 7], [4, 9], [6, 2], [8, 10], [2, 1]],
+    "target_weight": [4, 2, 2, 3, 2],
+    "target_emergency": [9.7894, 7.3135, 8.66, 7.3227, 8.405],
+    "eddy_center": [[3, 3], [7, 7], [2, 8], [8, 2]],
+    "eddy_strength": [1.0, -1.0, 0.8, -0.8],
+    "eddy_coef": [[1.0, 1.0], [-1.0, -1.0], [0.8, 0.8], [-0.8, -0.8]],
+}
+
+PAPER_CONSTANTS = {
+    "salvage_radius": 0.5,
+    "collision_radius": 0.1,
+    "drag": 3.425,
+    "decay": 0.01,
+    "region": 10.0,
+    "dt": 1.0,
+    "max_steps": 100,
+    "core_radius": 1.0,
+    "current_model": "vortex",
+}
+
+
+@pytest.mark.parametrize("field", list(PAPER_SCENARIO))
+def test_paper_scenario_tables_6_7(field):
+    got = np.asarray(getattr(paper_params().scenario, field))
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, np.asarray(PAPER_SCENARIO[field], np.float32))
+
+
+@pytest.mark.parametrize("field", list(PAPER_CONSTANTS))
+def test_paper_constants_table_8(field):
+    assert getattr(paper_params(), field) == PAPER_CONSTANTS[field]
+
+
+def test_paper_sizes_max_task_reward_and_overrides():
+    p = paper_params()
+    assert (p.num_auvs, p.num_targets, p.scenario.num_eddies) == (3, 5, 4)
+    # SPEC section 3: 3 AUVs x sum(e0) of Table 7 is the paper's "maximum task reward 125".
+    assert 3 * float(np.sum(p.scenario.target_emergency)) == pytest.approx(124.5, abs=0.05)
+    q = paper_params(decay=0.02, current_model="paper")
+    assert (q.decay, q.current_model, q.drag) == (0.02, "paper", 3.425)
+    assert_same_params(dataclasses.replace(q, decay=0.01, current_model="vortex"), p)
+
+
+# ---------------------------------------------------------------------------------------------
+# Random scenarios (Sec. 6.1, SPEC section 6).
+
+N_DRAWS = 256
+RANGES = [  # field, low, high (SPEC section 6 / RandomScenarioConfig defaults)
+    ("auv_pos", 0.0, 10.0),
+    ("target_pos", 0.0, 10.0),
+    ("eddy_center", 0.0, 10.0),
+    ("target_weight", 2.0, 5.0),
+    ("target_emergency", 7.0, 10.0),
+    ("auv_power", 1.0, 4.0),
+    ("auv_speed", 1.0, 3.0),
+    ("eddy_strength", 0.5, 1.5),  # |G|
+]
+
+
+@pytest.fixture(scope="module")
+def batch():
+    keys = jax.random.split(jax.random.PRNGKey(0), N_DRAWS)
+    return jax.jit(jax.vmap(random_scenario))(keys), keys
+
+
+def test_random_is_jittable_and_vmappable(batch):
+    sc, keys = batch
+    shapes = {"auv_pos": (3, 2), "auv_speed": (3,), "auv_power": (3,), "auv_energy": (3,),
+              "target_pos": (5, 2), "target_weight": (5,), "target_emergency": (5,),
+              "eddy_center": (4, 2), "eddy_strength": (4,), "eddy_coef": (4, 2)}
+    for name, shape in shapes.items():
+        assert getattr(sc, name).shape == (N_DRAWS, *shape), name
+        assert getattr(sc, name).dtype == np.float32, name
+    for i in (0, 17):  # the batched, compiled draw equals the eager single draw
+        one = random_scenario(keys[i])
+        jax.tree.map(lambda b, s, i=i: np.testing.assert_array_equal(b[i], s), sc, one)
+    jax.tree.map(np.testing.assert_array_equal, jax.jit(random_scenario)(keys[3]),
+                 random_scenario(keys[3]))
+
+
+@pytest.mark.parametrize("field,lo,hi", RANGES, ids=[r[0] for r in RANGES])
+def test_random_values_cover_their_range(batch, field, lo, hi):
+    x = np.abs(np.asarray(getattr(batch[0], field)))
+    assert np.all(np.isfinite(x))
+    assert x.min() >= lo and x.max() <= hi
+    span = hi - lo  # the draws fill the range rather than sit in a corner of it
+    assert x.min() < lo + 0.05 * span and x.max() > hi - 0.05 * span
+
+
+def test_random_fields_are_drawn_independently(batch):
+    sc = batch[0]
+    cols = [np.abs(getattr(sc, name)).reshape(N_DRAWS, -1)[:, :2] for name, _, _ in RANGES]
+    cols.append(np.sign(np.asarray(sc.eddy_strength))[:, :2])
+    corr = np.corrcoef(np.concatenate(cols, axis=1).T)
+    assert np.max(np.abs(corr - np.eye(len(corr)))) < 0.3  # about 5 sigma for 256 draws
+
+
+def test_random_energy_signs_and_coefficients(batch):
+    sc = batch[0]
+    np.testing.assert_array_equal(np.asarray(sc.auv_energy), 600.0)
+    g = np.asarray(sc.eddy_strength)
+    assert 0.35 < np.mean(g > 0) < 0.65 and np.all(g != 0)  # both signs, about half each
+    np.testing.assert_array_equal(np.asarray(sc.eddy_coef), np.stack([g, g], axis=-1))
+
+
+def test_random_keys_decide_the_scenario(batch):
+    sc, keys = batch
+    flat = np.asarray(sc.auv_pos).reshape(N_DRAWS, -1)
+    assert len(np.unique(flat, axis=0)) == N_DRAWS
+    a, b, a2 = random_scenario(keys[0]), random_scenario(keys[1]), random_scenario(keys[0])
+    jax.tree.map(np.testing.assert_array_equal, a, a2)
+    for name in ("auv_pos", "auv_speed", "auv_power", "target_pos", "target_weight",
+                 "target_emergency", "eddy_center", "eddy_strength"):
+        assert np.all(np.asarray(getattr(a, name)) != np.asarray(getattr(b, name))), name
+
+
+def test_random_config_and_params():
+    cfg = RandomScenarioConfig(num_auvs=2, num_targets=7, num_eddies=0, region=20.0)
+    p = random_params(jax.random.PRNGKey(5), cfg, decay=0.05)
+    assert (p.num_auvs, p.num_targets, p.scenario.num_eddies) == (2, 7, 0)
+    assert (p.region, p.decay) == (20.0, 0.05)
+    pos = np.concatenate([np.asarray(p.scenario.auv_pos), np.asarray(p.scenario.target_pos)])
+    assert pos.min() >= 0 and pos.max() <= 20 and pos.max() > 10
+
+
+# ---------------------------------------------------------------------------------------------
+# JSON round trip and defaults.
+
+
+def assert_same_params(a: EnvParams, b: EnvParams):
+    for f in dataclasses.fields(EnvParams):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if f.name == "scenario":
+            for name in PAPER_SCENARIO:
+                u, v = np.asarray(getattr(x, name)), np.asarray(getattr(y, name))
+                assert u.dtype == v.dtype == np.float32, name
+                np.testing.assert_array_equal(u, v, err_msg=name)
+        else:
+            assert x == y, f.name
+
+
+ROUND_TRIP = {
+    "paper": paper_params,
+    "random": lambda: random_params(jax.random.PRNGKey(7)),
+    "random_other": lambda: random_params(
+        jax.random.PRNGKey(8), RandomScenarioConfig(num_auvs=4, num_eddies=1, region=12.5)),
+    "paper_model": lambda: paper_params(current_model="paper", decay=0.02, max_steps=37, dt=0.5),
+}
+
+
+@pytest.mark.parametrize("name", list(ROUND_TRIP))
+def test_json_round_trip_is_exact(tmp_path, name):
+    p = ROUND_TRIP[name]()
+    path = tmp_path / "scenario.json"
+    save_scenario(path, p)
+    q = load_scenario(path)
+    assert_same_params(p, q)
+    assert json.loads(path.read_text()) == params_to_dict(p) == params_to_dict(q)
+
+
+def test_docstring_example_loads(tmp_path):
+    example = scenario_io.__doc__.split("::", 1)[1].split("An eddy", 1)[0]
+    path = tmp_path / "example.json"
+    path.write_text(example)
+    p = load_scenario(path)
+    assert (p.num_auvs, p.num_targets, p.scenario.num_eddies) == (1, 1, 1)
+    np.testing.assert_array_equal(np.asarray(p.scenario.auv_pos), [[5, 1]])
+    np.testing.assert_array_equal(np.asarray(p.scenario.eddy_coef), [[1, 1]])
+    assert_same_params(p, dataclasses.replace(p, **PAPER_CONSTANTS))
+
+
+BASE = {  # a valid scenario with two of everything, so that index paths like auvs[1] exist
+    "auvs": [
+        {"pos": [5, 1], "speed": 1, "power": 5},
+        {"pos": [10, 3], "speed": 3, "power": 2, "energy": 500},
+    ],
+    "targets": [
+        {"pos": [5, 7], "weight": 4, "emergency": 9.7894},
+        {"pos": [4, 9], "weight": 2, "emergency": 7.3135},
+    ],
+    "eddies": [
+        {"center": [3, 3], "strength": 1.0},
+        {"center": [7, 7], "strength": -0.8, "a": [0.5, -2.0]},
+    ],
+}
+
+
+def test_defaults_energy_and_eddy_coefficient():
+    p = params_from_dict(copy.deepcopy(BASE))
+    defaults = EnvParams(scenario=None)
+    for f in dataclasses.fields(EnvParams):
+        if f.name != "scenario":
+            assert getattr(p, f.name) == getattr(defaults, f.name), f.name
+    assert p.current_model == "vortex" and p.max_steps == 100
+    sc = p.scenario
+    np.testing.assert_array_equal(np.asarray(sc.auv_energy), [600, 500])
+    np.testing.assert_array_equal(np.asarray(sc.eddy_strength), np.float32([1.0, -0.8]))
+    np.testing.assert_array_equal(np.asarray(sc.eddy_coef), np.float32([[1.0, 1.0], [0.5, -2.0]]))
+    np.testing.assert_array_equal(np.asarray(sc.target_pos), [[5, 7], [4, 9]])
+
+
+DELETE = object()
+
+
+def mutated(*edits):
+    """A deep copy of BASE with ``(path, value)`` edits; value DELETE removes the key."""
+    data = copy.deepcopy(BASE)
+    for path, value in edits:
+        node = data
+        for k in path[:-1]:
+            node = node[k]
+        if value is DELETE:
+            del node[path[-1]]
+        else:
+            node[path[-1]] = value
+    return data
+
+
+ACCEPTED = [  # edits that stay valid, with what they must produce
+    ((("current_model",), "paper"), lambda p: p.current_model, "paper"),
+    ((("current_model",), "vortex"), lambda p: p.current_model, "vortex"),
+    ((("max_steps",), 10.0), lambda p: (p.max_steps, type(p.max_steps)), (10, int)),
+    ((("max_steps",), 1), lambda p: p.max_steps, 1),
+    ((("decay",), 0), lambda p: p.decay, 0.0),
+    ((("decay",), 1), lambda p: p.decay, 1.0),
+    ((("drag",), 0), lambda p: p.drag, 0.0),
+    ((("region",), 20), lambda p: p.region, 20.0),
+    ((("eddies",), []), lambda p: p.scenario.eddy_coef.shape + p.scenario.eddy_center.shape,
+     (0, 2, 0, 2)),
+    ((("auvs", 0, "pos"), [0, 10]), lambda p: np.asarray(p.scenario.auv_pos).tolist(),
+     [[0, 10], [10, 3]]),
+    ((("eddies", 0, "strength"), 0), lambda p: np.asarray(p.scenario.eddy_coef)[0].tolist(),
+     [0, 0]),
+]
+
+
+@pytest.mark.parametrize("edit,get,expected", ACCEPTED, ids=[str(a[0]) for a in ACCEPTED])
+def test_accepted_values(edit, get, expected):
+    assert get(params_from_dict(mutated(edit))) == expected
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation: every error is a ScenarioError naming the field.
+
+NAN, INF = float("nan"), float("inf")
+INVALID = [
+    # unknown keys
+    (("bogus",), 1, "unknown field 'bogus'"),
+    (("auvs", 1, "colour"), "red", "'auvs[1]' has unknown key 'colour'"),
+    (("targets", 0, "size"), 1, "'targets[0]' has unknown key 'size'"),
+    (("eddies", 1, "radius"), 1, "'eddies[1]' has unknown key 'radius'"),
+    # missing or empty lists, missing entry keys
+    (("auvs",), DELETE, "missing field 'auvs'"),
+    (("targets",), DELETE, "missing field 'targets'"),
+    (("eddies",), DELETE, "missing field 'eddies'"),
+    (("auvs",), [], "'auvs' must hold at least one entry"),
+    (("targets",), [], "'targets' must hold at least one entry"),
+    (("auvs", 1, "speed"), DELETE, "'auvs[1].speed' is missing"),
+    (("targets", 1, "weight"), DELETE, "'targets[1].weight' is missing"),
+    (("eddies", 0, "center"), DELETE, "'eddies[0].center' is missing"),
+    # non-positive values
+    (("auvs", 1, "speed"), 0, "'auvs[1].speed' must be > 0"),
+    (("auvs", 0, "speed"), -1.5, "'auvs[0].speed' must be > 0"),
+    (("auvs", 1, "power"), 0, "'auvs[1].power' must be > 0"),
+    (("auvs", 1, "energy"), 0, "'auvs[1].energy' must be > 0"),
+    (("auvs", 0, "energy"), -600, "'auvs[0].energy' must be > 0"),
+    (("targets", 1, "weight"), -2, "'targets[1].weight' must be > 0"),
+    (("targets", 0, "emergency"), 0, "'targets[0].emergency' must be > 0"),
+    (("region",), 0, "'region' must be > 0"),
+    (("region",), -10, "'region' must be > 0"),
+    (("dt",), 0, "'dt' must be > 0"),
+    (("salvage_radius",), 0, "'salvage_radius' must be > 0"),
+    (("collision_radius",), -0.1, "'collision_radius' must be > 0"),
+    (("core_radius",), 0, "'core_radius' must be > 0"),
+    # decay, drag
+    (("decay",), -0.01, "'decay' must be in [0, 1]"),
+    (("decay",), 1.5, "'decay' must be in [0, 1]"),
+    (("drag",), -1, "'drag' must be >= 0"),
+    # positions outside the region
+    (("auvs", 1, "pos"), [10.5, 3], "'auvs[1].pos' must lie in the region"),
+    (("targets", 0, "pos"), [-0.1, 2], "'targets[0].pos' must lie in the region"),
+    (("eddies", 1, "center"), [3, 11], "'eddies[1].center' must lie in the region"),
+    (("region",), 5, "'auvs[1].pos' must lie in the region [0, 5] x [0, 5]"),
+    # NaN and inf in dict input
+    (("auvs", 0, "speed"), NAN, "'auvs[0].speed' must be finite"),
+    (("region",), INF, "'region' must be finite"),
+    (("drag",), -INF, "'drag' must be finite"),
+    (("targets", 0, "pos"), [1, NAN], "'targets[0].pos[1]' must be finite"),
+    (("targets", 1, "emergency"), INF, "'targets[1].emergency' must be finite"),
+    (("eddies", 0, "strength"), NAN, "'eddies[0].strength' must be finite"),
+    (("eddies", 1, "a"), [INF, 1], "'eddies[1].a[0]' must be finite"),
+    (("max_steps",), NAN, "'max_steps' must be an integer"),
+    # wrong shapes and types
+    (("auvs", 0, "pos"), [1, 2, 3], "'auvs[0].pos' must be a list of 2 numbers"),
+    (("auvs", 0, "pos"), 5, "'auvs[0].pos' must be a list of 2 numbers"),
+    (("targets", 1, "pos"), "4,9", "'targets[1].pos' must be a list of 2 numbers"),
+    (("eddies", 1, "a"), [1], "'eddies[1].a' must be a list of 2 numbers"),
+    (("auvs",), {"pos": [5, 1]}, "'auvs' must be a list"),
+    (("eddies",), None, "'eddies' must be a list"),
+    (("auvs", 0), [5, 1], "'auvs[0]' must be an object"),
+    (("auvs", 0, "power"), "5", "'auvs[0].power' must be a number"),
+    # booleans where numbers are expected
+    (("auvs", 0, "speed"), True, "'auvs[0].speed' must be a number"),
+    (("region",), True, "'region' must be a number"),
+    (("targets", 0, "pos"), [True, 1], "'targets[0].pos[0]' must be a number"),
+    (("eddies", 0, "strength"), False, "'eddies[0].strength' must be a number"),
+    (("max_steps",), True, "'max_steps' must be an integer"),
+    # max_steps and current_model
+    (("max_steps",), 0, "'max_steps' must be an integer >= 1"),
+    (("max_steps",), -3, "'max_steps' must be an integer >= 1"),
+    (("max_steps",), 2.5, "'max_steps' must be an integer >= 1"),
+    (("max_steps",), "10", "'max_steps' must be an integer >= 1"),
+    (("current_model",), "lamb", "'current_model' must be one of ['vortex', 'paper']"),
+    (("current_model",), "Vortex", "'current_model' must be one of"),
+]
+
+
+@pytest.mark.parametrize("path,value,message", INVALID, ids=[c[2] for c in INVALID])
+def test_invalid_dict_raises_naming_the_field(path, value, message):
+    with pytest.raises(ScenarioError, match=re.escape(message)):
+        params_from_dict(mutated((path, value)))
+
+
+def test_base_is_valid_and_non_object_rejected():
+    assert params_from_dict(mutated()).num_auvs == 2  # so each INVALID case fails for its edit
+    with pytest.raises(ScenarioError, match="must be a JSON object"):
+        params_from_dict([BASE])
+
+
+@pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity"])
+@pytest.mark.parametrize("path,field", [
+    (("auvs", 1, "speed"), "'auvs[1].speed' must be finite"),
+    (("targets", 0, "pos", 0), "'targets[0].pos[0]' must be finite"),
+    (("eddies", 1, "center", 1), "'eddies[1].center[1]' must be finite"),
+    (("decay",), "'decay' must be finite"),
+    (("max_steps",), "'max_steps' must be an integer"),
+])
+def test_non_finite_json_literals(tmp_path, literal, path, field):
+    text = json.dumps(mutated((path, "@X@"))).replace('"@X@"', literal)
+    assert literal in text and json.loads(text)  # Python's json reads these literals
+    file = tmp_path / "bad.json"
+    file.write_text(text)
+    with pytest.raises(ScenarioError, match=re.escape(f"{file}: scenario field {field}")):
+        load_scenario(file)
+
+
+@pytest.mark.parametrize("content", [
+    b"", b"{", b"{'auvs': []}", b'{"auvs": [1,]}', b"scenario", b"\xff\xfe\x00\x01binary",
+])
+def test_file_not_valid_json(tmp_path, content):
+    file = tmp_path / "bad.json"
+    file.write_bytes(content)
+    with pytest.raises(ScenarioError, match="is not valid JSON"):
+        load_scenario(file)
+
+
+def test_missing_file_and_bad_spec(tmp_path):
+    with pytest.raises(ScenarioError, match="cannot read scenario file .*nope.json"):
+        load_scenario(tmp_path / "nope.json")
+    with pytest.raises(ScenarioError, match=re.escape(
+            "--scenario must be 'paper', 'random' or an existing JSON file, got 'nonexistent.json'")):
+        resolve_scenario("nonexistent.json")
+
+
+def test_resolve_scenario(tmp_path):
+    assert_same_params(resolve_scenario("paper"), paper_params())
+    assert_same_params(resolve_scenario("random", seed=3), random_params(jax.random.PRNGKey(3)))
+    cfg = RandomScenarioConfig(num_targets=2)
+    assert resolve_scenario("random", seed=3, random_config=cfg).num_targets == 2
+    file = tmp_path / "s.json"
+    file.write_text(json.dumps(mutated((("decay",), 0.03))))
+    p = resolve_scenario(str(file))
+    assert p.decay == 0.03 and p.num_auvs == 2
