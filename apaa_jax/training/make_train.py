@@ -46,7 +46,11 @@ class Train:
                            episodes=jnp.zeros((), jnp.int32))
 
     def collect(self, agent_state, key, first_episode):
-        """Play ``E`` episodes side by side; returns an :class:`EpisodeBatch`."""
+        """Play ``E`` episodes side by side; returns an :class:`EpisodeBatch`.
+
+        The step loop is a ``lax.while_loop`` that ends when every episode is done (at most
+        ``max_steps``); rows past an episode's end stay zero with ``valid`` False.
+        """
         params = self.env_params
         num_envs = self.config.num_envs
         gamma = self.config.gamma
@@ -62,16 +66,30 @@ class Train:
             tr = Transition(obs=obs, action=actions, reward=rew, next_obs=nobs, discount=discount)
             return nobs, nstate, tr, info["valid"]
 
-        def body(carry, k):
-            obs, state = carry
-            keys = jax.random.split(k, num_envs)
-            nobs, nstate, tr, valid = jax.vmap(env_step)(obs, state, keys, episode)
-            return (nobs, nstate), (tr, valid)
-
-        (_, final), (tr, valid) = jax.lax.scan(
-            body, (obs, state), jax.random.split(k_steps, params.max_steps)
+        # Shapes of one step's outputs, to preallocate the (T, E, ...) record.
+        proto = jax.eval_shape(
+            lambda: jax.vmap(env_step)(obs, state, jax.random.split(k_steps, num_envs), episode)
         )
-        # Scan stacks time first; the pool wants each episode's steps together.
+        horizon = params.max_steps
+        record = jax.tree.map(lambda x: jnp.zeros((horizon, *x.shape), x.dtype), proto[2:])
+
+        def cond(carry):
+            t, _, state, _ = carry
+            # Episodes are synchronous: stop once every one of them is done.
+            return (t < horizon) & ~jnp.all(state.done)
+
+        def body(carry):
+            t, obs, state, rec = carry
+            keys = jax.random.split(jax.random.fold_in(k_steps, t), num_envs)
+            nobs, nstate, tr, valid = jax.vmap(env_step)(obs, state, keys, episode)
+            rec = jax.tree.map(lambda r, x: jax.lax.dynamic_update_index_in_dim(r, x, t, 0),
+                               rec, (tr, valid))
+            return t + 1, nobs, nstate, rec
+
+        _, _, final, (tr, valid) = jax.lax.while_loop(
+            cond, body, (jnp.zeros((), jnp.int32), obs, state, record)
+        )
+        # Time-major record -> each episode's steps together, as the pool wants them.
         tr = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), tr)
         return EpisodeBatch(transitions=tr, valid=valid.T, final_state=final, episode=episode)
 
