@@ -1,0 +1,120 @@
+"""Training throughput: episodes/s and env-steps/s for E x S, compile time apart.
+
+    python benchmarks/bench_train.py                  # full sizes (several minutes)
+    python benchmarks/bench_train.py --quick          # small sizes (a smoke run)
+
+Three parts, all in one run so ratios compare like with like:
+
+1. ``grid``: for each ``E`` in ``--envs`` and ``S`` in ``--seeds``, one compiled chunk of
+   iterations from a fresh start (100-step episodes: the slowest phase of training), timed
+   after its compile. Ratios are to the ``E = 1, S = 1`` row.
+2. ``protocol``: the paper protocol (``--protocol-episodes`` at ``E = 1``, one seed) through
+   the real host loop (CSV logs and checkpoints included), wall time including compile.
+3. ``sweep``: the same protocol for ``--sweep-seeds`` seeds vmapped, run for
+   ``--sweep-episodes`` episodes and extrapolated linearly to the full protocol.
+
+Writes ``--out`` (JSON) and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from apaa_jax.env import paper_params
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.loop import run_training
+from apaa_jax.training.make_train import make_train, seed_keys
+
+
+def bench_chunk(config: TrainConfig, iterations: int) -> dict:
+    train = make_train(config, paper_params())
+    rs = jax.vmap(train.init)(seed_keys(config))
+    fn = jax.jit(jax.vmap(lambda r: train.chunk(r, iterations)))
+    t0 = time.perf_counter()
+    compiled = fn.lower(rs).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    _, out = compiled(rs)
+    jax.block_until_ready(out)
+    run_s = time.perf_counter() - t0
+    episodes = iterations * config.num_envs * config.num_seeds
+    steps = float(np.asarray(out["metrics"].time).sum())
+    updates = iterations * config.rounds_per_iteration * config.updates_per_round * config.num_seeds
+    return {"envs": config.num_envs, "seeds": config.num_seeds, "iterations": iterations,
+            "compile_s": compile_s, "run_s": run_s, "episodes_per_s": episodes / run_s,
+            "env_steps_per_s": steps / run_s, "updates_per_s": updates / run_s}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--envs", type=int, nargs="+", default=[1, 64, 1024])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 8])
+    ap.add_argument("--episodes-per-cell", type=int, default=2048,
+                    help="episodes per seed timed in each grid cell (at least one iteration)")
+    ap.add_argument("--protocol-episodes", type=int, default=5000)
+    ap.add_argument("--sweep-seeds", type=int, default=64)
+    ap.add_argument("--sweep-episodes", type=int, default=500)
+    ap.add_argument("--quick", action="store_true", help="tiny sizes, for tests")
+    ap.add_argument("--out", default="benchmarks/results/train.json")
+    args = ap.parse_args()
+    if args.quick:
+        args.envs, args.seeds = [1, 4], [1, 2]
+        args.episodes_per_cell, args.protocol_episodes = 8, 20
+        args.sweep_seeds, args.sweep_episodes = 2, 10
+
+    grid = []
+    for s in args.seeds:
+        for e in args.envs:
+            cfg = TrainConfig(num_envs=e, num_seeds=s)
+            iters = max(1, args.episodes_per_cell // e)
+            grid.append(bench_chunk(cfg, iters))
+            r = grid[-1]
+            print(f"E={e:>5} S={s:>3}: {r['episodes_per_s']:>9.1f} episodes/s "
+                  f"{r['env_steps_per_s']:>11,.0f} env-steps/s  compile {r['compile_s']:.1f} s", flush=True)
+    base = grid[0]["episodes_per_s"]
+    for r in grid:
+        r["ratio_to_E1_S1"] = r["episodes_per_s"] / base
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = TrainConfig(episodes=args.protocol_episodes)
+        t0 = time.perf_counter()
+        summ = run_training(cfg, paper_params(), Path(tmp) / "protocol", progress=False, log=lambda *_: None)
+        protocol = {"episodes": args.protocol_episodes, "wall_s": time.perf_counter() - t0,
+                    "compile_s": summ["compile_s"]}
+        cfg = TrainConfig(episodes=args.sweep_episodes, num_seeds=args.sweep_seeds)
+        t0 = time.perf_counter()
+        summ = run_training(cfg, paper_params(), Path(tmp) / "sweep", progress=False, log=lambda *_: None)
+        wall = time.perf_counter() - t0
+        run_part = wall - summ["compile_s"]
+        sweep = {"seeds": args.sweep_seeds, "episodes_run": args.sweep_episodes, "wall_s": wall,
+                 "compile_s": summ["compile_s"],
+                 "extrapolated_full_protocol_s": summ["compile_s"]
+                 + run_part * args.protocol_episodes / args.sweep_episodes}
+
+    print()
+    print(f"{'E':>6} {'S':>4} {'episodes/s':>11} {'env-steps/s':>12} {'updates/s':>10} {'compile s':>10} {'x E1S1':>7}")
+    for r in grid:
+        print(f"{r['envs']:>6} {r['seeds']:>4} {r['episodes_per_s']:>11.1f} {r['env_steps_per_s']:>12,.0f} "
+              f"{r['updates_per_s']:>10,.0f} {r['compile_s']:>10.1f} {r['ratio_to_E1_S1']:>7.1f}")
+    print(f"paper protocol ({protocol['episodes']} episodes, E=1, S=1): {protocol['wall_s']:.1f} s wall "
+          f"incl. {protocol['compile_s']:.1f} s compile (paper: 2.75 h for DDQN in MATLAB)")
+    print(f"{sweep['seeds']}-seed sweep: {sweep['episodes_run']} episodes in {sweep['wall_s']:.1f} s -> "
+          f"full protocol ~{sweep['extrapolated_full_protocol_s'] / 60:.1f} min (extrapolated)")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"machine": platform.platform(), "jax": jax.__version__,
+                               "cpus": __import__("os").cpu_count(), "grid": grid,
+                               "protocol": protocol, "sweep": sweep}, indent=1))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
