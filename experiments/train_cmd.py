@@ -16,6 +16,7 @@ from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.rollout import rollout
+from experiments.apaa_tables import write_tables
 from experiments.common import UsageError, default_run_dir, write_json
 from experiments.plots import plot_learning_curves, plot_trajectory
 
@@ -68,6 +69,10 @@ def run_train(args) -> dict:
     _print_eval_table("greedy evaluation (mean of the last 4 per seed, ± sd over seeds):",
                       summary["greedy_eval_last4"])
     print(f"wrote {out}/metrics.csv, eval.csv, summary.json and learning_curves.png")
+    if config.algo == "apaa":
+        _, _, _, rs = load_run(out)
+        write_tables(rs.agent.amend, out)
+        print(f"wrote {out}/tsm.md, tsm.csv (Table 1) and apam.md, apam.csv (Table 2)")
     return summary
 
 
@@ -88,15 +93,29 @@ def load_run(run_dir):
     return config, params, train, state
 
 
+def _eval_table(title, metrics, num_seeds):
+    m = {k: np.asarray(getattr(metrics, k)) for k in METRIC_NAMES}
+    print(title)
+    print(f"{'seed':>6} " + " ".join(f"{c:>12}" for c in ("tcr", *REPORTED)))
+    for s in range(num_seeds):
+        print(f"{s:>6} " + " ".join(f"{m[c][s]:>12.2f}" for c in ("tcr", *REPORTED)))
+    print(f"{'mean':>6} " + " ".join(f"{m[c].mean():>12.2f}" for c in ("tcr", *REPORTED)))
+    return m
+
+
 def run_eval(args) -> dict:
     config, params, train, rs = load_run(args.run)
     finals = jax.jit(jax.vmap(train.evaluate))(rs.agent)
-    m = {k: np.asarray(getattr(finals.metrics, k)) for k in METRIC_NAMES}
-    print(f"greedy policy (eps = 0) of each seed on the run's scenario, after "
-          f"{int(np.asarray(rs.episodes)[0])} episodes:")
-    print(f"{'seed':>4} " + " ".join(f"{c:>12}" for c in ("tcr", *REPORTED)))
-    for s in range(config.num_seeds):
-        print(f"{s:>4} " + " ".join(f"{m[c][s]:>12.2f}" for c in ("tcr", *REPORTED)))
+    episodes = int(np.asarray(rs.episodes)[0])
+    label = "APAA policy (amended argmax, eps = 0)" if config.algo == "apaa" else "greedy policy (eps = 0)"
+    m = _eval_table(f"{label} of each seed on the run's scenario, after {episodes} episodes:",
+                    finals.metrics, config.num_seeds)
+    result = {}
+    if hasattr(train.agent, "plain_greedy"):
+        plain = jax.jit(jax.vmap(lambda a: train.evaluate(a, train.agent.plain_greedy)))(rs.agent)
+        _eval_table("plain Q argmax (no amendment) of each seed:", plain.metrics, config.num_seeds)
+        result["plain_q_argmax"] = [metrics_to_dict(jax.tree.map(lambda x, s=s: x[s], plain.metrics))
+                                    for s in range(config.num_seeds)]
     best = int(np.argmax(m["tcr"]))
     agent_state = jax.tree.map(lambda x: x[best], rs.agent)
 
@@ -112,8 +131,9 @@ def run_eval(args) -> dict:
     plot_trajectory(params, data, run / "eval_best.png",
                     title=f"{config.algo}, best seed {best}: task reward "
                           f"{data['metrics']['task_reward']:.1f}, TCR {data['metrics']['tcr']:.1f}")
-    result = {"per_seed": [metrics_to_dict(jax.tree.map(lambda x, s=s: x[s], finals.metrics))
-                           for s in range(config.num_seeds)], "best_seed": best}
+    result["per_seed"] = [metrics_to_dict(jax.tree.map(lambda x, s=s: x[s], finals.metrics))
+                          for s in range(config.num_seeds)]
+    result["best_seed"] = best
     write_json(run / "eval_summary.json", result)
     print(f"wrote {run}/eval_best.png (seed {best}), eval_best_trajectory.json, eval_summary.json")
     return result

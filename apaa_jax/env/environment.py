@@ -119,21 +119,23 @@ def step(key, state: EnvState, actions, params: EnvParams):
         params.dissolve_threshold,
     )
     # 4. Salvage (Eq. 10).
-    # Distances at t and t+1 come from one evaluation: two separately compiled ones may round
-    # the same distance differently (e.g. a contracted multiply-add), which made an AUV that
-    # did not move "strictly closer" (r_m = 0) by one ulp.
-    dist_both = jax.vmap(dynamics.pairwise_distance)(
-        jnp.stack([state.auv_pos, auv_pos]), jnp.stack([state.target_pos, tgt_pos])
-    )
-    dist_before, dist_after = dist_both[0], dist_both[1]
+    dist_after = dynamics.pairwise_distance(auv_pos, tgt_pos)
     candidates = was_open & (weight > 0.0)
     completed_now, salvagers = dynamics.salvage(
         dist_after, sc.auv_power, weight, candidates, params.salvage_radius
     )
     completed = state.completed | completed_now
     # 5. Rewards (Eqs. 14-18).
+    dist_before = dynamics.pairwise_distance(state.auv_pos, state.target_pos)
     r_e = rewards.energy_reward(vel, sc.auv_speed, params.energy_reward_coef)
     r_m = rewards.move_reward(dist_before, dist_after, was_open, params.move_penalty)
+    # Nothing moved (the AUV and every open target): not strictly closer. The same distance
+    # compiled into two kernels can round differently (a contracted multiply-add), which
+    # otherwise gave a motionless AUV r_m = 0 at random.
+    still = jnp.all(auv_pos == state.auv_pos, axis=-1) & jnp.all(
+        jnp.all(tgt_pos == state.target_pos, axis=-1) | ~was_open
+    )
+    r_m = jnp.where(still & jnp.any(was_open), -params.move_penalty, r_m)
     auv_dist = dynamics.pairwise_distance(auv_pos, auv_pos)
     r_o, pairs = rewards.collision_reward(auv_dist, params.collision_radius, params.collision_penalty)
     emerg = rewards.emergency(weight, sc.target_weight, sc.target_emergency)

@@ -19,6 +19,14 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from apaa_jax.amendment.action import amended_distributions
+from apaa_jax.amendment.apam import apam_for_episode
+from apaa_jax.amendment.state import (
+    AmendmentConfig,
+    AmendmentState,
+    init_amendment,
+    observe_episodes,
+)
 from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.ddqn import DDQN, DQNState, make_ddqn
 
@@ -79,8 +87,78 @@ class DQNAgent:
         return state.epsilon
 
 
-def make_agent(config, obs_dim: int, num_actions: int):
+@struct.dataclass
+class APAAState:
+    dqn: DQNState
+    """The DDQN learner underneath."""
+    amend: AmendmentState
+    """TSM, APAM, momentum and the running ``MIN_R``/``MAX_R``."""
+
+
+@dataclasses.dataclass(frozen=True)
+class APAAAgent:
+    """DDQN whose action choice is amended by the APAM (Sec. 5, Algorithm 1).
+
+    ``act``: ``p = softmax(Q)`` amended by Eq. 33 with the APAM of Eq. 32 for this episode,
+    then epsilon-greedy on ``p``. ``learn``: the TSM/APAM update of the ``E`` episodes in
+    env-index order, then the DDQN rounds.
+    """
+
+    dqn: DQNAgent
+    amendment: AmendmentConfig
+    num_auvs: int
+    num_targets: int
+
+    def init(self, key) -> APAAState:
+        return APAAState(dqn=self.dqn.init(key),
+                         amend=init_amendment(self.amendment, self.num_auvs, self.num_targets))
+
+    def distribution(self, state: APAAState, obs, env_state, episode, amend: bool = True):
+        """The amended action distribution of every AUV, ``(N_u, 17)``."""
+        q = self.dqn.learner.q_values(state.dqn.params, obs)
+        apam, active = apam_for_episode(state.amend.apam, state.amend.momentum, episode,
+                                        self.amendment.amend_after, self.amendment.momentum)
+        return amended_distributions(q, apam, env_state, active & amend)
+
+    def act(self, state: APAAState, key, obs, env_state, episode):
+        p = self.distribution(state, obs, env_state, episode)
+        return self.dqn.learner.epsilon_greedy(key, p, state.dqn.epsilon)
+
+    def greedy(self, state: APAAState, obs, env_state):
+        """The APAA policy at eps = 0: argmax of the amended distribution (APAM without the
+        momentum term, i.e. an odd episode past ``M``)."""
+        m = self.amendment.amend_after
+        episode = jnp.asarray(m + 1 if (m + 1) % 2 else m + 2, jnp.int32)
+        return jnp.argmax(self.distribution(state, obs, env_state, episode), axis=-1).astype(jnp.int32)
+
+    def plain_greedy(self, state: APAAState, obs, env_state):
+        """The plain Q argmax, without amendment."""
+        return self.dqn.greedy(state.dqn, obs, env_state)
+
+    def learn(self, state: APAAState, key, batch: EpisodeBatch) -> APAAState:
+        fs = batch.final_state
+        amend = observe_episodes(self.amendment, state.amend, fs.task_seq, fs.metrics.tcr,
+                                 fs.subtask_reward)
+        return APAAState(dqn=self.dqn.learn(state.dqn, key, batch), amend=amend)
+
+    def epsilon(self, state: APAAState):
+        return state.dqn.epsilon
+
+
+def amendment_config(config) -> AmendmentConfig:
+    """The APAA fields of a :class:`~apaa_jax.training.config.TrainConfig`."""
+    return AmendmentConfig(
+        tsm_size=config.tsm_size, eta=config.eta, w2=config.w2, w3=config.w3,
+        amend_after=config.amend_after, terms=config.apaa_terms, momentum=config.apaa_momentum,
+        renormalize=config.apam_renormalize, entropy_clip=config.entropy_clip,
+    )
+
+
+def make_agent(config, obs_dim: int, num_actions: int, num_auvs: int = 3, num_targets: int = 5):
     """The agent of ``config.algo``."""
+    dqn = DQNAgent(make_ddqn(config, obs_dim, num_actions), config.rounds_per_iteration)
     if config.algo == "ddqn":
-        return DQNAgent(make_ddqn(config, obs_dim, num_actions), config.rounds_per_iteration)
-    raise ValueError(f"config field 'algo' must be one of ['ddqn'], got {config.algo!r}")
+        return dqn
+    if config.algo == "apaa":
+        return APAAAgent(dqn, amendment_config(config), num_auvs, num_targets)
+    raise ValueError(f"config field 'algo' must be one of ['ddqn', 'apaa'], got {config.algo!r}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import typing
 
-ALGOS = ("ddqn",)
+ALGOS = ("ddqn", "apaa")
 """Learners ``--algo`` accepts."""
 
 
@@ -14,7 +14,7 @@ class TrainConfig:
     """One training run (per seed). Field docstrings give the paper's table or equation."""
 
     algo: str = "ddqn"
-    """Learner: ``ddqn`` (Eq. 13)."""
+    """Learner: ``ddqn`` (Eq. 13) or ``apaa`` (DDQN + automatic policy amendment, Sec. 5)."""
     episodes: int = 5000
     """Training episodes per seed (Table 4: EPISODE = 5000)."""
     num_envs: int = 1
@@ -53,6 +53,24 @@ class TrainConfig:
     """``K``: iterations per compiled call; 0 picks ``eval_every / num_envs`` (at least 1)."""
     keep_checkpoints: int = 3
     """Orbax checkpoints kept (the newest ones)."""
+    tsm_size: int = 15
+    """APAA: ``N``, rows of the task sequence matrix (Table 5)."""
+    eta: float = 0.1
+    """APAA: ``eta``, cap of the ``P_sr`` weight ``w1`` (Eq. 29, Table 5)."""
+    w2: float = 0.9
+    """APAA: momentum decay when the TSM is unchanged (Eq. 31, Table 5)."""
+    w3: float = 0.7
+    """APAA: momentum update factor when the TSM changed (Eq. 31, Table 5)."""
+    amend_after: int = 50
+    """APAA: ``M``, amendment starts in episode ``M + 1`` (Algorithm 1 line 8)."""
+    apaa_terms: str = "tcr+e+sr"
+    """APAA: indicators in the APAM: ``tcr``, ``tcr+e``, ``tcr+sr`` or ``tcr+e+sr`` (Eq. 30)."""
+    apaa_momentum: bool = True
+    """APAA: add the momentum ``d`` in even episodes (Eq. 32); False for the ablation."""
+    apam_renormalize: bool = True
+    """APAA: renormalise Eq. 30's weights over defined indicators (see docs/apaa.md)."""
+    entropy_clip: float = 10.0
+    """APAA: clip of the exponent of ``w_e`` (Eq. 25, SPEC section 8)."""
 
     def __post_init__(self):
         self.validate()
@@ -69,6 +87,14 @@ class TrainConfig:
                      "buffer_size", "target_period", "train_every", "updates_per_round",
                      "eval_every", "keep_checkpoints"):
             need(isinstance(getattr(self, name), int) and getattr(self, name) >= 1, name, "an integer >= 1")
+        need(isinstance(self.tsm_size, int) and self.tsm_size >= 1, "tsm_size", "an integer >= 1")
+        need(isinstance(self.amend_after, int) and self.amend_after >= 0, "amend_after", "an integer >= 0")
+        need(0 < self.eta < 1, "eta", "in (0, 1)")
+        need(0 < self.w2 < 1, "w2", "in (0, 1)")
+        need(0 < self.w3 < 1, "w3", "in (0, 1)")
+        need(self.entropy_clip > 0, "entropy_clip", "> 0")
+        need(self.apaa_terms in ("tcr", "tcr+e", "tcr+sr", "tcr+e+sr"), "apaa_terms",
+             "one of ['tcr', 'tcr+e', 'tcr+sr', 'tcr+e+sr']")
         need(isinstance(self.iters_per_call, int) and self.iters_per_call >= 0, "iters_per_call",
              "an integer >= 0")
         need(self.lr > 0, "lr", "> 0")

@@ -126,7 +126,8 @@ class Train:
 
 def make_train(config, env_params) -> Train:
     """Bind a :class:`~apaa_jax.training.config.TrainConfig` to a scenario."""
-    agent = make_agent(config, obs_dim(env_params.num_auvs, env_params.num_targets), NUM_ACTIONS)
+    n_u, n_m = env_params.num_auvs, env_params.num_targets
+    agent = make_agent(config, obs_dim(n_u, n_m), NUM_ACTIONS, n_u, n_m)
     return Train(config=config, env_params=env_params, agent=agent)
 
 
