@@ -21,7 +21,7 @@ def move_reward(dist_before, dist_after, was_open, penalty):
       dist_after: ``(N_u, N_m)`` distances at ``t+1``.
       was_open: ``(N_m,)`` targets open at ``t``.
     """
-    big = 0.0
+    big = jnp.inf
     before = jnp.min(jnp.where(was_open[None, :], dist_before, big), axis=1)
     after = jnp.min(jnp.where(was_open[None, :], dist_after, big), axis=1)
     closer = after < before
