@@ -1,0 +1,412 @@
+"""The training loop (SPEC sections 7 and 9): one compiled iteration, seeds, learning, the host
+loop's files, resume and its errors, and the train/eval/plot CLI. Tiny sizes throughout."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from apaa_jax.env import EnvParams, make_scenario, save_scenario
+from apaa_jax.policies import random_policy
+from apaa_jax.training.checkpoint import CheckpointError
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.loop import RunDirError, run_training
+from apaa_jax.training.make_train import make_train, seed_keys
+from apaa_jax.training.rollout import rollout
+from experiments.run import main
+
+N_U = 2
+METRICS = ("tcr", "task_reward", "energy_used", "collisions", "time", "salvaged")
+TRAIN_HEADER = ["seed", "episode", *METRICS, "epsilon"]
+EVAL_HEADER = ["seed", "episode", *METRICS]
+
+
+def tiny_params(max_steps: int = 20) -> EnvParams:
+    """Two AUVs, each 2 m south of its own target, no eddies."""
+    sc = make_scenario(auv_pos=[[3, 3], [7, 7]], auv_speed=[1, 1], auv_power=[3, 3],
+                       auv_energy=[600, 600], target_pos=[[3, 5], [7, 5]], target_weight=[2, 2],
+                       target_emergency=[8, 8], eddy_center=np.zeros((0, 2)),
+                       eddy_strength=np.zeros((0,)))
+    return EnvParams(scenario=sc, max_steps=max_steps)
+
+
+PARAMS = tiny_params()
+# One configuration for the whole module, because compiling dominates the cost: the same
+# program then serves the chunk tests, the learning test and the host loop (shared through
+# the persistent cache below). 400 episodes = 100 iterations of E = 4, L = 1 -> 4 rounds of
+# G = 1 update per iteration; K = 25 iterations (100 episodes) per compiled call.
+CFG = TrainConfig(episodes=400, num_envs=4, num_seeds=3, seed=0, train_every=1, hidden=32,
+                  layers=1, batch_size=32, buffer_size=16000, target_period=20, updates_per_round=1,
+                  eps0=0.8, eps_decay=0.98, lr=3e-3, eval_every=300, iters_per_call=25)
+QUIET = {"progress": False, "log": lambda *a, **k: None}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _share_compiled_programs(tmp_path_factory):
+    """A persistent XLA cache for this module only: the host loop jits afresh on every call, so
+    identical programs (a run, its shorter twin, the CLI's) would otherwise compile again."""
+    from jax.experimental.compilation_cache import compilation_cache as cc
+
+    old = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", str(tmp_path_factory.mktemp("xla_cache")))
+    cc.reset_cache()
+    yield
+    jax.config.update("jax_compilation_cache_dir", old)
+    cc.reset_cache()
+
+
+def host(tree):
+    return jax.tree.map(np.asarray, tree)
+
+
+def read_rows(path):
+    with Path(path).open(newline="") as f:
+        return list(csv.reader(f))
+
+
+def snapshot(directory):
+    """Every file under ``directory`` and its bytes."""
+    d = Path(directory)
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+def checkpoint_steps(run):
+    return sorted(int(p.name) for p in (Path(run) / "checkpoints").iterdir() if p.name.isdigit())
+
+
+# ------------------------------------------------------------------ the compiled iteration
+
+
+@pytest.fixture(scope="module")
+def chunked():
+    """S = 3 seeds vmapped: 4 calls of one jitted K = 25 chunk (= the 100 iterations of CFG)."""
+    train = make_train(CFG, PARAMS)
+    rs0 = jax.vmap(train.init)(seed_keys(CFG))
+    lowered = jax.jit(jax.vmap(lambda r: train.chunk(r, 25))).lower(rs0)
+    text = lowered.as_text()
+    fn = lowered.compile()
+    rs, outs, states = rs0, [], []
+    for _ in range(4):
+        rs, out = fn(rs)
+        outs.append(host(out))
+        states.append(host(rs))
+    out = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *outs)  # (S, 100, E)
+    return {"rs0": rs0, "rs": states[-1], "out": out, "first": (states[0], outs[0]), "hlo": text,
+            "train": train}
+
+
+def test_chunk_is_one_program_with_the_loop_inside(chunked):
+    assert "callback" not in chunked["hlo"]  # no host round trip inside the chunk
+    out, rs = chunked["out"], chunked["rs"]
+    assert out["metrics"].tcr.shape == (3, 100, 4)
+    np.testing.assert_array_equal(rs.episodes, [400] * 3)
+    np.testing.assert_array_equal(chunked["first"][0].episodes, [100] * 3)
+    # 100 iterations x E/L = 4 rounds x G = 1 update.
+    np.testing.assert_array_equal(rs.agent.updates, [400] * 3)
+    # eps is logged before each iteration's rounds: iteration i starts at 0.8 * 0.98^(4 i).
+    want_eps = 0.8 * 0.98 ** (4 * np.arange(100))
+    np.testing.assert_allclose(out["epsilon"], np.broadcast_to(want_eps[None, :, None], (3, 100, 4)),
+                               rtol=1e-4)
+    np.testing.assert_allclose(rs.agent.epsilon, 0.8 * 0.98**400, rtol=1e-4)
+    # Every valid step of every AUV entered the pool: N_u times the summed episode lengths
+    # (at most 400 * 20 * 2 = 16000, the capacity, so nothing was overwritten).
+    steps = out["metrics"].time.sum(axis=(1, 2))
+    assert np.all(steps <= 400 * 20) and np.all(steps >= 400)
+    np.testing.assert_array_equal(rs.agent.buffer.size, N_U * steps)
+    np.testing.assert_array_equal(rs.agent.buffer.ptr, (N_U * steps) % 16000)
+    # The target network copies every 20 updates; 400 is a multiple, so it equals the online one.
+    for a, b in zip(jax.tree.leaves(rs.agent.params), jax.tree.leaves(rs.agent.target_params)):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.fixture(scope="module")
+def separate():
+    """``Train.train`` (init + every iteration) of a 100-episode run, each seed's key alone,
+    and seed 0 twice."""
+    train = make_train(dataclasses.replace(CFG, episodes=100), PARAMS)
+    fn = jax.jit(train.train)
+    keys = seed_keys(CFG)
+    runs = [host(fn(keys[s])) for s in range(CFG.num_seeds)]
+    again = host(fn(keys[0]))
+    return runs, again
+
+
+def test_train_end_to_end_and_same_seed_is_reproducible(separate):
+    runs, again = separate
+    (rs, out), (rs2, out2) = runs[0], again
+    assert out["metrics"].tcr.shape == (25, 4)
+    assert int(rs.episodes) == 100 and int(rs.agent.updates) == 100
+    for a, b in zip(jax.tree.leaves((rs, out)), jax.tree.leaves((rs2, out2))):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_vmapped_seeds_equal_separate_runs(chunked, separate):
+    runs, _ = separate
+    rs_v, out_v = chunked["first"]  # the vmapped run after its first 100 episodes
+    for s, (rs, out) in enumerate(runs):
+        for name in METRICS:
+            np.testing.assert_allclose(getattr(out_v["metrics"], name)[s],
+                                       getattr(out["metrics"], name), rtol=1e-5, atol=1e-4,
+                                       err_msg=f"seed {s} {name}")
+        np.testing.assert_allclose(out_v["epsilon"][s], out["epsilon"], rtol=1e-6)
+        for a, b in zip(jax.tree.leaves(jax.tree.map(lambda x, s=s: x[s], rs_v.agent.params)),
+                        jax.tree.leaves(rs.agent.params)):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_seeds_give_different_runs(chunked):
+    tcr = chunked["out"]["metrics"].tcr
+    p = chunked["rs"].agent.params["params"]["Dense_0"]["kernel"]
+    for s, t in ((0, 1), (0, 2), (1, 2)):
+        assert not np.allclose(tcr[s], tcr[t])
+        assert not np.allclose(p[s], p[t])
+
+
+def test_short_run_beats_random_and_untrained_policies(chunked):
+    """The 400 episodes of CFG learn: the greedy policy of each seed after training, averaged
+    over the 3 seeds, against random play and against the untrained greedy policy."""
+    evaluate = jax.jit(jax.vmap(chunked["train"].evaluate))
+    trained = host(evaluate(chunked["rs"].agent).metrics)
+    untrained = host(evaluate(chunked["rs0"].agent).metrics)
+    rand = jax.jit(jax.vmap(lambda k: rollout(k, PARAMS, random_policy)[1].metrics))
+    random_m = host(rand(jax.random.split(jax.random.PRNGKey(11), 64)))
+    # Random play pays ~1.5 per AUV-step in energy and move penalties (about -55 here) and
+    # rarely salvages; salvaging both targets within a few steps is worth about +27.
+    assert trained.tcr.mean() > random_m.tcr.mean() + 20, (trained.tcr, random_m.tcr.mean())
+    assert trained.tcr.mean() > untrained.tcr.mean() + 20, (trained.tcr, untrained.tcr)
+    assert trained.salvaged.mean() > random_m.salvaged.mean() + 0.5
+
+
+# ------------------------------------------------------------------------ the host loop
+
+
+def cli_argv(config: TrainConfig, scenario, out) -> list[str]:
+    """``run.py train`` arguments that rebuild ``config`` exactly (every other field by --set)."""
+    argv = ["train", "--algo", config.algo, "--scenario", str(scenario), "--episodes",
+            str(config.episodes), "--envs", str(config.num_envs), "--seeds", str(config.num_seeds),
+            "--seed", str(config.seed), "--out", str(out), "--no-progress"]
+    own = {"algo", "episodes", "num_envs", "num_seeds", "seed"}
+    for name, value in config.to_dict().items():
+        if name not in own:
+            argv += ["--set", f"{name}={value if isinstance(value, str) else repr(value)}"]
+    return argv
+
+
+@pytest.fixture(scope="module")
+def fresh_run(tmp_path_factory):
+    """CFG trained from scratch through the CLI (``run.py train``) on the tiny scenario file."""
+    base = tmp_path_factory.mktemp("loop")
+    scenario = base / "tiny.json"
+    save_scenario(scenario, PARAMS)
+    out = base / "fresh"
+    rc = main(cli_argv(CFG, scenario, out))
+    return out, rc
+
+
+@pytest.fixture
+def copy_of(fresh_run, tmp_path):
+    def make(name="run"):
+        dst = tmp_path / name
+        shutil.copytree(fresh_run[0], dst)
+        return dst
+
+    return make
+
+
+def test_cli_train_writes_curves_and_summary(fresh_run):
+    out, rc = fresh_run
+    assert rc == 0
+    assert (out / "learning_curves.png").stat().st_size > 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 400 and summary["seeds"] == 3
+    assert set(summary["greedy_eval_last4"]) == set(METRICS)
+    ev = read_rows(out / "eval.csv")[1:]
+    for name in METRICS:  # mean over seeds of the last evaluations (here the ones at 300, 400)
+        col = EVAL_HEADER.index(name)
+        want = np.mean([float(r[col]) for r in ev])
+        assert summary["greedy_eval_last4"][name][0] == pytest.approx(want, rel=1e-5, abs=1e-5)
+
+
+def test_run_training_writes_its_files(fresh_run):
+    out, _ = fresh_run
+    stored = json.loads((out / "config.json").read_text())
+    assert stored["config"] == CFG.to_dict()
+    assert stored["scenario"]["max_steps"] == 20 and len(stored["scenario"]["auvs"]) == 2
+    rows = read_rows(out / "metrics.csv")
+    assert rows[0] == TRAIN_HEADER
+    body = rows[1:]
+    assert len(body) == CFG.num_seeds * CFG.episodes
+    # Appended chunk by chunk (K E = 100 episodes of every seed), each (seed, episode) once.
+    pairs = [(int(r[0]), int(r[1])) for r in body]
+    assert pairs[:300] == [(s, e) for s in range(3) for e in range(1, 101)]
+    assert sorted(pairs) == [(s, e) for s in range(3) for e in range(1, 401)]
+    eps = np.array([float(r[-1]) for r in body])
+    ep = np.array([int(r[1]) for r in body])
+    np.testing.assert_allclose(eps, 0.8 * 0.98 ** (4 * ((ep - 1) // 4)), rtol=1e-4)
+    ev = read_rows(out / "eval.csv")
+    assert ev[0] == EVAL_HEADER
+    # eval_every = 300: after the chunk that ends at 300 (scheduled), and at the end (400).
+    assert [(int(r[0]), int(r[1])) for r in ev[1:]] == [(s, e) for e in (300, 400) for s in range(3)]
+    # One checkpoint per chunk (iterations 25, 50, 75, 100), the newest keep_checkpoints = 3.
+    assert checkpoint_steps(out) == [50, 75, 100]
+
+
+def test_metrics_csv_holds_the_compiled_runs_numbers(fresh_run, chunked):
+    body = read_rows(fresh_run[0] / "metrics.csv")[1:]
+    got = np.zeros((3, 400, 6))
+    for r in body:
+        got[int(r[0]), int(r[1]) - 1] = [float(x) for x in r[2:8]]
+    for j, name in enumerate(METRICS):
+        want = getattr(chunked["out"]["metrics"], name).reshape(3, 400)
+        np.testing.assert_allclose(got[:, :, j], want, rtol=1e-5, atol=1e-4, err_msg=name)
+
+
+def test_existing_run_dir_is_refused_and_left_untouched(fresh_run):
+    out = fresh_run[0]
+    before = snapshot(out)
+    with pytest.raises(RunDirError, match="--resume.*--overwrite"):
+        run_training(CFG, PARAMS, out, **QUIET)
+    with pytest.raises(RunDirError):
+        run_training(dataclasses.replace(CFG, lr=0.5), PARAMS, out, **QUIET)
+    assert snapshot(out) == before
+
+
+def test_overwrite_then_resume_equals_uninterrupted(fresh_run, copy_of):
+    fresh = fresh_run[0]
+    run = copy_of()
+    (run / "stray.txt").write_text("not ours")
+    half = dataclasses.replace(CFG, episodes=200)
+    run_training(half, PARAMS, run, overwrite=True, **QUIET)
+    # The old run is gone: 200 episodes per seed, its own checkpoints, a final eval at 200.
+    assert len(read_rows(run / "metrics.csv")) == 1 + 3 * 200
+    assert checkpoint_steps(run) == [25, 50]
+    assert [int(r[1]) for r in read_rows(run / "eval.csv")[1:]] == [200] * 3
+    assert json.loads((run / "config.json").read_text())["config"]["episodes"] == 200
+    assert (run / "stray.txt").read_text() == "not ours"  # only the run's own files go
+
+    run_training(CFG, PARAMS, run, resume=True, **QUIET)
+    # The final eval at 200 of the shorter run is not one an uninterrupted run makes: dropped.
+    assert (run / "metrics.csv").read_text() == (fresh / "metrics.csv").read_text()
+    assert (run / "eval.csv").read_text() == (fresh / "eval.csv").read_text()
+    assert checkpoint_steps(run) == [50, 75, 100]
+    assert json.loads((run / "config.json").read_text())["config"] == CFG.to_dict()
+
+
+def test_resume_with_a_changed_field_names_it(copy_of):
+    run = copy_of()
+    before = snapshot(run)
+    with pytest.raises(CheckpointError, match="'lr'"):
+        run_training(dataclasses.replace(CFG, lr=2e-3), PARAMS, run, resume=True, **QUIET)
+    with pytest.raises(CheckpointError, match="'num_envs'"):
+        run_training(dataclasses.replace(CFG, num_envs=8), PARAMS, run, resume=True, **QUIET)
+    with pytest.raises(CheckpointError, match="scenario"):
+        run_training(CFG, tiny_params(max_steps=21), run, resume=True, **QUIET)
+    assert snapshot(run) == before
+
+
+# Orbax's failed read leaves tensorstore futures behind ("Event loop is closed"): upstream noise.
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+@pytest.mark.parametrize("damage", ["truncate", "delete"])
+def test_corrupt_checkpoint_is_an_error_not_a_restart(copy_of, damage):
+    run = copy_of()
+    files = [p for p in (run / "checkpoints" / "100").rglob("*") if p.is_file() and p.parent.name == "d"]
+    assert files, "expected array files under checkpoints/100/**/d/"
+    for p in files:
+        if damage == "truncate":
+            p.write_bytes(p.read_bytes()[: p.stat().st_size // 3])
+        else:
+            p.unlink()
+    metrics, evals = (run / "metrics.csv").read_text(), (run / "eval.csv").read_text()
+    with pytest.raises(CheckpointError, match="checkpoint 100 .*corrupt"):
+        run_training(dataclasses.replace(CFG, episodes=500), PARAMS, run, resume=True, **QUIET)
+    assert (run / "metrics.csv").read_text() == metrics
+    assert (run / "eval.csv").read_text() == evals
+    assert checkpoint_steps(run) == [50, 75, 100]
+
+
+def test_resume_without_checkpoints_is_an_error(copy_of):
+    run = copy_of()
+    shutil.rmtree(run / "checkpoints")
+    metrics = (run / "metrics.csv").read_text()
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        run_training(CFG, PARAMS, run, resume=True, **QUIET)
+    assert (run / "metrics.csv").read_text() == metrics
+
+
+def test_resume_where_there_is_no_run(tmp_path):
+    with pytest.raises(RunDirError, match="no config.json"):
+        run_training(CFG, PARAMS, tmp_path, resume=True, **QUIET)
+    with pytest.raises(RunDirError):
+        run_training(CFG, PARAMS, tmp_path / "missing", resume=True, **QUIET)
+    assert not (tmp_path / "missing").exists()
+
+
+# ----------------------------------------------------------------------------------- CLI
+
+def test_cli_eval_and_plot(fresh_run):
+    out, _ = fresh_run
+    assert main(["eval", "--run", str(out)]) == 0
+    assert (out / "eval_best.png").stat().st_size > 0
+    result = json.loads((out / "eval_summary.json").read_text())
+    assert len(result["per_seed"]) == 3 and result["best_seed"] in (0, 1, 2)
+    # The evaluation at the last checkpoint is the final row of eval.csv, seed by seed.
+    last = [r for r in read_rows(out / "eval.csv")[1:] if int(r[1]) == 400]
+    for s, row in enumerate(last):
+        assert result["per_seed"][s]["tcr"] == pytest.approx(float(row[2]), rel=1e-5, abs=1e-4)
+    (out / "learning_curves.png").unlink()
+    assert main(["plot", "--run", str(out)]) == 0
+    assert (out / "learning_curves.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("item,field", [("nosuch=1", "nosuch"), ("gamma=2", "gamma"),
+                                        ("batch_size=abc", "batch_size"), ("num_envs=0", "num_envs")])
+def test_cli_bad_set_is_a_usage_error(tmp_path, capsys, item, field):
+    out = tmp_path / "run"
+    rc = main(["train", "--episodes", "4", "--out", str(out), "--no-progress", "--set", item])
+    assert rc == 2
+    assert f"'{field}'" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_cli_eval_of_a_non_run_is_a_usage_error(tmp_path, capsys):
+    assert main(["eval", "--run", str(tmp_path)]) == 2
+    assert "config.json" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------- config checks
+
+
+@pytest.mark.parametrize("changes,field", [
+    ({"num_envs": 0}, "num_envs"),
+    ({"gamma": 1.5}, "gamma"),
+    ({"eps_decay": 0.0}, "eps_decay"),
+    ({"lr": -1.0}, "lr"),
+    ({"batch_size": 2.5}, "batch_size"),
+    ({"iters_per_call": -1}, "iters_per_call"),
+    ({"algo": "not-an-algo"}, "algo"),
+    ({"num_envs": 3, "train_every": 2}, "num_envs"),
+])
+def test_config_validation_names_the_field(changes, field):
+    with pytest.raises(ValueError, match=f"'{field}'") as err:
+        TrainConfig(**changes)
+    if "train_every" in changes:
+        assert "train_every" in str(err.value)
+
+
+def test_config_overrides_and_derived_sizes():
+    cfg = TrainConfig().with_overrides(["gamma=0.95", "num_envs=8", "train_every=4", "episodes=100"])
+    assert (cfg.gamma, cfg.num_envs, cfg.train_every) == (0.95, 8, 4)
+    assert cfg.iterations == 13  # ceil(100 / 8)
+    assert cfg.rounds_per_iteration == 2
+    assert cfg.chunk_iterations == 250 // 8
+    assert TrainConfig(num_envs=500).chunk_iterations == 1
+    with pytest.raises(ValueError, match="'nosuch'"):
+        TrainConfig.from_dict({"nosuch": 1})
+    assert TrainConfig.from_dict(cfg.to_dict()) == cfg
