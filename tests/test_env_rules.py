@@ -364,17 +364,16 @@ def test_weight_decays_to_exactly_zero_after_one_over_alpha_steps():
     close(out[49][1].target_weight, [1.0, 2.0], atol=1e-5)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="SPEC 4.3 says the 1e-6 w0 threshold stops float rounding from keeping a target "
-    "alive at step 100, but 100 float32 steps of w - 0.01 w0 leave up to ~1.5e-6 w0 "
-    "(about 10% of w0 drawn from U[2, 5], e.g. w0 = 3.7 leaves 4.3e-6 > 3.7e-6).",
-)
-def test_every_weight_dissolves_by_step_100():
-    sc = scenario([[9, 9]], [[1, 1]], weight=[3.7])
+@pytest.mark.parametrize("w0", [3.7, 2.3, 4.9, 2.0])
+def test_every_weight_dissolves_by_step_100(w0):
+    # SPEC 4.3: with alpha = 0.01 every target has dissolved by step 100; 100 float32
+    # subtractions of 0.01 w0 alone leave ~1e-6 w0 for w0 = 3.7, the exact schedule does not.
+    sc = scenario([[9, 9]], [[1, 1]], weight=[w0])
     out = run(EnvParams(scenario=sc), [[STAY]] * 100)
     assert float(out[-1][1].target_weight[0]) == 0.0
     assert bool(out[-1][4]["terminated"])
+    # ... and not one step earlier: w(99) = 0.01 w0.
+    np.testing.assert_allclose(float(out[-2][1].target_weight[0]), 0.01 * w0, rtol=1e-3)
 
 
 @pytest.mark.parametrize(

@@ -39,15 +39,24 @@ def move_auvs(pos, velocity, current, region, dt):
     return jnp.clip(pos + dt * (velocity + current), 0.0, region)
 
 
-def drift_and_decay(pos, weight, weight0, is_open, current, region, dt, decay, threshold):
+def drift_and_decay(pos, weight, weight0, is_open, current, region, dt, decay, threshold,
+                    steps_done=None):
     """Open targets drift with the current (Eq. 11) and dissolve (Eq. 7); others stay frozen.
 
     ``w(t+1) = max(0, w(t) - alpha w0 dt)``, and a weight below ``threshold * w0`` becomes 0
     so float rounding cannot keep a target alive (SPEC 4.3).
+
+    The threshold alone does not achieve that in float32: 100 rounded subtractions of
+    ``0.01 w0`` can leave up to ~1.5e-6 w0. So with ``steps_done = t + 1`` given, a target
+    also dissolves once the exact schedule ``w0 (1 - alpha dt (t+1))`` of a target open since
+    reset is below the threshold: the step at which Eq. 7 reaches 0 in exact arithmetic.
     """
     new_pos = jnp.clip(pos + dt * current, 0.0, region)
     new_weight = jnp.maximum(0.0, weight - decay * weight0 * dt)
-    new_weight = jnp.where(new_weight < threshold * weight0, 0.0, new_weight)
+    gone = new_weight < threshold * weight0
+    if steps_done is not None:
+        gone = gone | (1.0 - decay * dt * steps_done < threshold)
+    new_weight = jnp.where(gone, 0.0, new_weight)
     pos = jnp.where(is_open[:, None], new_pos, pos)
     weight = jnp.where(is_open, new_weight, weight)
     return pos, weight

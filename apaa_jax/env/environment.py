@@ -117,6 +117,7 @@ def step(key, state: EnvState, actions, params: EnvParams):
         params.dt,
         params.decay,
         params.dissolve_threshold,
+        steps_done=(state.t + 1).astype(jnp.float32),
     )
     # 4. Salvage (Eq. 10).
     dist_after = dynamics.pairwise_distance(auv_pos, tgt_pos)
