@@ -33,8 +33,9 @@ def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: in
 
     fig, ax = plt.subplots(figsize=(6.4, 6.0))
     speed = np.hypot(cur[:, 0], cur[:, 1])
-    ax.quiver(pts[:, 0], pts[:, 1], cur[:, 0], cur[:, 1], speed, cmap="Blues", alpha=0.55,
-              angles="xy", width=0.003)
+    if speed.max() > 0:  # still water: no arrows to draw
+        ax.quiver(pts[:, 0], pts[:, 1], cur[:, 0], cur[:, 1], speed, cmap="Blues", alpha=0.55,
+                  angles="xy", width=0.003)
     for i in range(auv.shape[1]):
         c = _AUV_COLORS[i % len(_AUV_COLORS)]
         ax.plot(auv[:, i, 0], auv[:, i, 1], "-", color=c, lw=1.6, label=f"U{i + 1}")

@@ -46,9 +46,9 @@ def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite
                 )
         if stored.get("scenario") != record["scenario"]:
             raise CheckpointError(f"--resume: the scenario differs from the one the run in '{out}' used")
+        # config.json is brought up to date only once the checkpoint has been restored.
         stored["config"]["episodes"] = config.episodes
         stored["config"]["keep_checkpoints"] = config.keep_checkpoints
-        cfg_path.write_text(json.dumps(stored, indent=1))
         return stored
     if out.exists() and any(out.iterdir()):
         if not overwrite:
@@ -81,7 +81,7 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
     from tqdm.auto import tqdm
 
     out = Path(out_dir)
-    _prepare(out, config, env_params, resume, overwrite)
+    record = _prepare(out, config, env_params, resume, overwrite)
     train = make_train(config, env_params)
     E, S, K = config.num_envs, config.num_seeds, config.chunk_iterations
     total = config.iterations
@@ -90,7 +90,12 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
     rs = jax.vmap(train.init)(seed_keys(config))
     done = 0
     if resume:
-        rs = ck.restore(rs)
+        try:
+            rs = ck.restore(rs)
+        except CheckpointError:
+            ck.close()
+            raise
+        (out / "config.json").write_text(json.dumps(record, indent=1))
         episodes_done = int(np.asarray(rs.episodes)[0])
         done = episodes_done // E
         metrics_log.truncate(out / "metrics.csv", lambda r: int(r["episode"]) <= episodes_done)
