@@ -5,9 +5,10 @@
 
 Three parts, all in one run so ratios compare like with like:
 
-1. ``grid``: for each ``E`` in ``--envs`` and ``S`` in ``--seeds``, one compiled chunk of
-   iterations from a fresh start (100-step episodes: the slowest phase of training), timed
-   after its compile. Ratios are to the ``E = 1, S = 1`` row.
+1. ``grid``: for each algorithm in ``--algos``, ``E`` in ``--envs`` and ``S`` in ``--seeds``,
+   one compiled chunk of iterations from a fresh start (100-step episodes: the slowest phase
+   of training), timed after its compile. Ratios are to the first algorithm's ``E = 1, S = 1``
+   row, and each row's cost relative to the first algorithm at the same ``E`` and ``S``.
 2. ``protocol``: the paper protocol (``--protocol-episodes`` at ``E = 1``, one seed) through
    the real host loop (CSV logs and checkpoints included), wall time including compile.
 3. ``sweep``: the same protocol for ``--sweep-seeds`` seeds vmapped, run for
@@ -55,6 +56,7 @@ def bench_chunk(config: TrainConfig, iterations: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--algos", nargs="+", default=["ddqn", "apaa"])
     ap.add_argument("--envs", type=int, nargs="+", default=[1, 64, 1024])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 8])
     ap.add_argument("--episodes-per-cell", type=int, default=2048,
@@ -66,22 +68,27 @@ def main() -> None:
     ap.add_argument("--out", default="benchmarks/results/train.json")
     args = ap.parse_args()
     if args.quick:
-        args.envs, args.seeds = [1, 4], [1, 2]
+        args.envs, args.seeds = [1, 4], [1]
         args.episodes_per_cell, args.protocol_episodes = 8, 20
         args.sweep_seeds, args.sweep_episodes = 2, 10
 
     grid = []
-    for s in args.seeds:
-        for e in args.envs:
-            cfg = TrainConfig(num_envs=e, num_seeds=s)
-            iters = max(1, args.episodes_per_cell // e)
-            grid.append(bench_chunk(cfg, iters))
-            r = grid[-1]
-            print(f"E={e:>5} S={s:>3}: {r['episodes_per_s']:>9.1f} episodes/s "
-                  f"{r['env_steps_per_s']:>11,.0f} env-steps/s  compile {r['compile_s']:.1f} s", flush=True)
+    for algo in args.algos:
+        for s in args.seeds:
+            for e in args.envs:
+                cfg = TrainConfig(algo=algo, num_envs=e, num_seeds=s)
+                iters = max(1, args.episodes_per_cell // e)
+                grid.append({"algo": algo, **bench_chunk(cfg, iters)})
+                r = grid[-1]
+                print(f"{algo:>5} E={e:>5} S={s:>3}: {r['episodes_per_s']:>9.1f} episodes/s "
+                      f"{r['env_steps_per_s']:>11,.0f} env-steps/s  compile {r['compile_s']:.1f} s",
+                      flush=True)
     base = grid[0]["episodes_per_s"]
+    first = {(r["envs"], r["seeds"]): r for r in grid if r["algo"] == args.algos[0]}
     for r in grid:
-        r["ratio_to_E1_S1"] = r["episodes_per_s"] / base
+        r["ratio_to_first_E1_S1"] = r["episodes_per_s"] / base
+        ref = first[(r["envs"], r["seeds"])]
+        r["cost_vs_" + args.algos[0]] = ref["episodes_per_s"] / r["episodes_per_s"]
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg = TrainConfig(episodes=args.protocol_episodes)
@@ -100,10 +107,13 @@ def main() -> None:
                  + run_part * args.protocol_episodes / args.sweep_episodes}
 
     print()
-    print(f"{'E':>6} {'S':>4} {'episodes/s':>11} {'env-steps/s':>12} {'updates/s':>10} {'compile s':>10} {'x E1S1':>7}")
+    cost = "cost_vs_" + args.algos[0]
+    print(f"{'algo':>5} {'E':>6} {'S':>4} {'episodes/s':>11} {'env-steps/s':>12} {'updates/s':>10} "
+          f"{'compile s':>10} {'x first':>8} {'cost/' + args.algos[0]:>10}")
     for r in grid:
-        print(f"{r['envs']:>6} {r['seeds']:>4} {r['episodes_per_s']:>11.1f} {r['env_steps_per_s']:>12,.0f} "
-              f"{r['updates_per_s']:>10,.0f} {r['compile_s']:>10.1f} {r['ratio_to_E1_S1']:>7.1f}")
+        print(f"{r['algo']:>5} {r['envs']:>6} {r['seeds']:>4} {r['episodes_per_s']:>11.1f} "
+              f"{r['env_steps_per_s']:>12,.0f} {r['updates_per_s']:>10,.0f} {r['compile_s']:>10.1f} "
+              f"{r['ratio_to_first_E1_S1']:>8.1f} {r[cost]:>10.2f}")
     print(f"paper protocol ({protocol['episodes']} episodes, E=1, S=1): {protocol['wall_s']:.1f} s wall "
           f"incl. {protocol['compile_s']:.1f} s compile (paper: 2.75 h for DDQN in MATLAB)")
     print(f"{sweep['seeds']}-seed sweep: {sweep['episodes_run']} episodes in {sweep['wall_s']:.1f} s -> "

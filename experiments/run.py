@@ -23,7 +23,7 @@ if __package__ in (None, ""):
 
 from experiments.common import UsageError  # noqa: E402
 
-MAIN_JOB = ["train", "--algo", "ddqn", "--scenario", "paper", "--episodes", "5000", "--seeds", "1"]
+MAIN_JOB = ["train", "--algo", "apaa", "--scenario", "paper", "--episodes", "5000", "--seeds", "1"]
 """What ``python experiments/run.py`` runs with no command: a short run on the paper scenario."""
 
 
