@@ -16,6 +16,7 @@ from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.rollout import rollout
+from experiments.analysis import episodes_to_fraction, final_level, seed_curves
 from experiments.apaa_tables import write_tables
 from experiments.common import UsageError, default_run_dir, write_json
 from experiments.plots import plot_learning_curves, plot_trajectory
@@ -59,13 +60,19 @@ def run_train(args) -> dict:
     plot_learning_curves(metrics, out / "learning_curves.png",
                          title=f"{config.algo} on '{args.scenario}', {config.num_seeds} seed(s)",
                          evals=evals)
-    last = metrics["episode"] > metrics["episode"].max() - min(500, metrics["episode"].max() // 2)
-    summary["last_500_tcr"] = float(np.mean(metrics["tcr"][last]))
+    episodes, curves = seed_curves(metrics, "tcr")
+    last = min(500, max(1, len(episodes) // 2))
+    summary["last_500_tcr"] = float(np.mean(final_level(curves, last)))
+    to90 = episodes_to_fraction(episodes, curves, 0.9, last=last, window=min(50, last))
+    summary["episode_to_90pct_of_final_tcr"] = {"per_seed": [float(x) for x in to90],
+                                                 "mean": float(np.nanmean(to90)) if np.isfinite(to90).any() else None}
     summary["greedy_eval_last4"] = last_evals(evals)
     write_json(out / "summary.json", summary)
     print(f"trained {summary['episodes']} episodes x {summary['seeds']} seed(s) in "
           f"{summary['wall_s']:.1f} s (compile {summary['compile_s']:.1f} s)")
-    print(f"mean TCR of the last episodes: {summary['last_500_tcr']:.2f}")
+    print(f"mean TCR of the last {last} episodes: {summary['last_500_tcr']:.2f}; first episode at "
+          f"90% of the final TCR (50-episode average): "
+          f"{summary['episode_to_90pct_of_final_tcr']['mean']}")
     _print_eval_table("greedy evaluation (mean of the last 4 per seed, ± sd over seeds):",
                       summary["greedy_eval_last4"])
     print(f"wrote {out}/metrics.csv, eval.csv, summary.json and learning_curves.png")

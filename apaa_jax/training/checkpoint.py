@@ -5,6 +5,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 
@@ -43,15 +46,15 @@ class Checkpointer:
                 f"run's configuration ({type(err).__name__}: {msg}); nothing was restarted"
             ) from err
         _check_like(template, restored, step, self.directory)
-        return restored
+        # Plain host-to-device arrays: Orbax's restored arrays carry an explicit sharding,
+        # which would make every compiled chunk differ from a fresh run's (a recompile).
+        return jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), restored)
 
     def close(self) -> None:
         self._mgr.close()
 
 
 def _check_like(template, restored, step, directory) -> None:
-    import jax
-
     t_leaves, t_def = jax.tree.flatten(template)
     r_leaves, r_def = jax.tree.flatten(restored)
     if t_def != r_def:

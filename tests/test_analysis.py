@@ -1,0 +1,35 @@
+"""Learning-curve statistics on tiny hand-made curves."""
+
+import numpy as np
+
+from experiments.analysis import episodes_to_fraction, final_level, moving_average, seed_curves
+
+
+def test_moving_average_by_hand():
+    y = np.array([[0.0, 2.0, 4.0, 6.0]])
+    np.testing.assert_allclose(moving_average(y, 2), [[0.0, 1.0, 3.0, 5.0]])
+    np.testing.assert_allclose(moving_average(y, 1), y)
+
+
+def test_seed_curves_sorts_by_episode_per_seed():
+    m = {"seed": np.array([1, 0, 0, 1]), "episode": np.array([2, 2, 1, 1]),
+         "tcr": np.array([40.0, 20.0, 10.0, 30.0])}
+    ep, c = seed_curves(m, "tcr")
+    assert ep.tolist() == [1, 2]
+    assert c.tolist() == [[10.0, 20.0], [30.0, 40.0]]
+
+
+def test_episodes_to_fraction_rising_and_falling_and_never():
+    ep = np.arange(1, 11)
+    # Seed 0 rises 0, 1, ..., 8, then 10: start (window 1) = 0, final (last 1) = 10,
+    # 90 % level = 9, first reached at episode 10.
+    rise = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 10], float)
+    # Seed 1 falls from -10 toward -100 (a cost): level -10 + 0.9 (-90) = -91 at episode 9.
+    fall = np.array([-10, -20, -30, -40, -50, -60, -70, -80, -100, -100], float)
+    curves = np.stack([rise, fall])
+    np.testing.assert_allclose(final_level(curves, last=3), [(7 + 8 + 10) / 3, -100.0])
+    out = episodes_to_fraction(ep, curves, 0.9, last=1, window=1)
+    assert out.tolist() == [10.0, 9.0]
+    # A target above anything reached is never reached.
+    never = episodes_to_fraction(ep, curves[:1], 0.9, last=1, window=1, target=100.0)
+    assert np.isnan(never[0])
