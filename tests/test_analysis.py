@@ -27,7 +27,7 @@ def test_episodes_to_fraction_rising_and_falling_and_never():
     # Seed 1 falls from -10 toward -100 (a cost): level -10 + 0.9 (-90) = -91 at episode 9.
     fall = np.array([-10, -20, -30, -40, -50, -60, -70, -80, -100, -100], float)
     curves = np.stack([rise, fall])
-    np.testing.assert_allclose(final_level(curves, last=3), [(7 + 8 + 10) / 3, -100.0])
+    np.testing.assert_allclose(final_level(curves, last=3), [(7 + 8 + 10) / 3, (-80 - 100 - 100) / 3])
     out = episodes_to_fraction(ep, curves, 0.9, last=1, window=1)
     assert out.tolist() == [10.0, 9.0]
     # A target above anything reached is never reached.
