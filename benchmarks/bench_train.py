@@ -56,7 +56,10 @@ def bench_chunk(config: TrainConfig, iterations: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--algos", nargs="+", default=["ddqn", "apaa"])
+    ap.add_argument("--algos", nargs="+", default=["ddqn", "apaa", "apaa_overhead"],
+                    help="apaa_overhead = APAA whose amendment is computed but never applied "
+                    "(amend_after huge): the same trajectories as ddqn, so its cost ratio to ddqn "
+                    "is the price of the TSM/APAM work alone")
     ap.add_argument("--envs", type=int, nargs="+", default=[1, 64, 1024])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 8])
     ap.add_argument("--episodes-per-cell", type=int, default=2048,
@@ -76,7 +79,8 @@ def main() -> None:
     for algo in args.algos:
         for s in args.seeds:
             for e in args.envs:
-                cfg = TrainConfig(algo=algo, num_envs=e, num_seeds=s)
+                extra = {"algo": "apaa", "amend_after": 10**9} if algo == "apaa_overhead" else {"algo": algo}
+                cfg = TrainConfig(num_envs=e, num_seeds=s, **extra)
                 iters = max(1, args.episodes_per_cell // e)
                 grid.append({"algo": algo, **bench_chunk(cfg, iters)})
                 r = grid[-1]
