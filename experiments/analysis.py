@@ -51,3 +51,26 @@ def episodes_to_fraction(episodes, curves, fraction: float = 0.9, last: int = 50
         if idx.size:
             out[s] = episodes[idx[0]]
     return out
+
+
+# Two-sided 97.5 % Student-t quantiles by degrees of freedom (a 95 % CI of a mean).
+_T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
+         9: 2.262, 10: 2.228, 11: 2.201, 12: 2.179, 13: 2.160, 14: 2.145, 15: 2.131,
+         16: 2.120, 17: 2.110, 18: 2.101, 19: 2.093, 20: 2.086, 25: 2.060, 30: 2.042}
+
+
+def t975(dof: int) -> float:
+    """Student-t 0.975 quantile (table above; the next lower tabulated dof, 1.96 past 30)."""
+    if dof < 1:
+        return float("nan")
+    if dof > 30:
+        return 1.96
+    return _T975[max(k for k in _T975 if k <= dof)]
+
+
+def ci95(samples: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Half-width of the 95 % CI of the mean over ``axis`` (t-interval; 0 for one sample)."""
+    n = samples.shape[axis]
+    if n < 2:
+        return np.zeros(np.delete(samples.shape, axis))
+    return t975(n - 1) * samples.std(axis=axis, ddof=1) / np.sqrt(n)

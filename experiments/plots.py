@@ -118,3 +118,33 @@ def plot_learning_curves(metrics: dict, path, title: str = "", window: int = 50,
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+_ALGO_COLORS = {"ddqn": "tab:blue", "per": "tab:green", "ppo": "tab:purple", "apaa": "tab:red"}
+
+
+def plot_comparison(panels, path, title: str = "", window: int = 50) -> None:
+    """Curves of several algorithms: mean over seeds (moving average) with a 95 % CI band.
+
+    ``panels``: list of ``(ylabel, {algo: (episodes, curves (S, T))})``, one axis each.
+    """
+    from experiments.analysis import ci95, moving_average
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 4.2), squeeze=False)
+    for ax, (label, by_algo) in zip(axes[0], panels):
+        for algo, (ep, curves) in by_algo.items():
+            smooth = moving_average(curves.astype(float), window)
+            mean, half = smooth.mean(axis=0), ci95(smooth)
+            c = _ALGO_COLORS.get(algo)
+            ax.plot(ep, mean, color=c, lw=1.3, label=f"{algo.upper()} (n={curves.shape[0]})")
+            if curves.shape[0] > 1:
+                ax.fill_between(ep, mean - half, mean + half, color=c, alpha=0.2, lw=0)
+        ax.set_xlabel("episode")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title or f"mean over seeds, {window}-episode moving average, 95% CI band",
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

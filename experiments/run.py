@@ -59,6 +59,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    p = sub.add_parser("compare", help="train DDQN, PER, PPO-Clip and APAA; Figs. 7-10, Tables 9-10")
+    _add_scenario_args(p)
+    p.add_argument("--algos", nargs="+", default=["ddqn", "per", "ppo", "apaa"])
+    p.add_argument("--episodes", type=int, default=5000)
+    p.add_argument("--envs", type=int, default=1)
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="override a config field for every algorithm (repeatable)")
+    p.add_argument("--out", required=True, help="comparison directory (resumed if interrupted)")
+    p.add_argument("--overwrite", action="store_true", help="replace a comparison with other settings")
+    p.add_argument("--no-progress", action="store_true")
+
     p = sub.add_parser("eval", help="greedy evaluation of every seed of a run; picture of the best")
     p.add_argument("--run", required=True, help="run directory written by train")
 
@@ -94,6 +106,10 @@ def main(argv: list[str] | None = None) -> int:
             from experiments.train_cmd import run_train
 
             run_train(args)
+        elif args.command == "compare":
+            from experiments.compare_cmd import run_compare
+
+            run_compare(args)
         elif args.command == "eval":
             from experiments.train_cmd import run_eval
 

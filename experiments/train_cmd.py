@@ -53,12 +53,22 @@ def run_train(args) -> dict:
     config = config_from_args(args)
     params = resolve_scenario(args.scenario, args.seed)
     out = Path(args.out) if args.out else default_run_dir(config.algo)
-    summary = run_training(config, params, out, resume=args.resume, overwrite=args.overwrite,
-                           progress=not args.no_progress)
+    return train_and_report(config, params, out, scenario_label=args.scenario,
+                            resume=args.resume, overwrite=args.overwrite,
+                            progress=not args.no_progress)
+
+
+def train_and_report(config, params, out: Path, scenario_label: str, *, resume=False,
+                     overwrite=False, progress=True, quiet=False) -> dict:
+    """Train into ``out``, then write the learning curves, ``summary.json`` and (APAA) the
+    TSM/APAM tables; returns the summary."""
+    say = (lambda *a: None) if quiet else print
+    summary = run_training(config, params, out, resume=resume, overwrite=overwrite,
+                           progress=progress, log=say)
     metrics = metrics_log.read_csv(out / "metrics.csv")
     evals = metrics_log.read_csv(out / "eval.csv")
     plot_learning_curves(metrics, out / "learning_curves.png",
-                         title=f"{config.algo} on '{args.scenario}', {config.num_seeds} seed(s)",
+                         title=f"{config.algo} on '{scenario_label}', {config.num_seeds} seed(s)",
                          evals=evals)
     episodes, curves = seed_curves(metrics, "tcr")
     last = min(500, max(1, len(episodes) // 2))
@@ -68,18 +78,19 @@ def run_train(args) -> dict:
                                                  "mean": float(np.nanmean(to90)) if np.isfinite(to90).any() else None}
     summary["greedy_eval_last4"] = last_evals(evals)
     write_json(out / "summary.json", summary)
-    print(f"trained {summary['episodes']} episodes x {summary['seeds']} seed(s) in "
-          f"{summary['wall_s']:.1f} s (compile {summary['compile_s']:.1f} s)")
-    print(f"mean TCR of the last {last} episodes: {summary['last_500_tcr']:.2f}; first episode at "
-          f"90% of the final TCR (50-episode average): "
-          f"{summary['episode_to_90pct_of_final_tcr']['mean']}")
-    _print_eval_table("greedy evaluation (mean of the last 4 per seed, ± sd over seeds):",
-                      summary["greedy_eval_last4"])
-    print(f"wrote {out}/metrics.csv, eval.csv, summary.json and learning_curves.png")
+    say(f"trained {summary['episodes']} episodes x {summary['seeds']} seed(s) in "
+        f"{summary['wall_s']:.1f} s (compile {summary['compile_s']:.1f} s)")
+    say(f"mean TCR of the last {last} episodes: {summary['last_500_tcr']:.2f}; first episode at "
+        f"90% of the final TCR (50-episode average): "
+        f"{summary['episode_to_90pct_of_final_tcr']['mean']}")
+    if not quiet:
+        _print_eval_table("greedy evaluation (mean of the last 4 per seed, ± sd over seeds):",
+                          summary["greedy_eval_last4"])
+    say(f"wrote {out}/metrics.csv, eval.csv, summary.json and learning_curves.png")
     if config.algo == "apaa":
         _, _, _, rs = load_run(out)
         write_tables(rs.agent.amend, out)
-        print(f"wrote {out}/tsm.md, tsm.csv (Table 1) and apam.md, apam.csv (Table 2)")
+        say(f"wrote {out}/tsm.md, tsm.csv (Table 1) and apam.md, apam.csv (Table 2)")
     return summary
 
 

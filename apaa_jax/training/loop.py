@@ -23,7 +23,7 @@ from apaa_jax.training.make_train import make_train, seed_keys
 
 # Fields that may change when a run is resumed (they do not alter what was computed).
 _RESUMABLE = {"episodes", "keep_checkpoints"}
-_OWN_FILES = ("config.json", "metrics.csv", "eval.csv", "summary.json")
+_OWN_FILES = ("config.json", "metrics.csv", "eval.csv", "summary.json", "timing.json")
 
 
 class RunDirError(RuntimeError):
@@ -121,6 +121,10 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
                dynamic_ncols=True, desc=f"{config.algo} x{S} seeds")
     t_start = time.perf_counter()
     compile_s = 0.0
+    # Wall and compile time of earlier segments of this run (before an interruption).
+    timing_path = out / "timing.json"
+    before = json.loads(timing_path.read_text()) if resume and timing_path.exists() else {}
+    prev_wall, prev_compile = before.get("wall_s", 0.0), before.get("compile_s", 0.0)
     while done < total:
         k = min(K, total - done)
         t0 = time.perf_counter()
@@ -138,11 +142,14 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
         prev_ep = done * E
         done += k
         ep = done * E
-        if _scheduled_eval(prev_ep, ep, config.eval_every) or done == total:
+        if _scheduled_eval(prev_ep, ep, config.eval_every):
             ev = eval_fn(rs.agent)
             metrics_log.append_rows(out / "eval.csv", metrics_log.EVAL_COLUMNS,
                                     metrics_log.eval_rows(ev.metrics, ep))
         ck.save(done, rs)
+        timing_path.write_text(json.dumps({
+            "wall_s": prev_wall + time.perf_counter() - t_start,
+            "compile_s": prev_compile + compile_s, "episodes": done * E}))
         tcr = float(np.mean(np.asarray(outs["metrics"].tcr)))
         eps = float(np.mean(np.asarray(outs["epsilon"])[:, -1]))
         bar.set_postfix(tcr=f"{tcr:.1f}", eps=f"{eps:.3f}", eps_per_s=f"{k * E * S / max(dt, 1e-9):.0f}",
@@ -150,7 +157,14 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
         bar.update(k * E)
     bar.close()
     ck.close()
-    wall = time.perf_counter() - t_start
+    # Every run ends with an evaluation of its final state (also a resumed, finished one).
+    logged = metrics_log.read_csv(out / "eval.csv") if (out / "eval.csv").exists() else {}
+    if not logged or int(logged["episode"].max()) != total * E:
+        ev = eval_fn(rs.agent)
+        metrics_log.append_rows(out / "eval.csv", metrics_log.EVAL_COLUMNS,
+                                metrics_log.eval_rows(ev.metrics, total * E))
+    wall = prev_wall + time.perf_counter() - t_start
+    compile_s += prev_compile
     summary = {"episodes": total * E, "seeds": S, "wall_s": wall, "compile_s": compile_s,
                "episodes_per_s": (total * E * S) / max(wall - compile_s, 1e-9)}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
