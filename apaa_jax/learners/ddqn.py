@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from apaa_jax.learners import prioritized as per
 from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.losses import batched_double_q_td_error, l2_loss, l2_regularization_mask
 from apaa_jax.learners.networks import MLP
@@ -50,6 +51,14 @@ class DDQN:
     eps_decay: float
     updates_per_round: int
     sample: Callable = rb.sample_uniform
+    prioritized: bool = False
+    """Proportional prioritized replay (SPEC section 10) instead of uniform sampling."""
+    per_alpha: float = per.ALPHA
+    per_beta0: float = per.BETA0
+    per_beta1: float = per.BETA1
+    per_eps: float = per.PRIORITY_EPS
+    total_updates: int = 1
+    """Updates of the whole run: ``beta`` anneals over them."""
 
     def init(self, key) -> DQNState:
         params = self.network.init(key, jnp.zeros((self.obs_dim,), jnp.float32))
@@ -60,11 +69,13 @@ class DDQN:
             next_obs=jnp.zeros((self.obs_dim,), jnp.float32),
             discount=jnp.zeros((), jnp.float32),
         )
+        pool = (per.init_prioritized(example, self.buffer_size) if self.prioritized
+                else rb.init_buffer(example, self.buffer_size))
         return DQNState(
             params=params,
             target_params=params,
             opt_state=self.optimizer.init(params),
-            buffer=rb.init_buffer(example, self.buffer_size),
+            buffer=pool,
             epsilon=jnp.asarray(self.eps0, jnp.float32),
             updates=jnp.zeros((), jnp.int32),
         )
@@ -94,10 +105,23 @@ class DDQN:
         return state.replace(params=params, target_params=target, opt_state=opt_state, updates=updates)
 
     def update(self, state: DQNState, key) -> DQNState:
-        """One double-Q update on a fresh uniform batch."""
-        batch = self.sample(state.buffer, key, self.batch_size)
-        grads, _ = jax.grad(self.loss, has_aux=True)(state.params, state.target_params, batch)
-        return self.apply_gradients(state, grads)
+        """One double-Q update on a fresh batch (uniform, or prioritized with importance
+        weights and priority update for PER)."""
+        if not self.prioritized:
+            batch = self.sample(state.buffer, key, self.batch_size)
+            grads, _ = jax.grad(self.loss, has_aux=True)(state.params, state.target_params, batch)
+            return self.apply_gradients(state, grads)
+        beta = per.beta_schedule(state.updates / self.total_updates, self.per_beta0, self.per_beta1)
+        batch, idx, weights = per.sample_prioritized(state.buffer, key, self.batch_size, beta)
+        grads, td = jax.grad(self.loss, has_aux=True)(state.params, state.target_params, batch,
+                                                       weights)
+        pool = per.update_priorities(state.buffer, idx, td, self.per_alpha, self.per_eps)
+        return self.apply_gradients(state.replace(buffer=pool), grads)
+
+    def store(self, state: DQNState, batch: rb.Transition, mask) -> DQNState:
+        """Append the masked rows to the pool (new rows get the top priority under PER)."""
+        add = per.add_masked_prioritized if self.prioritized else rb.add_masked
+        return state.replace(buffer=add(state.buffer, batch, mask))
 
     def train_round(self, state: DQNState, key) -> DQNState:
         """``G`` updates, each on its own batch, then ``eps <- beta eps`` (Eq. 34, SPEC 7)."""
@@ -135,4 +159,10 @@ def make_ddqn(config, obs_dim: int, num_actions: int) -> DDQN:
         eps0=config.eps0,
         eps_decay=config.eps_decay,
         updates_per_round=config.updates_per_round,
+        prioritized=config.algo == "per",
+        per_alpha=config.per_alpha,
+        per_beta0=config.per_beta0,
+        per_beta1=config.per_beta1,
+        per_eps=config.per_eps,
+        total_updates=max(1, config.iterations * config.rounds_per_iteration * config.updates_per_round),
     )

@@ -29,6 +29,7 @@ from apaa_jax.amendment.state import (
 )
 from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.ddqn import DDQN, DQNState, make_ddqn
+from apaa_jax.training.config import ALGOS
 
 
 @struct.dataclass
@@ -75,7 +76,7 @@ class DQNAgent:
 
     def store(self, state: DQNState, batch: EpisodeBatch) -> DQNState:
         flat, mask = flatten_valid(batch)
-        return state.replace(buffer=rb.add_masked(state.buffer, flat, mask))
+        return self.learner.store(state, flat, mask)
 
     def learn(self, state: DQNState, key, batch: EpisodeBatch) -> DQNState:
         state = self.store(state, batch)
@@ -157,8 +158,8 @@ def amendment_config(config) -> AmendmentConfig:
 def make_agent(config, obs_dim: int, num_actions: int, num_auvs: int = 3, num_targets: int = 5):
     """The agent of ``config.algo``."""
     dqn = DQNAgent(make_ddqn(config, obs_dim, num_actions), config.rounds_per_iteration)
-    if config.algo == "ddqn":
+    if config.algo in ("ddqn", "per"):
         return dqn
     if config.algo == "apaa":
         return APAAAgent(dqn, amendment_config(config), num_auvs, num_targets)
-    raise ValueError(f"config field 'algo' must be one of ['ddqn', 'apaa'], got {config.algo!r}")
+    raise ValueError(f"config field 'algo' must be one of {list(ALGOS)}, got {config.algo!r}")

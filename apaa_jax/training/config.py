@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import typing
 
-ALGOS = ("ddqn", "apaa")
+ALGOS = ("ddqn", "per", "apaa")
 """Learners ``--algo`` accepts."""
 
 
@@ -14,7 +14,8 @@ class TrainConfig:
     """One training run (per seed). Field docstrings give the paper's table or equation."""
 
     algo: str = "ddqn"
-    """Learner: ``ddqn`` (Eq. 13) or ``apaa`` (DDQN + automatic policy amendment, Sec. 5)."""
+    """Learner: ``ddqn`` (Eq. 13), ``per`` (DDQN + prioritized replay), ``ppo`` (PPO-Clip) or
+    ``apaa`` (DDQN + automatic policy amendment, Sec. 5)."""
     episodes: int = 5000
     """Training episodes per seed (Table 4: EPISODE = 5000)."""
     num_envs: int = 1
@@ -71,6 +72,14 @@ class TrainConfig:
     """APAA: renormalise Eq. 30's weights over defined indicators (see docs/apaa.md)."""
     entropy_clip: float = 10.0
     """APAA: clip of the exponent of ``w_e`` (Eq. 25, SPEC section 8)."""
+    per_alpha: float = 0.6
+    """PER: priority exponent ``alpha`` (SPEC section 10)."""
+    per_beta0: float = 0.4
+    """PER: importance-sampling exponent at the start, annealed linearly (SPEC section 10)."""
+    per_beta1: float = 1.0
+    """PER: importance-sampling exponent at the end of the run (SPEC section 10)."""
+    per_eps: float = 1e-6
+    """PER: priority = ``|td| + per_eps`` (SPEC section 10)."""
 
     def __post_init__(self):
         self.validate()
@@ -93,6 +102,10 @@ class TrainConfig:
         need(0 < self.w2 < 1, "w2", "in (0, 1)")
         need(0 < self.w3 < 1, "w3", "in (0, 1)")
         need(self.entropy_clip > 0, "entropy_clip", "> 0")
+        need(0 <= self.per_alpha <= 1, "per_alpha", "in [0, 1]")
+        need(0 <= self.per_beta0 <= 1, "per_beta0", "in [0, 1]")
+        need(0 <= self.per_beta1 <= 1, "per_beta1", "in [0, 1]")
+        need(self.per_eps > 0, "per_eps", "> 0")
         need(self.apaa_terms in ("tcr", "tcr+e", "tcr+sr", "tcr+e+sr"), "apaa_terms",
              "one of ['tcr', 'tcr+e', 'tcr+sr', 'tcr+e+sr']")
         need(isinstance(self.iters_per_call, int) and self.iters_per_call >= 0, "iters_per_call",
