@@ -29,6 +29,7 @@ from apaa_jax.amendment.state import (
 )
 from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.ddqn import DDQN, DQNState, make_ddqn
+from apaa_jax.learners.ppo import PPO, PPOState, make_ppo
 from apaa_jax.training.config import ALGOS
 
 
@@ -155,11 +156,39 @@ def amendment_config(config) -> AmendmentConfig:
     )
 
 
+@dataclasses.dataclass(frozen=True)
+class PPOAgent:
+    """PPO-Clip in the loop: sample from the shared actor, then one on-policy update of the
+    iteration's ``E`` episodes (GAE, clipped surrogate, ``epochs`` x ``minibatches``)."""
+
+    learner: PPO
+
+    def init(self, key) -> PPOState:
+        return self.learner.init(key)
+
+    def act(self, state: PPOState, key, obs, env_state, episode):
+        del env_state, episode
+        return self.learner.act(state, key, obs)
+
+    def greedy(self, state: PPOState, obs, env_state):
+        del env_state
+        return self.learner.greedy(state, obs)
+
+    def learn(self, state: PPOState, key, batch: EpisodeBatch) -> PPOState:
+        return self.learner.update(state, key, batch.transitions, batch.valid)[0]
+
+    def epsilon(self, state: PPOState):
+        del state
+        return jnp.zeros((), jnp.float32)
+
+
 def make_agent(config, obs_dim: int, num_actions: int, num_auvs: int = 3, num_targets: int = 5):
     """The agent of ``config.algo``."""
     dqn = DQNAgent(make_ddqn(config, obs_dim, num_actions), config.rounds_per_iteration)
     if config.algo in ("ddqn", "per"):
         return dqn
+    if config.algo == "ppo":
+        return PPOAgent(make_ppo(config, obs_dim, num_actions))
     if config.algo == "apaa":
         return APAAAgent(dqn, amendment_config(config), num_auvs, num_targets)
     raise ValueError(f"config field 'algo' must be one of {list(ALGOS)}, got {config.algo!r}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import typing
 
-ALGOS = ("ddqn", "per", "apaa")
+ALGOS = ("ddqn", "per", "ppo", "apaa")
 """Learners ``--algo`` accepts."""
 
 
@@ -80,6 +80,20 @@ class TrainConfig:
     """PER: importance-sampling exponent at the end of the run (SPEC section 10)."""
     per_eps: float = 1e-6
     """PER: priority = ``|td| + per_eps`` (SPEC section 10)."""
+    ppo_lambda: float = 0.95
+    """PPO: GAE ``lambda`` (SPEC section 10)."""
+    ppo_clip: float = 0.2
+    """PPO: clip range of the probability ratio (SPEC section 10)."""
+    ppo_epochs: int = 4
+    """PPO: passes over each iteration's data (SPEC section 10)."""
+    ppo_minibatches: int = 4
+    """PPO: minibatches per epoch (SPEC is silent; 4)."""
+    ppo_ent_coef: float = 0.01
+    """PPO: entropy bonus coefficient (SPEC section 10)."""
+    ppo_vf_coef: float = 0.5
+    """PPO: value-loss coefficient (SPEC is silent; the usual 0.5)."""
+    ppo_max_grad_norm: float = 0.5
+    """PPO: global gradient-norm clip (SPEC is silent; the usual 0.5)."""
 
     def __post_init__(self):
         self.validate()
@@ -106,6 +120,14 @@ class TrainConfig:
         need(0 <= self.per_beta0 <= 1, "per_beta0", "in [0, 1]")
         need(0 <= self.per_beta1 <= 1, "per_beta1", "in [0, 1]")
         need(self.per_eps > 0, "per_eps", "> 0")
+        need(0 <= self.ppo_lambda <= 1, "ppo_lambda", "in [0, 1]")
+        need(0 < self.ppo_clip < 1, "ppo_clip", "in (0, 1)")
+        need(isinstance(self.ppo_epochs, int) and self.ppo_epochs >= 1, "ppo_epochs", "an integer >= 1")
+        need(isinstance(self.ppo_minibatches, int) and self.ppo_minibatches >= 1, "ppo_minibatches",
+             "an integer >= 1")
+        need(self.ppo_ent_coef >= 0, "ppo_ent_coef", ">= 0")
+        need(self.ppo_vf_coef >= 0, "ppo_vf_coef", ">= 0")
+        need(self.ppo_max_grad_norm > 0, "ppo_max_grad_norm", "> 0")
         need(self.apaa_terms in ("tcr", "tcr+e", "tcr+sr", "tcr+e+sr"), "apaa_terms",
              "one of ['tcr', 'tcr+e', 'tcr+sr', 'tcr+e+sr']")
         need(isinstance(self.iters_per_call, int) and self.iters_per_call >= 0, "iters_per_call",
