@@ -14,6 +14,7 @@ Run any command with ``--help`` for its options.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from pathlib import Path
 
@@ -92,6 +93,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+COMMANDS = {
+    "train": ("experiments.train_cmd", "run_train"),
+    "eval": ("experiments.train_cmd", "run_eval"),
+    "plot": ("experiments.train_cmd", "run_plot"),
+    "compare": ("experiments.compare_cmd", "run_compare"),
+    "rollout": ("experiments.rollout_cmd", "run_rollout"),
+    "replay": ("experiments.rollout_cmd", "run_replay"),
+}
+"""Command -> (module, function); modules load lazily so ``--help`` stays quick."""
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from apaa_jax.env.scenario_io import ScenarioError
@@ -101,31 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         args = build_parser().parse_args(MAIN_JOB)
         print("main job: " + " ".join(MAIN_JOB))
+    module, function = COMMANDS[args.command]
     try:
-        if args.command == "train":
-            from experiments.train_cmd import run_train
-
-            run_train(args)
-        elif args.command == "compare":
-            from experiments.compare_cmd import run_compare
-
-            run_compare(args)
-        elif args.command == "eval":
-            from experiments.train_cmd import run_eval
-
-            run_eval(args)
-        elif args.command == "plot":
-            from experiments.train_cmd import run_plot
-
-            run_plot(args)
-        elif args.command == "rollout":
-            from experiments.rollout_cmd import run_rollout
-
-            run_rollout(args)
-        elif args.command == "replay":
-            from experiments.rollout_cmd import run_replay
-
-            run_replay(args)
+        getattr(importlib.import_module(module), function)(args)
     except (UsageError, ScenarioError, CheckpointError, RunDirError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
