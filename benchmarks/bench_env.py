@@ -1,73 +1,228 @@
-"""Environment steps per second (one step = every AUV moves once), random actions.
+"""Environment steps per second (one step = every AUV moves once): JAX vs NumPy baselines.
 
-    python benchmarks/bench_env.py [--sizes 1 4096] [--steps 100] [--out benchmarks/results/env.json]
+    python benchmarks/bench_env.py [--sizes 1 64 1024 4096 16384] [--steps 100] [--repeats 3]
+                                   [--out benchmarks/results/env.json] [--quick]
 
-Each size runs a ``lax.scan`` of ``--steps`` steps over ``E`` vmapped paper-scenario episodes
-after one compile (timed apart). The single-env figure is also the baseline the batched ones
-are compared with, in the same run.
+For each batch size ``E`` on the paper scenario:
+
+* ``jax_random``: a jitted ``lax.scan`` of ``--steps`` steps over ``E`` vmapped episodes with
+  uniformly random actions;
+* ``jax_qnet``: the same with greedy actions of the shared Q-network (``MLP(17)``, hidden 64,
+  2 layers, parameters from ``init``) on ``apaa_jax.env.observe`` observations;
+* ``numpy_vectorized``: :func:`benchmarks.numpy_env.step_batch` over ``E`` environments (the
+  number of steps is capped so the large sizes finish quickly).
+
+Compile time is timed apart (first call); the best of ``--repeats`` runs is reported. In the
+same run, the plain-Python single-environment loop :func:`benchmarks.numpy_env.step_single`
+(the MATLAB-style baseline) runs a fixed number of steps, resetting when an episode ends.
+Peak resident memory is ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` after each row.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import resource
+import sys
 import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
-from apaa_jax.env import NUM_ACTIONS, paper_params, reset, step
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy_env  # noqa: E402
+
+from apaa_jax.env import NUM_ACTIONS, obs_dim, paper_params, reset, step  # noqa: E402
+from apaa_jax.learners.networks import MLP  # noqa: E402
+
+DEFAULT_SIZES = [1, 64, 1024, 4096, 16384]
+QUICK_SIZES = [1, 8]
+NUMPY_SINGLE_STEPS = 2000
+NUMPY_BATCH_WORK = 200_000  # env-steps per vectorized NumPy timing at most
 
 
-def make_run(params, num_envs: int, num_steps: int):
-    def run(key):
-        _, state = jax.vmap(lambda k: reset(k, params))(jax.random.split(key, num_envs))
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process in MiB (``ru_maxrss`` is KiB on Linux)."""
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return r / (1024 * 1024) if sys.platform == "darwin" else r / 1024
 
-        def body(s, k):
-            a = jax.random.randint(k, (num_envs, params.num_auvs), 0, NUM_ACTIONS)
-            _, s, r, _, _ = jax.vmap(lambda st, ac: step(None, st, ac, params))(s, a)
-            return s, r.sum()
 
-        s, r = jax.lax.scan(body, state, jax.random.split(key, num_steps))
+def make_jax_run(params, num_envs: int, num_steps: int, policy: str, net_params=None):
+    """Jitted ``key -> scalar``: reset ``E`` episodes and scan ``num_steps`` steps."""
+    net = MLP(outputs=NUM_ACTIONS, hidden=64, layers=2)
+    vstep = jax.vmap(lambda st, ac: step(None, st, ac, params))
+
+    def run(key, net_params):
+        obs, state = jax.vmap(lambda k: reset(k, params))(jax.random.split(key, num_envs))
+
+        def body(carry, k):
+            s, o = carry
+            if policy == "random":
+                a = jax.random.randint(k, (num_envs, params.num_auvs), 0, NUM_ACTIONS)
+            else:
+                a = jnp.argmax(net.apply(net_params, o), axis=-1).astype(jnp.int32)
+            o, s, r, _, _ = vstep(s, a)
+            return (s, o), r.sum()
+
+        (s, _), r = jax.lax.scan(body, (state, obs), jax.random.split(key, num_steps))
         return s.metrics.tcr.sum() + r.sum()
 
     return jax.jit(run)
 
 
-def bench(num_envs: int, num_steps: int, repeats: int) -> dict:
-    run = make_run(paper_params(), num_envs, num_steps)
+def time_jax(run, net_params, repeats: int) -> tuple[float, float]:
     t0 = time.perf_counter()
-    run(jax.random.PRNGKey(0)).block_until_ready()
+    run(jax.random.PRNGKey(0), net_params).block_until_ready()
     compile_s = time.perf_counter() - t0
     best = float("inf")
     for r in range(repeats):
         t0 = time.perf_counter()
-        run(jax.random.PRNGKey(r + 1)).block_until_ready()
+        run(jax.random.PRNGKey(r + 1), net_params).block_until_ready()
         best = min(best, time.perf_counter() - t0)
-    return {"envs": num_envs, "steps": num_steps, "compile_s": compile_s, "run_s": best,
-            "env_steps_per_s": num_envs * num_steps / best}
+    return compile_s, best
 
 
-def main() -> None:
+def time_numpy_batch(p, num_envs: int, num_steps: int, repeats: int) -> dict:
+    n = int(max(2, min(num_steps, NUMPY_BATCH_WORK // num_envs)))
+    rng = np.random.default_rng(0)
+    acts = rng.integers(0, NUM_ACTIONS, (n, num_envs, p.num_auvs))
+    best = float("inf")
+    reps = repeats if num_envs * n <= 20_000 else 1
+    for _ in range(reps):
+        s = numpy_env.reset_batch(p, num_envs)
+        t0 = time.perf_counter()
+        for k in range(n):
+            s, _, _ = numpy_env.step_batch(s, acts[k], p)
+        best = min(best, time.perf_counter() - t0)
+    return {"steps": n, "repeats": reps, "run_s": best, "env_steps_per_s": num_envs * n / best}
+
+
+def time_numpy_single(p, num_steps: int) -> dict:
+    rng = np.random.default_rng(0)
+    acts = rng.integers(0, NUM_ACTIONS, (num_steps, p.num_auvs))
+    s = numpy_env.reset_single(p)
+    episodes = 0
+    t0 = time.perf_counter()
+    for k in range(num_steps):
+        s, _, done = numpy_env.step_single(s, acts[k], p)
+        if done:
+            s = numpy_env.reset_single(p)
+            episodes += 1
+    dt = time.perf_counter() - t0
+    return {"steps": num_steps, "episodes_finished": episodes, "run_s": dt,
+            "env_steps_per_s": num_steps / dt}
+
+
+def machine_info() -> dict:
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "cpu_count": os.cpu_count(),
+        "numpy": np.__version__,
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+    }
+
+
+def bench_row(params, p, net_params, num_envs, num_steps, repeats, single_sps) -> dict:
+    rnd = make_jax_run(params, num_envs, num_steps, "random")
+    c_r, t_r = time_jax(rnd, net_params, repeats)
+    qn = make_jax_run(params, num_envs, num_steps, "qnet")
+    c_q, t_q = time_jax(qn, net_params, repeats)
+    nb = time_numpy_batch(p, num_envs, num_steps, repeats)
+    jr = num_envs * num_steps / t_r
+    return {
+        "envs": num_envs,
+        "steps": num_steps,
+        "jax_random_compile_s": c_r,
+        "jax_random_run_s": t_r,
+        "jax_random_steps_per_s": jr,
+        "jax_qnet_compile_s": c_q,
+        "jax_qnet_run_s": t_q,
+        "jax_qnet_steps_per_s": num_envs * num_steps / t_q,
+        "numpy_vectorized_steps": nb["steps"],
+        "numpy_vectorized_run_s": nb["run_s"],
+        "numpy_vectorized_steps_per_s": nb["env_steps_per_s"],
+        "ratio_jax_random_to_numpy_single": jr / single_sps,
+        "ratio_jax_random_to_numpy_vectorized": jr / nb["env_steps_per_s"],
+        "peak_rss_mb": peak_rss_mb(),
+    }
+
+
+HEADER = (f"{'E':>7} {'jax rand/s':>12} {'jax qnet/s':>12} {'numpy vec/s':>12} "
+          f"{'x np-single':>11} {'x np-vec':>9} {'compile s':>10} {'rss MiB':>8}")
+
+
+def format_row(r: dict) -> str:
+    return (f"{r['envs']:>7} {r['jax_random_steps_per_s']:>12,.0f} {r['jax_qnet_steps_per_s']:>12,.0f}"
+            f" {r['numpy_vectorized_steps_per_s']:>12,.0f}"
+            f" {r['ratio_jax_random_to_numpy_single']:>11.1f}"
+            f" {r['ratio_jax_random_to_numpy_vectorized']:>9.1f}"
+            f" {r['jax_random_compile_s']:>4.1f}/{r['jax_qnet_compile_s']:<5.1f}"
+            f" {r['peak_rss_mb']:>8.0f}")
+
+
+def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 4096])
-    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--sizes", type=int, nargs="+", default=None)
+    ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="benchmarks/results/env.json")
-    args = ap.parse_args()
-    rows = [bench(e, args.steps, args.repeats) for e in args.sizes]
-    base = rows[0]["env_steps_per_s"]
-    print(f"{'E':>7} {'compile s':>10} {'run s':>9} {'env-steps/s':>13} {'x E=' + str(rows[0]['envs']):>8}")
-    for r in rows:
-        r["ratio_to_first"] = r["env_steps_per_s"] / base
-        print(f"{r['envs']:>7} {r['compile_s']:>10.2f} {r['run_s']:>9.4f} {r['env_steps_per_s']:>13,.0f}"
-              f" {r['ratio_to_first']:>8.1f}")
+    ap.add_argument("--quick", action="store_true", help="tiny sizes and steps (smoke test)")
+    args = ap.parse_args(argv)
+    sizes = args.sizes or (QUICK_SIZES if args.quick else DEFAULT_SIZES)
+    steps = args.steps or (10 if args.quick else 100)
+    repeats = 1 if args.quick else args.repeats
+    single_steps = 200 if args.quick else NUMPY_SINGLE_STEPS
+
+    params = paper_params()
+    p = numpy_env.from_env_params(params, np.float32)  # the JAX env's dtype
+    net = MLP(outputs=NUM_ACTIONS, hidden=64, layers=2)
+    net_params = net.init(jax.random.PRNGKey(0),
+                          jnp.zeros((1, obs_dim(params.num_auvs, params.num_targets))))
+    t_start = time.perf_counter()
+    single = time_numpy_single(p, single_steps)
+    print(f"numpy single-env loop: {single['env_steps_per_s']:,.0f} env-steps/s "
+          f"({single['steps']} steps)")
+    print(HEADER)
+    rows = []
+    for e in sizes:
+        r = bench_row(params, p, net_params, e, steps, repeats, single["env_steps_per_s"])
+        rows.append(r)
+        print(format_row(r), flush=True)
+    result = {
+        "benchmark": "env_steps_per_s",
+        "scenario": "paper",
+        "num_auvs": params.num_auvs,
+        "num_targets": params.num_targets,
+        "machine": machine_info(),
+        "jax": jax.__version__,
+        "settings": {"sizes": sizes, "steps": steps, "repeats": repeats, "quick": args.quick,
+                     "numpy_single_steps": single_steps,
+                     "numpy_batch_work_cap": NUMPY_BATCH_WORK, "numpy_dtype": "float32",
+                     "qnet": {"outputs": NUM_ACTIONS, "hidden": 64, "layers": 2,
+                              "params": "init(PRNGKey(0))", "policy": "greedy argmax"}},
+        "baselines": {"numpy_single": single,
+                      "numpy_vectorized": {str(r["envs"]): {
+                          "steps": r["numpy_vectorized_steps"],
+                          "run_s": r["numpy_vectorized_run_s"],
+                          "env_steps_per_s": r["numpy_vectorized_steps_per_s"]} for r in rows}},
+        "rows": rows,
+        "peak_rss_mb": peak_rss_mb(),
+        "total_s": time.perf_counter() - t_start,
+    }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"machine": platform.platform(), "jax": jax.__version__,
-                               "devices": str(jax.devices()), "rows": rows}, indent=1))
-    print(f"wrote {out}")
+    out.write_text(json.dumps(result, indent=1))
+    print(f"total {result['total_s']:.1f} s, peak RSS {result['peak_rss_mb']:.0f} MiB; wrote {out}")
+    return result
 
 
 if __name__ == "__main__":

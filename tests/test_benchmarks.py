@@ -1,0 +1,114 @@
+"""The benchmark baselines do the same work as the JAX env; the scripts run and report."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+sys.path.insert(0, str(BENCH))
+
+import bench_env  # noqa: E402
+import numpy_env  # noqa: E402
+import readme_table  # noqa: E402
+
+from apaa_jax.env import paper_params, reset, step  # noqa: E402
+
+
+def test_numpy_baselines_match_jax_env():
+    # float32 like the JAX env: in float64 a borderline salvage (|up - mp| ~ R_c or
+    # sum pow ~ w) can round the other way and the trajectories part.
+    params = paper_params()
+    p = numpy_env.from_env_params(params, np.float32)
+    num_envs, n_u = 6, params.num_auvs
+    rng = np.random.default_rng(1)
+    _, s0 = reset(None, params)
+    js = jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs,) + x.shape), s0)
+    jstep = jax.jit(jax.vmap(lambda s, a: step(None, s, a, params)[1:3]))
+    bs = numpy_env.reset_batch(p, num_envs)
+    singles = [numpy_env.reset_single(p) for _ in range(num_envs)]
+    salvaged = 0
+    for _ in range(params.max_steps + 3):  # past the end: finished episodes stay put
+        a = rng.integers(0, 17, (num_envs, n_u))
+        js, jr = jstep(js, jnp.asarray(a))
+        bs, br, bd = numpy_env.step_batch(bs, a, p)
+        sr = []
+        for e in range(num_envs):
+            singles[e], r, _ = numpy_env.step_single(singles[e], a[e], p)
+            sr.append(r)
+        got = {
+            "auv_pos": (bs["auv_pos"], [s["auv_pos"] for s in singles]),
+            "auv_energy": (bs["auv_energy"], [s["auv_energy"] for s in singles]),
+            "target_pos": (bs["target_pos"], [s["target_pos"] for s in singles]),
+            "target_weight": (bs["target_weight"], [s["target_weight"] for s in singles]),
+            "completed": (bs["completed"], [s["completed"] for s in singles]),
+            "done": (bs["done"], [s["done"] for s in singles]),
+        }
+        for name, (b, s) in got.items():
+            ref = np.asarray(getattr(js, name))
+            np.testing.assert_allclose(b, ref, rtol=1e-5, atol=1e-4, err_msg=f"batch {name}")
+            np.testing.assert_allclose(np.array(s), ref, rtol=1e-5, atol=1e-4,
+                                       err_msg=f"single {name}")
+        np.testing.assert_allclose(br, np.asarray(jr), atol=1e-4, err_msg="batch rewards")
+        np.testing.assert_allclose(np.array(sr), np.asarray(jr), atol=1e-4, err_msg="single rewards")
+        salvaged = int(bs["completed"].sum())
+    assert salvaged > 0  # the comparison covered salvage and the completion reward
+    assert bd.all()
+
+
+ROW_FIELDS = {
+    "envs", "steps", "jax_random_compile_s", "jax_random_run_s", "jax_random_steps_per_s",
+    "jax_qnet_compile_s", "jax_qnet_run_s", "jax_qnet_steps_per_s", "numpy_vectorized_steps",
+    "numpy_vectorized_run_s", "numpy_vectorized_steps_per_s",
+    "ratio_jax_random_to_numpy_single", "ratio_jax_random_to_numpy_vectorized", "peak_rss_mb",
+}
+
+
+@pytest.fixture(scope="module")
+def quick_json(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "env.json"
+    bench_env.main(["--quick", "--out", str(out)])
+    return out
+
+
+def test_bench_env_quick_writes_every_field(quick_json):
+    res = json.loads(quick_json.read_text())
+    for key in ("machine", "jax", "settings", "baselines", "rows", "peak_rss_mb", "total_s"):
+        assert key in res
+    assert {"platform", "cpu_count", "jax", "numpy", "backend", "devices"} <= set(res["machine"])
+    assert res["baselines"]["numpy_single"]["env_steps_per_s"] > 0
+    assert [r["envs"] for r in res["rows"]] == bench_env.QUICK_SIZES
+    for r in res["rows"]:
+        assert ROW_FIELDS <= set(r)
+        assert r["jax_random_steps_per_s"] > 0 and r["jax_qnet_steps_per_s"] > 0
+        assert str(r["envs"]) in res["baselines"]["numpy_vectorized"]
+
+
+def test_readme_table_replaces_between_markers(quick_json, tmp_path, capsys):
+    table = readme_table.markdown_table(json.loads(quick_json.read_text()))
+    assert table.count("\n| ") == 1 + len(bench_env.QUICK_SIZES)  # separator + rows
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# T\nbefore\n{readme_table.BEGIN}\nold table\n{readme_table.END}\nafter\n")
+    assert readme_table.main(["--json", str(quick_json), "--write", str(readme)]) == 0
+    text = readme.read_text()
+    assert "old table" not in text and table in text
+    assert text.startswith("# T\nbefore\n") and text.endswith(f"{readme_table.END}\nafter\n")
+    # Idempotent: a second write gives the same file.
+    readme_table.main(["--json", str(quick_json), "--write", str(readme)])
+    assert readme.read_text() == text
+
+
+def test_readme_table_errors_without_markers(quick_json, tmp_path, capsys):
+    readme = tmp_path / "README.md"
+    readme.write_text("# no markers here\n")
+    assert readme_table.main(["--json", str(quick_json), "--write", str(readme)]) == 2
+    assert "markers" in capsys.readouterr().err
+    assert readme.read_text() == "# no markers here\n"
+    with pytest.raises(readme_table.MarkerError):
+        readme_table.replace_between_markers("x", "t")
