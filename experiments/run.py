@@ -72,6 +72,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace a comparison with other settings")
     p.add_argument("--no-progress", action="store_true")
 
+    p = sub.add_parser("sweep", help="a seed sweep split over worker processes, one per core")
+    p.add_argument("--algo", default="ddqn", choices=list(ALGOS))
+    _add_scenario_args(p)
+    p.add_argument("--episodes", type=int, default=5000)
+    p.add_argument("--envs", type=int, default=1)
+    p.add_argument("--seeds", type=int, default=8)
+    p.add_argument("--workers", type=int, default=2, help="worker processes (each pinned to a core)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE")
+    p.add_argument("--out", required=True)
+    p.add_argument("--overwrite", action="store_true")
+
     p = sub.add_parser("eval", help="greedy evaluation of every seed of a run; picture of the best")
     p.add_argument("--run", required=True, help="run directory written by train")
 
@@ -98,6 +109,7 @@ COMMANDS = {
     "eval": ("experiments.train_cmd", "run_eval"),
     "plot": ("experiments.train_cmd", "run_plot"),
     "compare": ("experiments.compare_cmd", "run_compare"),
+    "sweep": ("experiments.sweep_cmd", "run_sweep"),
     "rollout": ("experiments.rollout_cmd", "run_rollout"),
     "replay": ("experiments.rollout_cmd", "run_replay"),
 }

@@ -54,6 +54,9 @@ class TrainConfig:
     """``K``: iterations per compiled call; 0 picks ``eval_every / num_envs`` (at least 1)."""
     keep_checkpoints: int = 3
     """Orbax checkpoints kept (the newest ones)."""
+    seed_offset: int = 0
+    """Index of this run's first seed: a sweep worker training seeds ``o..o+S-1`` of a larger
+    sweep sets it to ``o``, so each seed is the same run wherever it trains."""
     tsm_size: int = 15
     """APAA: ``N``, rows of the task sequence matrix (Table 5)."""
     eta: float = 0.1
@@ -110,6 +113,8 @@ class TrainConfig:
                      "buffer_size", "target_period", "train_every", "updates_per_round",
                      "eval_every", "keep_checkpoints"):
             need(isinstance(getattr(self, name), int) and getattr(self, name) >= 1, name, "an integer >= 1")
+        need(isinstance(self.seed_offset, int) and self.seed_offset >= 0, "seed_offset",
+             "an integer >= 0")
         need(isinstance(self.tsm_size, int) and self.tsm_size >= 1, "tsm_size", "an integer >= 1")
         need(isinstance(self.amend_after, int) and self.amend_after >= 0, "amend_after", "an integer >= 0")
         need(0 < self.eta < 1, "eta", "in (0, 1)")

@@ -132,6 +132,7 @@ def make_train(config, env_params) -> Train:
 
 
 def seed_keys(config) -> jnp.ndarray:
-    """``(S, 2)`` keys: seed ``s`` uses ``fold_in(PRNGKey(config.seed), s)``."""
+    """``(S, 2)`` keys: seed ``s`` uses ``fold_in(PRNGKey(config.seed), seed_offset + s)``."""
     base = jax.random.PRNGKey(config.seed)
-    return jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.arange(config.num_seeds))
+    index = config.seed_offset + jnp.arange(config.num_seeds)
+    return jax.vmap(lambda s: jax.random.fold_in(base, s))(index)
