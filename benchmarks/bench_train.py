@@ -54,9 +54,9 @@ def bench_chunk(config: TrainConfig, iterations: int) -> dict:
             "env_steps_per_s": steps / run_s, "updates_per_s": updates / run_s}
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--algos", nargs="+", default=["ddqn", "apaa", "apaa_overhead"],
+    ap.add_argument("--algos", nargs="+", default=["ddqn", "per", "ppo", "apaa", "apaa_overhead"],
                     help="apaa_overhead = APAA whose amendment is computed but never applied "
                     "(amend_after huge): the same trajectories as ddqn, so its cost ratio to ddqn "
                     "is the price of the TSM/APAM work alone")
@@ -69,7 +69,7 @@ def main() -> None:
     ap.add_argument("--sweep-episodes", type=int, default=500)
     ap.add_argument("--quick", action="store_true", help="tiny sizes, for tests")
     ap.add_argument("--out", default="benchmarks/results/train.json")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.quick:
         args.envs, args.seeds = [1, 4], [1]
         args.episodes_per_cell, args.protocol_episodes = 8, 20
@@ -124,10 +124,12 @@ def main() -> None:
           f"full protocol ~{sweep['extrapolated_full_protocol_s'] / 60:.1f} min (extrapolated)")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"machine": platform.platform(), "jax": jax.__version__,
-                               "cpus": __import__("os").cpu_count(), "grid": grid,
-                               "protocol": protocol, "sweep": sweep}, indent=1))
+    result = {"machine": platform.platform(), "jax": jax.__version__,
+              "cpus": __import__("os").cpu_count(), "grid": grid, "protocol": protocol,
+              "sweep": sweep}
+    out.write_text(json.dumps(result, indent=1))
     print(f"wrote {out}")
+    return result
 
 
 if __name__ == "__main__":

@@ -112,3 +112,22 @@ def test_readme_table_errors_without_markers(quick_json, tmp_path, capsys):
     assert readme.read_text() == "# no markers here\n"
     with pytest.raises(readme_table.MarkerError):
         readme_table.replace_between_markers("x", "t")
+
+
+def test_bench_train_quick_writes_every_field(tmp_path):
+    from benchmarks import bench_train
+
+    out = tmp_path / "train.json"
+    bench_train.main(["--quick", "--algos", "ddqn", "per", "ppo", "apaa", "--out", str(out)])
+    data = json.loads(out.read_text())
+    assert {"machine", "jax", "cpus", "grid", "protocol", "sweep"} <= set(data)
+    # --quick times E = 1 and E = 4 with one seed for every algorithm, in the order given.
+    assert [(r["algo"], r["envs"]) for r in data["grid"]] == [
+        (a, e) for a in ("ddqn", "per", "ppo", "apaa") for e in (1, 4)]
+    for r in data["grid"]:
+        for field in ("envs", "seeds", "iterations", "compile_s", "run_s", "episodes_per_s",
+                      "env_steps_per_s", "updates_per_s", "ratio_to_first_E1_S1", "cost_vs_ddqn"):
+            assert field in r and r[field] == r[field], field  # present and not NaN
+        assert r["episodes_per_s"] > 0
+    assert data["protocol"]["wall_s"] > data["protocol"]["compile_s"] > 0
+    assert data["sweep"]["extrapolated_full_protocol_s"] > 0
