@@ -711,19 +711,6 @@ CLI_SETS = ["hidden=8", "layers=1", "batch_size=16", "buffer_size=512", "target_
 QUIET = {"progress": False, "log": lambda *a, **k: None}
 
 
-@pytest.fixture(scope="module")
-def compile_cache(tmp_path_factory):
-    """The identical chunk program of several runs is compiled once (persistent cache)."""
-    from jax.experimental.compilation_cache import compilation_cache as cc
-
-    old = jax.config.jax_compilation_cache_dir
-    jax.config.update("jax_compilation_cache_dir", str(tmp_path_factory.mktemp("xla_cache")))
-    cc.reset_cache()
-    yield
-    jax.config.update("jax_compilation_cache_dir", old)
-    cc.reset_cache()
-
-
 def restore(run, config=CFG):
     train = make_train(config, PARAMS)
     template = jax.vmap(train.init)(seed_keys(config))

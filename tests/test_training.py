@@ -49,17 +49,9 @@ QUIET = {"progress": False, "log": lambda *a, **k: None}
 
 
 @pytest.fixture(scope="module", autouse=True)
-def _share_compiled_programs(tmp_path_factory):
-    """A persistent XLA cache for this module only: the host loop jits afresh on every call, so
-    identical programs (a run, its shorter twin, the CLI's) would otherwise compile again."""
-    from jax.experimental.compilation_cache import compilation_cache as cc
-
-    old = jax.config.jax_compilation_cache_dir
-    jax.config.update("jax_compilation_cache_dir", str(tmp_path_factory.mktemp("xla_cache")))
-    cc.reset_cache()
+def _share_compiled_programs(compile_cache):
+    """Every test of this module shares the module's compile cache (see conftest)."""
     yield
-    jax.config.update("jax_compilation_cache_dir", old)
-    cc.reset_cache()
 
 
 def host(tree):
