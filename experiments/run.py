@@ -82,6 +82,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="NAME=VALUE")
     p.add_argument("--out", required=True)
     p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--runtime", choices=["processes", "distributed"], default="processes",
+                   help="'processes': independent workers, logs merged; 'distributed': one "
+                   "jax.distributed job with the seeds sharded over its processes")
+    g = p.add_argument_group("one process of a distributed job (docs/scaling.md)")
+    g.add_argument("--coordinator", default=None, help="HOST:PORT of process 0")
+    g.add_argument("--num-processes", type=int, default=None)
+    g.add_argument("--process-id", type=int, default=None)
+    g.add_argument("--cluster", action="store_true",
+                   help="let jax.distributed detect coordinator and ranks (SLURM, Open MPI)")
+    g.add_argument("--local-devices", type=int, default=None,
+                   help="XLA CPU devices in this process (default 1)")
+    g.add_argument("--resume", action="store_true", help="continue the run in --out")
+    g.add_argument("--no-progress", action="store_true")
 
     p = sub.add_parser("eval", help="greedy evaluation of every seed of a run; picture of the best")
     p.add_argument("--run", required=True, help="run directory written by train")

@@ -59,12 +59,17 @@ def run_train(args) -> dict:
 
 
 def train_and_report(config, params, out: Path, scenario_label: str, *, resume=False,
-                     overwrite=False, progress=True, quiet=False) -> dict:
+                     overwrite=False, progress=True, quiet=False, placement=None) -> dict:
     """Train into ``out``, then write the learning curves, ``summary.json`` and (APAA) the
-    TSM/APAM tables; returns the summary."""
+    TSM/APAM tables; returns the summary. In a multi-process run (``placement``) only the
+    writing process reports."""
     say = (lambda *a: None) if quiet else print
     summary = run_training(config, params, out, resume=resume, overwrite=overwrite,
-                           progress=progress, log=say)
+                           progress=progress, log=say, placement=placement)
+    if placement is not None and not placement.is_writer:
+        if config.algo == "apaa":
+            load_run(out)  # the checkpoint restore is collective in a multi-process run
+        return summary
     metrics = metrics_log.read_csv(out / "metrics.csv")
     evals = metrics_log.read_csv(out / "eval.csv")
     plot_learning_curves(metrics, out / "learning_curves.png",

@@ -1,15 +1,19 @@
-"""``sweep``: seeds split over worker processes give the same per-seed runs as one process."""
+"""``sweep``: seeds split over worker processes, or sharded over a two-process
+``jax.distributed`` job on localhost, give the same per-seed runs as one process."""
 
 from __future__ import annotations
 
 import csv
 import json
 
+import pytest
+
 from experiments.run import main
 from experiments.sweep_cmd import split_seeds
 
 TINY = ["--episodes", "12", "--envs", "4", "--set", "buffer_size=1000", "--set", "batch_size=16",
         "--set", "eval_every=8"]
+COLUMNS = ("tcr", "task_reward", "energy_used", "collisions", "salvaged", "epsilon")
 
 
 def test_split_seeds_blocks():
@@ -23,24 +27,65 @@ def _rows(path):
         return list(csv.DictReader(f))
 
 
-def test_two_worker_sweep_equals_one_process(tmp_path):
-    one = tmp_path / "one"
-    assert main(["train", "--algo", "ddqn", "--seeds", "3", "--out", str(one), "--no-progress",
-                 *TINY]) == 0
-    sweep = tmp_path / "sweep"
-    assert main(["sweep", "--algo", "ddqn", "--seeds", "3", "--workers", "2", "--out", str(sweep),
-                 *TINY]) == 0
-    a, b = _rows(one / "metrics.csv"), _rows(sweep / "metrics.csv")
+def _same_runs(path_a, path_b, count, columns=COLUMNS, exact=False):
     key = lambda r: (int(r["seed"]), int(r["episode"]))  # noqa: E731
-    a, b = sorted(a, key=key), sorted(b, key=key)
-    assert len(a) == len(b) == 3 * 12
+    a, b = sorted(_rows(path_a), key=key), sorted(_rows(path_b), key=key)
+    assert len(a) == len(b) == count
     assert [key(r) for r in a] == [key(r) for r in b]
     for x, y in zip(a, b):
-        for col in ("tcr", "task_reward", "energy_used", "collisions", "salvaged", "epsilon"):
-            assert abs(float(x[col]) - float(y[col])) <= 1e-3 * max(1.0, abs(float(x[col]))), (col, x, y)
+        for col in columns:
+            tol = 0.0 if exact else 1e-3 * max(1.0, abs(float(x[col])))
+            assert abs(float(x[col]) - float(y[col])) <= tol, (col, x, y)
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory):
+    """Four seeds trained by one ``train`` process: the reference for every split."""
+    out = tmp_path_factory.mktemp("one") / "run"
+    assert main(["train", "--algo", "ddqn", "--seeds", "4", "--out", str(out), "--no-progress",
+                 *TINY]) == 0
+    return out
+
+
+def test_two_worker_sweep_equals_one_process(tmp_path, one_process):
+    sweep = tmp_path / "sweep"
+    assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--out", str(sweep),
+                 *TINY]) == 0
+    _same_runs(one_process / "metrics.csv", sweep / "metrics.csv", 4 * 12)
     info = json.loads((sweep / "sweep.json").read_text())
-    assert info["workers"] == 2 and info["rows"] == 36
-    assert sorted({int(r["seed"]) for r in _rows(sweep / "eval.csv")}) == [0, 1, 2]
+    assert info["workers"] == 2 and info["rows"] == 48
+    assert sorted({int(r["seed"]) for r in _rows(sweep / "eval.csv")}) == [0, 1, 2, 3]
+
+
+def test_two_process_distributed_sweep_equals_one_process(tmp_path, one_process):
+    """jax.distributed on localhost (gloo), seeds sharded 2 + 2: the same numbers, bit for bit,
+    as one process, and one run directory in ``train``'s format."""
+    out = tmp_path / "dist"
+    assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--runtime",
+                 "distributed", "--out", str(out), *TINY]) == 0
+    _same_runs(one_process / "metrics.csv", out / "metrics.csv", 4 * 12, exact=True)
+    _same_runs(one_process / "eval.csv", out / "eval.csv", 4 * 2, columns=("tcr", "task_reward"),
+               exact=True)
+    info = json.loads((out / "sweep.json").read_text())
+    assert info["processes"] == 2 and info["devices"] == 2 and info["runtime"] == "distributed"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seeds"] == 4 and summary["episodes"] == 12
+    assert (out / "learning_curves.png").stat().st_size > 0
+
+    # Stopped after 8 episodes and resumed to 12 (both distributed): the uninterrupted numbers.
+    part = tmp_path / "part"
+    short = [x if x != "12" else "8" for x in TINY]
+    assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--runtime",
+                 "distributed", "--out", str(part), *short]) == 0
+    assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--runtime",
+                 "distributed", "--out", str(part), "--resume", *TINY]) == 0
+    _same_runs(out / "metrics.csv", part / "metrics.csv", 4 * 12, exact=True)
+
+
+def test_distributed_sweep_refuses_seeds_not_divisible(tmp_path, capsys):
+    assert main(["sweep", "--seeds", "3", "--workers", "2", "--runtime", "distributed",
+                 "--out", str(tmp_path / "d"), *TINY]) == 2
+    assert "multiple of --workers" in capsys.readouterr().err
 
 
 def test_sweep_refuses_an_existing_directory(tmp_path, capsys):
@@ -49,4 +94,6 @@ def test_sweep_refuses_an_existing_directory(tmp_path, capsys):
     (out / "keep.txt").write_text("x")
     assert main(["sweep", "--seeds", "2", "--out", str(out), *TINY]) == 2
     assert "--overwrite" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "x"
+    assert main(["sweep", "--seeds", "2", "--runtime", "distributed", "--out", str(out), *TINY]) == 2
     assert (out / "keep.txt").read_text() == "x"

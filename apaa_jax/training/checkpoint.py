@@ -32,13 +32,21 @@ class Checkpointer:
         self._mgr.reload()
         return self._mgr.latest_step()
 
-    def restore(self, template, step: int | None = None):
-        """Restore into the structure, shapes and dtypes of ``template``."""
+    def restore(self, template, step: int | None = None, keep_sharding: bool = False):
+        """Restore into the structure, shapes and dtypes of ``template``.
+
+        ``keep_sharding``: restore each array with ``template``'s sharding (a multi-process
+        run, where every process reads only its own seeds) instead of as plain local arrays.
+        """
         step = self.latest_step() if step is None else step
         if step is None:
             raise CheckpointError(f"no checkpoint found in '{self.directory}'")
         try:
-            restored = self._mgr.restore(step, args=ocp.args.StandardRestore(template))
+            target = template
+            if keep_sharding:
+                target = jax.tree.map(
+                    lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), template)
+            restored = self._mgr.restore(step, args=ocp.args.StandardRestore(target))
         except Exception as err:  # orbax raises many types for corrupt or mismatched files
             msg = " ".join(str(err).split())[:400]
             raise CheckpointError(
@@ -46,6 +54,8 @@ class Checkpointer:
                 f"run's configuration ({type(err).__name__}: {msg}); nothing was restarted"
             ) from err
         _check_like(template, restored, step, self.directory)
+        if keep_sharding:
+            return restored
         # Plain host-to-device arrays: Orbax's restored arrays carry an explicit sharding,
         # which would make every compiled chunk differ from a fresh run's (a recompile).
         return jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), restored)

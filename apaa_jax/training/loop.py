@@ -20,6 +20,7 @@ from apaa_jax.training import metrics_log
 from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train, seed_keys
+from apaa_jax.training.placement import LocalPlacement
 
 # Fields that may change when a run is resumed (they do not alter what was computed).
 _RESUMABLE = {"episodes", "keep_checkpoints"}
@@ -30,7 +31,9 @@ class RunDirError(RuntimeError):
     """The run directory cannot be used as asked (exists, or holds nothing to resume)."""
 
 
-def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite: bool) -> dict:
+def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite: bool,
+             placement) -> dict:
+    """Check ``out`` on every process, then (after a barrier) let the writer change it."""
     record = {"config": config.to_dict(), "scenario": params_to_dict(env_params)}
     cfg_path = out / "config.json"
     if resume:
@@ -50,12 +53,15 @@ def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite
         stored["config"]["episodes"] = config.episodes
         stored["config"]["keep_checkpoints"] = config.keep_checkpoints
         return stored
-    if out.exists() and any(out.iterdir()):
-        if not overwrite:
-            raise RunDirError(
-                f"'{out}' already holds results; pass --resume to continue that run or "
-                "--overwrite to replace it"
-            )
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise RunDirError(
+            f"'{out}' already holds results; pass --resume to continue that run or "
+            "--overwrite to replace it"
+        )
+    placement.sync("apaa_jax:prepare")
+    if not placement.is_writer:
+        return record
+    if out.exists():
         for name in _OWN_FILES:
             (out / name).unlink(missing_ok=True)
         shutil.rmtree(out / "checkpoints", ignore_errors=True)
@@ -70,34 +76,50 @@ def _scheduled_eval(prev_episodes: int, episodes: int, eval_every: int) -> bool:
 
 
 def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = False,
-                 overwrite: bool = False, progress: bool = True, log=print) -> dict:
+                 overwrite: bool = False, progress: bool = True, log=print,
+                 placement=None) -> dict:
     """Train ``config.num_seeds`` seeds on ``env_params`` into ``out_dir``.
 
     Writes ``config.json``, ``metrics.csv`` (one row per seed and episode), ``eval.csv``
     (greedy episode per seed every ``eval_every`` episodes, and at the end), ``summary.json``
     and ``checkpoints/`` (Orbax, one per chunk). ``resume`` continues from the newest
     checkpoint and reproduces an uninterrupted run exactly.
+
+    ``placement`` (default :class:`~apaa_jax.training.placement.LocalPlacement`) decides where
+    the seeds run; with :class:`~apaa_jax.training.placement.SeedSharded` every process of a
+    ``jax.distributed`` job calls this, the seeds are split over all devices, and process 0
+    writes the logs.
     """
     from tqdm.auto import tqdm
 
+    pl = LocalPlacement() if placement is None else placement
+    pl.check_seeds(config.num_seeds)
+    writer = pl.is_writer
+    if not writer:
+        progress, log = False, (lambda *_: None)
     out = Path(out_dir)
-    record = _prepare(out, config, env_params, resume, overwrite)
+    record = _prepare(out, config, env_params, resume, overwrite, pl)
+    pl.sync("apaa_jax:prepared")
     train = make_train(config, env_params)
     E, S, K = config.num_envs, config.num_seeds, config.chunk_iterations
     total = config.iterations
     ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
 
-    rs = jax.vmap(train.init)(seed_keys(config))
+    if pl.distributed:
+        rs = pl.vmap_jit(train.init)(pl.put_keys(seed_keys(config)))
+    else:
+        rs = jax.vmap(train.init)(seed_keys(config))
     done = 0
     if resume:
         try:
-            rs = ck.restore(rs)
+            rs = ck.restore(rs, keep_sharding=pl.distributed)
         except CheckpointError:
             ck.close()
             raise
-        (out / "config.json").write_text(json.dumps(record, indent=1))
-        episodes_done = int(np.asarray(rs.episodes)[0])
+        episodes_done = int(pl.to_host(rs.episodes)[0])
         done = episodes_done // E
+    if resume and writer:
+        (out / "config.json").write_text(json.dumps(record, indent=1))
         metrics_log.truncate(out / "metrics.csv", lambda r: int(r["episode"]) <= episodes_done)
         # An evaluation at the checkpoint itself stays only if an uninterrupted run (chunks
         # of K from the start) would have made it too, not just as a shorter run's final one.
@@ -108,15 +130,17 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
             or (int(r["episode"]) == episodes_done and keep_last),
         )
         log(f"resuming '{out}' at episode {episodes_done} of {total * E}")
+    pl.sync("apaa_jax:restored")
 
     chunk_fns = {}
 
     def chunk_fn(k):
         if k not in chunk_fns:
-            chunk_fns[k] = jax.jit(jax.vmap(lambda r: train.chunk(r, k)))
+            chunk_fns[k] = pl.vmap_jit(lambda r: train.chunk(r, k))
         return chunk_fns[k]
 
-    eval_fn = jax.jit(jax.vmap(train.evaluate))
+    eval_fn = pl.vmap_jit(train.evaluate)
+    last_eval = None
     bar = tqdm(total=total * E, initial=done * E, unit="ep", disable=not progress, file=sys.stderr,
                dynamic_ncols=True, desc=f"{config.algo} x{S} seeds")
     t_start = time.perf_counter()
@@ -135,21 +159,25 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
             compile_s += time.perf_counter() - t_c
             t0 = time.perf_counter()
         rs, outs = chunk_fns[k](rs)
-        jax.block_until_ready(outs)
+        outs = pl.to_host(outs)
         dt = time.perf_counter() - t0
-        metrics_log.append_rows(out / "metrics.csv", metrics_log.TRAIN_COLUMNS,
-                                metrics_log.training_rows(outs["metrics"], outs["epsilon"], done * E))
+        if writer:
+            metrics_log.append_rows(out / "metrics.csv", metrics_log.TRAIN_COLUMNS,
+                                    metrics_log.training_rows(outs["metrics"], outs["epsilon"], done * E))
         prev_ep = done * E
         done += k
         ep = done * E
         if _scheduled_eval(prev_ep, ep, config.eval_every):
-            ev = eval_fn(rs.agent)
-            metrics_log.append_rows(out / "eval.csv", metrics_log.EVAL_COLUMNS,
-                                    metrics_log.eval_rows(ev.metrics, ep))
+            ev = pl.to_host(eval_fn(rs.agent))
+            last_eval = ep
+            if writer:
+                metrics_log.append_rows(out / "eval.csv", metrics_log.EVAL_COLUMNS,
+                                        metrics_log.eval_rows(ev.metrics, ep))
         ck.save(done, rs)
-        timing_path.write_text(json.dumps({
-            "wall_s": prev_wall + time.perf_counter() - t_start,
-            "compile_s": prev_compile + compile_s, "episodes": done * E}))
+        if writer:
+            timing_path.write_text(json.dumps({
+                "wall_s": prev_wall + time.perf_counter() - t_start,
+                "compile_s": prev_compile + compile_s, "episodes": done * E}))
         tcr = float(np.mean(np.asarray(outs["metrics"].tcr)))
         eps = float(np.mean(np.asarray(outs["epsilon"])[:, -1]))
         bar.set_postfix(tcr=f"{tcr:.1f}", eps=f"{eps:.3f}", eps_per_s=f"{k * E * S / max(dt, 1e-9):.0f}",
@@ -158,14 +186,19 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
     bar.close()
     ck.close()
     # Every run ends with an evaluation of its final state (also a resumed, finished one).
-    logged = metrics_log.read_csv(out / "eval.csv") if (out / "eval.csv").exists() else {}
-    if not logged or int(logged["episode"].max()) != total * E:
-        ev = eval_fn(rs.agent)
-        metrics_log.append_rows(out / "eval.csv", metrics_log.EVAL_COLUMNS,
-                                metrics_log.eval_rows(ev.metrics, total * E))
+    if last_eval is None:
+        logged = metrics_log.read_csv(out / "eval.csv") if (out / "eval.csv").exists() else {}
+        last_eval = int(logged["episode"].max()) if len(logged) else None
+    if last_eval != total * E:
+        ev = pl.to_host(eval_fn(rs.agent))
+        if writer:
+            metrics_log.append_rows(out / "eval.csv", metrics_log.EVAL_COLUMNS,
+                                    metrics_log.eval_rows(ev.metrics, total * E))
     wall = prev_wall + time.perf_counter() - t_start
     compile_s += prev_compile
     summary = {"episodes": total * E, "seeds": S, "wall_s": wall, "compile_s": compile_s,
                "episodes_per_s": (total * E * S) / max(wall - compile_s, 1e-9)}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    if writer:
+        (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    pl.sync("apaa_jax:finished")
     return summary
