@@ -9,10 +9,12 @@ Three parts, all in one run so ratios compare like with like:
    one compiled chunk of iterations from a fresh start (100-step episodes: the slowest phase
    of training), timed after its compile. Ratios are to the first algorithm's ``E = 1, S = 1``
    row, and each row's cost relative to the first algorithm at the same ``E`` and ``S``.
-2. ``protocol``: the paper protocol (``--protocol-episodes`` at ``E = 1``, one seed) through
-   the real host loop (CSV logs and checkpoints included), wall time including compile.
-3. ``sweep``: the same protocol for ``--sweep-seeds`` seeds vmapped, run for
-   ``--sweep-episodes`` episodes and extrapolated linearly to the full protocol.
+2. ``protocol``: for every algorithm, the paper protocol (``--protocol-episodes`` at
+   ``E = 1``, one seed) through the real host loop (CSV logs and checkpoints included), wall
+   time including compile, next to the paper's Table 9 hours.
+3. ``sweep``: for each ``S`` in ``--sweep-seeds``, ``S`` seeds of the protocol vmapped in one
+   process through the host loop for ``--sweep-episodes`` episodes: seed-episodes per second
+   (compile excluded), and the full protocol extrapolated linearly.
 
 Writes ``--out`` (JSON) and prints a table.
 """
@@ -33,6 +35,9 @@ from apaa_jax.env import paper_params
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training
 from apaa_jax.training.make_train import make_train, seed_keys
+
+PAPER_TABLE9_HOURS = {"ddqn": 2.75, "per": 3.77, "ppo": 0.74, "apaa": 0.5}
+"""Training time per run in the paper's Table 9 (MATLAB, one CPU) [h]."""
 
 
 def bench_chunk(config: TrainConfig, iterations: int) -> dict:
@@ -65,15 +70,18 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--episodes-per-cell", type=int, default=2048,
                     help="episodes per seed timed in each grid cell (at least one iteration)")
     ap.add_argument("--protocol-episodes", type=int, default=5000)
-    ap.add_argument("--sweep-seeds", type=int, default=64)
-    ap.add_argument("--sweep-episodes", type=int, default=500)
+    ap.add_argument("--protocol-algos", nargs="+", default=["ddqn", "per", "ppo", "apaa"])
+    ap.add_argument("--sweep-algo", default="ddqn")
+    ap.add_argument("--sweep-seeds", type=int, nargs="+", default=[1, 8, 64])
+    ap.add_argument("--sweep-episodes", type=int, default=300)
     ap.add_argument("--quick", action="store_true", help="tiny sizes, for tests")
     ap.add_argument("--out", default="benchmarks/results/train.json")
     args = ap.parse_args(argv)
     if args.quick:
         args.envs, args.seeds = [1, 4], [1]
         args.episodes_per_cell, args.protocol_episodes = 8, 20
-        args.sweep_seeds, args.sweep_episodes = 2, 10
+        args.sweep_seeds, args.sweep_episodes = [1, 2], 10
+        args.protocol_algos = [a for a in args.protocol_algos if a in args.algos] or args.algos[:1]
 
     grid = []
     for algo in args.algos:
@@ -94,21 +102,34 @@ def main(argv: list[str] | None = None) -> dict:
         ref = first[(r["envs"], r["seeds"])]
         r["cost_vs_" + args.algos[0]] = ref["episodes_per_s"] / r["episodes_per_s"]
 
+    quiet = lambda *_: None  # noqa: E731
+    protocol, sweep = [], []
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = TrainConfig(episodes=args.protocol_episodes)
-        t0 = time.perf_counter()
-        summ = run_training(cfg, paper_params(), Path(tmp) / "protocol", progress=False, log=lambda *_: None)
-        protocol = {"episodes": args.protocol_episodes, "wall_s": time.perf_counter() - t0,
-                    "compile_s": summ["compile_s"]}
-        cfg = TrainConfig(episodes=args.sweep_episodes, num_seeds=args.sweep_seeds)
-        t0 = time.perf_counter()
-        summ = run_training(cfg, paper_params(), Path(tmp) / "sweep", progress=False, log=lambda *_: None)
-        wall = time.perf_counter() - t0
-        run_part = wall - summ["compile_s"]
-        sweep = {"seeds": args.sweep_seeds, "episodes_run": args.sweep_episodes, "wall_s": wall,
-                 "compile_s": summ["compile_s"],
-                 "extrapolated_full_protocol_s": summ["compile_s"]
-                 + run_part * args.protocol_episodes / args.sweep_episodes}
+        for algo in args.protocol_algos:
+            cfg = TrainConfig(algo=algo, episodes=args.protocol_episodes)
+            t0 = time.perf_counter()
+            summ = run_training(cfg, paper_params(), Path(tmp) / f"protocol-{algo}", progress=False,
+                                log=quiet)
+            wall = time.perf_counter() - t0
+            hours = PAPER_TABLE9_HOURS.get(algo)
+            protocol.append({"algo": algo, "episodes": args.protocol_episodes, "wall_s": wall,
+                             "compile_s": summ["compile_s"], "paper_table9_h": hours,
+                             "speedup_vs_paper": hours * 3600 / wall if hours else None})
+            print(f"protocol {algo}: {wall:.1f} s (paper {hours} h)", flush=True)
+        for n in args.sweep_seeds:
+            cfg = TrainConfig(algo=args.sweep_algo, episodes=args.sweep_episodes, num_seeds=n)
+            t0 = time.perf_counter()
+            summ = run_training(cfg, paper_params(), Path(tmp) / f"sweep-{n}", progress=False, log=quiet)
+            wall = time.perf_counter() - t0
+            run_part = wall - summ["compile_s"]
+            sweep.append({"algo": args.sweep_algo, "seeds": n, "episodes_run": args.sweep_episodes,
+                          "wall_s": wall, "compile_s": summ["compile_s"],
+                          "seed_episodes_per_s": n * args.sweep_episodes / run_part,
+                          "extrapolated_full_protocol_s": summ["compile_s"]
+                          + run_part * args.protocol_episodes / args.sweep_episodes})
+            print(f"sweep S={n}: {sweep[-1]['seed_episodes_per_s']:.0f} seed-episodes/s", flush=True)
+    for r in sweep:
+        r["ratio_to_S1"] = r["seed_episodes_per_s"] / sweep[0]["seed_episodes_per_s"]
 
     print()
     cost = "cost_vs_" + args.algos[0]
@@ -118,10 +139,16 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"{r['algo']:>5} {r['envs']:>6} {r['seeds']:>4} {r['episodes_per_s']:>11.1f} "
               f"{r['env_steps_per_s']:>12,.0f} {r['updates_per_s']:>10,.0f} {r['compile_s']:>10.1f} "
               f"{r['ratio_to_first_E1_S1']:>8.1f} {r[cost]:>10.2f}")
-    print(f"paper protocol ({protocol['episodes']} episodes, E=1, S=1): {protocol['wall_s']:.1f} s wall "
-          f"incl. {protocol['compile_s']:.1f} s compile (paper: 2.75 h for DDQN in MATLAB)")
-    print(f"{sweep['seeds']}-seed sweep: {sweep['episodes_run']} episodes in {sweep['wall_s']:.1f} s -> "
-          f"full protocol ~{sweep['extrapolated_full_protocol_s'] / 60:.1f} min (extrapolated)")
+    print(f"\npaper protocol ({args.protocol_episodes} episodes, E=1, one seed; Table 9):")
+    print(f"{'algo':>5} {'wall s':>8} {'compile s':>10} {'paper h':>8} {'x paper':>8}")
+    for r in protocol:
+        print(f"{r['algo']:>5} {r['wall_s']:>8.1f} {r['compile_s']:>10.1f} "
+              f"{r['paper_table9_h'] or float('nan'):>8.2f} {r['speedup_vs_paper'] or float('nan'):>8.0f}")
+    print(f"\nsweep throughput ({args.sweep_algo}, E=1, seeds vmapped in one process):")
+    print(f"{'S':>4} {'seed-episodes/s':>16} {'x S=1':>6} {'full protocol (extrap.)':>24}")
+    for r in sweep:
+        print(f"{r['seeds']:>4} {r['seed_episodes_per_s']:>16.0f} {r['ratio_to_S1']:>6.2f} "
+              f"{r['extrapolated_full_protocol_s'] / 60:>20.1f} min")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     result = {"machine": platform.platform(), "jax": jax.__version__,

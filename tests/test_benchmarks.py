@@ -129,5 +129,13 @@ def test_bench_train_quick_writes_every_field(tmp_path):
                       "env_steps_per_s", "updates_per_s", "ratio_to_first_E1_S1", "cost_vs_ddqn"):
             assert field in r and r[field] == r[field], field  # present and not NaN
         assert r["episodes_per_s"] > 0
-    assert data["protocol"]["wall_s"] > data["protocol"]["compile_s"] > 0
-    assert data["sweep"]["extrapolated_full_protocol_s"] > 0
+    # One paper-protocol row per algorithm with the paper's Table 9 hours beside it.
+    assert [r["algo"] for r in data["protocol"]] == ["ddqn", "per", "ppo", "apaa"]
+    for r in data["protocol"]:
+        assert r["wall_s"] > r["compile_s"] > 0
+        assert r["speedup_vs_paper"] == pytest.approx(r["paper_table9_h"] * 3600 / r["wall_s"])
+    # Sweep throughput for each S, relative to S = 1.
+    assert [r["seeds"] for r in data["sweep"]] == [1, 2]
+    assert data["sweep"][0]["ratio_to_S1"] == 1.0
+    for r in data["sweep"]:
+        assert r["seed_episodes_per_s"] > 0 and r["extrapolated_full_protocol_s"] > r["compile_s"]
