@@ -25,14 +25,19 @@ def vortex_current(points, centers, strengths, core_radius):
       ``(P, 2)`` current ``(c_x, c_y)``: ``s = G (1 - exp(-r2/delta^2)) / r2``,
       ``c_x = s dy``, ``c_y = -s dx``, summed over eddies (Eq. 4). ``s = 0`` at ``r2 = 0``.
     """
-    d = points[:, None, :] - centers[None, :, :]  # (P, m, 2)
-    r2 = jnp.sum(d * d, axis=-1)
-    positive = r2 > 0.0
-    # The double where keeps both value and gradient finite at an eddy centre.
-    safe_r2 = jnp.where(positive, r2, 1.0)
-    s = jnp.where(positive, strengths * -jnp.expm1(-safe_r2 / core_radius**2) / safe_r2, 0.0)
-    cx = jnp.sum(s * d[..., 1], axis=1)
-    cy = jnp.sum(-s * d[..., 0], axis=1)
+    # x and y apart and the (static, few) eddies unrolled: XLA:CPU vectorises flat arrays of
+    # points well but not reductions over a minor axis of size 2 or m (measured ~1.6x faster).
+    px, py = points[:, 0], points[:, 1]
+    inv_core2 = 1.0 / core_radius**2
+    cx = cy = jnp.zeros_like(px)
+    for e in range(centers.shape[0]):
+        dx, dy = px - centers[e, 0], py - centers[e, 1]
+        r2 = dx * dx + dy * dy
+        positive = r2 > 0.0
+        # The double where keeps both value and gradient finite at an eddy centre.
+        safe_r2 = jnp.where(positive, r2, 1.0)
+        s = jnp.where(positive, strengths[e] * -jnp.expm1(-safe_r2 * inv_core2) / safe_r2, 0.0)
+        cx, cy = cx + s * dy, cy - s * dx
     return jnp.stack([cx, cy], axis=-1)
 
 
@@ -48,13 +53,15 @@ def paper_current(points, centers, coefficients, core_radius):
       coefficients: ``(m, 2)`` intensity coefficients ``a = (a_x, a_y)``.
       core_radius: ``delta``; ``f`` is replaced by ``max(f, delta^2)`` (SPEC section 2).
     """
-    d = points[:, None, :] - centers[None, :, :]
-    f = jnp.maximum(jnp.sum(d * d, axis=-1), core_radius**2)
-    ax = jnp.abs(coefficients[:, 0])
-    ay = coefficients[:, 1]
-    cx = (-ax * d[..., 0] - jnp.abs(ay) * d[..., 1]) / f
-    cy = (-jnp.sign(ay) * ax * d[..., 0] - jnp.abs(ay) * d[..., 1]) / f
-    return jnp.stack([jnp.sum(cx, axis=1), jnp.sum(cy, axis=1)], axis=-1)
+    px, py = points[:, 0], points[:, 1]
+    cx = cy = jnp.zeros_like(px)
+    for e in range(centers.shape[0]):
+        dx, dy = px - centers[e, 0], py - centers[e, 1]
+        f = jnp.maximum(dx * dx + dy * dy, core_radius**2)
+        ax, ay = jnp.abs(coefficients[e, 0]), coefficients[e, 1]
+        cx = cx + (-ax * dx - jnp.abs(ay) * dy) / f
+        cy = cy + (-jnp.sign(ay) * ax * dx - jnp.abs(ay) * dy) / f
+    return jnp.stack([cx, cy], axis=-1)
 
 
 def current_at(points, params):

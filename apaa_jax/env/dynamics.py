@@ -64,8 +64,10 @@ def drift_and_decay(pos, weight, weight0, is_open, current, region, dt, decay, t
 
 def pairwise_distance(a, b):
     """``(A, 2), (B, 2) -> (A, B)`` Euclidean distances (Eq. 9)."""
-    d = a[:, None, :] - b[None, :, :]
-    return jnp.sqrt(jnp.sum(d * d, axis=-1))
+    # Components apart, for the same reason as in current.vortex_current.
+    dx = a[:, None, 0] - b[None, :, 0]
+    dy = a[:, None, 1] - b[None, :, 1]
+    return jnp.sqrt(dx * dx + dy * dy)
 
 
 def salvage(dist, power, weight, candidates, salvage_radius):

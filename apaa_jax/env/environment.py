@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from apaa_jax.env import dynamics, rewards
 from apaa_jax.env.actions import NUM_ACTIONS
@@ -56,7 +57,10 @@ def _append_salvages(state: EnvState, salvagers, rew):
     n_m = state.task_seq.shape[1]
     since = state.reward_since_salvage + rew
     s = salvagers.astype(jnp.int32)  # (N_u, N_m)
-    rank = jnp.cumsum(s, axis=1) - s  # earlier salvages this step
+    # Earlier salvages this step, as a product with a constant strictly-upper-triangular
+    # matrix: XLA:CPU lowers cumsum to a slow reduce-window.
+    earlier = jnp.asarray(np.triu(np.ones((n_m, n_m), np.int32), k=1))
+    rank = jnp.sum(s[:, :, None] * earlier[None, :, :], axis=1)
     slot = state.task_count[:, None] + rank
     hit = salvagers[:, :, None] & (slot[:, :, None] == jnp.arange(n_m)[None, None, :])
     targets = jnp.arange(n_m, dtype=jnp.int32)[None, :, None]

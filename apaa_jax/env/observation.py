@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import jax.numpy as jnp
-import numpy as np
 
 from apaa_jax.env.current import current_at
 
@@ -12,13 +11,6 @@ def obs_dim(num_auvs: int, num_targets: int) -> int:
     """Own (pos 2, vel 2, power, energy) + others (pos 2, vel 2) + targets (pos 2, w, emerg,
     cpl) + current at own position (2)."""
     return 6 + 4 * (num_auvs - 1) + 5 * num_targets + 2
-
-
-def _others_index(n: int) -> np.ndarray:
-    """``(n, n-1)``: for AUV i, the other AUVs in index order."""
-    return np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.int32).reshape(
-        n, n - 1
-    )
 
 
 def observe(state, params, current=None):
@@ -45,9 +37,12 @@ def observe(state, params, current=None):
         ],
         axis=1,
     )
-    others_idx = _others_index(n_u)
     per_auv = jnp.concatenate([pos, vel], axis=1)  # (N_u, 4)
-    others = per_auv[others_idx].reshape(n_u, -1)
+    # Static slices rather than a gather with _others_index (gathers are slow on XLA:CPU).
+    others = jnp.stack(
+        [jnp.concatenate([per_auv[j] for j in range(n_u) if j != i] or [per_auv[:0, 0]])
+         for i in range(n_u)]
+    ).reshape(n_u, 4 * (n_u - 1))
     emerg = sc.target_emergency * state.target_weight / sc.target_weight
     targets = jnp.concatenate(
         [
