@@ -6,7 +6,7 @@
 For each batch size ``E`` on the paper scenario:
 
 * ``jax_random``: a jitted ``lax.scan`` of ``--steps`` steps over ``E`` vmapped episodes with
-  uniformly random actions;
+  uniformly random actions (:func:`random_joint_actions`: one random word per environment);
 * ``jax_qnet``: the same with greedy actions of the shared Q-network (``MLP(17)``, hidden 64,
   2 layers, parameters from ``init``) on ``apaa_jax.env.observe`` observations;
 * ``numpy_vectorized``: :func:`benchmarks.numpy_env.step_batch` over ``E`` environments (the
@@ -52,6 +52,20 @@ def peak_rss_mb() -> float:
     return r / (1024 * 1024) if sys.platform == "darwin" else r / 1024
 
 
+def random_joint_actions(key, num_envs: int, num_auvs: int):
+    """``(E, N_u)`` uniform actions from one 32-bit threefry word per environment, read as
+    ``N_u`` base-17 digits (bias below 17^N_u / 2^32, about 1e-6 for three AUVs). Drawing
+    each action with ``randint`` (two words each) costs more than a third of the step itself,
+    so it would measure the sampler rather than the environment. Past 17^N_u > 2^32 / 1000
+    each AUV gets its own word."""
+    space = NUM_ACTIONS**num_auvs
+    if space * 1000 > 2**32:
+        return (jax.random.bits(key, (num_envs, num_auvs)) % NUM_ACTIONS).astype(jnp.int32)
+    word = jax.random.bits(key, (num_envs,)) % space
+    digits = [(word // NUM_ACTIONS**i) % NUM_ACTIONS for i in range(num_auvs)]
+    return jnp.stack(digits, axis=-1).astype(jnp.int32)
+
+
 def make_jax_run(params, num_envs: int, num_steps: int, policy: str, net_params=None):
     """Jitted ``key -> scalar``: reset ``E`` episodes and scan ``num_steps`` steps."""
     net = MLP(outputs=NUM_ACTIONS, hidden=64, layers=2)
@@ -63,7 +77,7 @@ def make_jax_run(params, num_envs: int, num_steps: int, policy: str, net_params=
         def body(carry, k):
             s, o = carry
             if policy == "random":
-                a = jax.random.randint(k, (num_envs, params.num_auvs), 0, NUM_ACTIONS)
+                a = random_joint_actions(k, num_envs, params.num_auvs)
             else:
                 a = jnp.argmax(net.apply(net_params, o), axis=-1).astype(jnp.int32)
             o, s, r, _, _ = vstep(s, a)
@@ -207,6 +221,7 @@ def main(argv=None) -> dict:
         "settings": {"sizes": sizes, "steps": steps, "repeats": repeats, "quick": args.quick,
                      "numpy_single_steps": single_steps,
                      "numpy_batch_work_cap": NUMPY_BATCH_WORK, "numpy_dtype": "float32",
+                     "random_actions": "one threefry word per env, N_u base-17 digits",
                      "qnet": {"outputs": NUM_ACTIONS, "hidden": 64, "layers": 2,
                               "params": "init(PRNGKey(0))", "policy": "greedy argmax"}},
         "baselines": {"numpy_single": single,

@@ -139,3 +139,18 @@ def test_bench_train_quick_writes_every_field(tmp_path):
     assert data["sweep"][0]["ratio_to_S1"] == 1.0
     for r in data["sweep"]:
         assert r["seed_episodes_per_s"] > 0 and r["extrapolated_full_protocol_s"] > r["compile_s"]
+
+
+@pytest.mark.parametrize("num_auvs", [3, 8])
+def test_random_joint_actions_are_uniform(num_auvs):
+    """Every AUV's action is uniform on 0..16 (chi-square), and AUVs are not coupled: the
+    joint counts of two AUVs are uniform on the 17 x 17 grid too."""
+    from scipy import stats
+
+    a = np.asarray(bench_env.random_joint_actions(jax.random.PRNGKey(3), 40_000, num_auvs))
+    assert a.shape == (40_000, num_auvs) and a.min() >= 0 and a.max() <= 16
+    for i in range(num_auvs):
+        counts = np.bincount(a[:, i], minlength=17)
+        assert stats.chisquare(counts).pvalue > 1e-4, (i, counts)
+    pair = np.bincount(a[:, 0] * 17 + a[:, 1], minlength=289)
+    assert stats.chisquare(pair).pvalue > 1e-4
