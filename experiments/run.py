@@ -105,7 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("rollout", help="run a non-learning policy for one episode and draw it")
     _add_scenario_args(p)
-    p.add_argument("--policy", default="greedy", choices=["random", "greedy"])
+    p.add_argument("--policy", default="greedy",
+                   choices=["random", "heading", "greedy", "assign", "coalition"])
     p.add_argument("--out", default=None, help="output directory (default: runs/rollout-<time>)")
     p.add_argument("--overwrite", action="store_true", help="replace results already in --out")
 

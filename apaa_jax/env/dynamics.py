@@ -12,8 +12,11 @@ from apaa_jax.env.actions import action_directions, action_speed_fractions
 
 def commanded_velocity(actions, vmax, slow_fraction):
     """Velocity ``v_i`` commanded by each AUV's action (Sec. 4.2): ``(N_u,)`` -> ``(N_u, 2)``."""
-    dirs = action_directions()[actions]
-    frac = action_speed_fractions(slow_fraction)[actions]
+    # A one-hot select instead of indexing the 17-row tables: XLA:CPU gathers are slow, and
+    # a sum of one entry and zeros is exact.
+    onehot = actions[:, None] == jnp.arange(action_directions().shape[0])[None, :]  # (N_u, 17)
+    dirs = jnp.sum(jnp.where(onehot[:, :, None], action_directions()[None], 0.0), axis=1)
+    frac = jnp.sum(jnp.where(onehot, action_speed_fractions(slow_fraction)[None], 0.0), axis=1)
     return dirs * (frac * vmax)[:, None]
 
 

@@ -1,5 +1,26 @@
-"""Non-learning allocators (random, greedy)."""
+"""Non-learning allocators, each ``policy(key, state, params) -> (N_u,)`` int32 actions.
 
-from apaa_jax.policies.baselines import POLICIES, greedy_policy, random_policy
+``greedy`` (nearest open target), ``assign`` (optimal one-to-one assignment by estimated
+time to reach) and ``coalition`` (sequential-greedy coalitions whose power covers a target)
+all steer with current compensation (:mod:`apaa_jax.policies.steering`); ``heading`` is the
+uncompensated nearest-target heading and ``random`` the uniform policy.
+"""
 
-__all__ = ["POLICIES", "greedy_policy", "random_policy"]
+from apaa_jax.policies.assign import assign_policy
+from apaa_jax.policies.baselines import greedy_policy, heading_policy, random_policy
+from apaa_jax.policies.coalition import coalition_policy
+
+POLICIES = {
+    "random": random_policy,
+    "heading": heading_policy,
+    "greedy": greedy_policy,
+    "assign": assign_policy,
+    "coalition": coalition_policy,
+}
+"""Name -> policy, as the CLI's ``--policy`` spells them."""
+
+ALLOCATORS = ("greedy", "assign", "coalition")
+"""The classical allocators every report compares the learners with."""
+
+__all__ = ["ALLOCATORS", "POLICIES", "assign_policy", "coalition_policy", "greedy_policy",
+           "heading_policy", "random_policy"]
