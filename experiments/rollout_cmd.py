@@ -32,8 +32,10 @@ def run_rollout(args) -> dict:
     params = resolve_scenario(args.scenario, args.seed)
     out = prepare_out_dir(args.out or default_run_dir("rollout"), args.overwrite)
     policy = POLICIES[args.policy]
-    run = jax.jit(lambda k: rollout(k, params, policy))
-    s0, sf, traj = run(jax.random.PRNGKey(args.seed))
+    # params traced, not baked in as constants: XLA would fold them differently from
+    # `replay`'s program and the replayed steps could differ by an ulp.
+    run = jax.jit(lambda k, p: rollout(k, p, policy))
+    s0, sf, traj = run(jax.random.PRNGKey(args.seed), params)
     data = trajectory_to_dict(s0, traj, sf)
     n = len(data["steps"])
     save_scenario(out / "scenario.json", params)

@@ -362,3 +362,19 @@ def test_next_target_pos_follows_eq_11():
     got = np.asarray(jax.jit(next_target_pos)(s, p))
     np.testing.assert_allclose(got[0], [5.0 + 2.0 * CORE, 5.0], rtol=1e-5)
     np.testing.assert_allclose(got[1], [5.0, 3.0])
+
+
+def test_replay_reproduces_allocator_rollouts_bit_for_bit():
+    """`replay` of the actions an allocator chose gives exactly its rollout (the policy's own
+    current evaluation must not change how the step rounds)."""
+    from apaa_jax.training.rollout import replay
+
+    p = paper_params()
+    run = jax.jit(lambda k, p, pol: rollout(k, p, pol), static_argnums=2)
+    rep = jax.jit(replay)
+    for name, pol in ALL_POLICIES.items():
+        _, fin, traj = run(KEY, p, pol)
+        _, fin2, traj2 = rep(p, traj.actions)
+        np.testing.assert_array_equal(np.asarray(traj.state.auv_pos), np.asarray(traj2.state.auv_pos),
+                                      err_msg=name)
+        assert float(fin.metrics.tcr) == float(fin2.metrics.tcr), name

@@ -37,7 +37,11 @@ def rollout(key, params, policy, num_steps: int | None = None):
     def body(state, k):
         k_act, k_step = jax.random.split(k)
         actions = policy(k_act, state, params)
-        _, nxt, rew, done, info = step(k_step, state, actions, params)
+        # Keep XLA from fusing the policy's arithmetic (e.g. its own current evaluation) into
+        # the step's: fused differently, the step rounds differently (an ulp), and `replay` of
+        # the recorded actions would not reproduce the rollout bit for bit.
+        state_b, actions = jax.lax.optimization_barrier((state, actions))
+        _, nxt, rew, done, info = step(k_step, state_b, actions, params)
         return nxt, Trajectory(nxt, actions, rew, done, info["valid"])
 
     final, traj = jax.lax.scan(body, state0, jax.random.split(key, num_steps))
