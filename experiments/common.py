@@ -62,3 +62,19 @@ def read_json(path, what: str):
         raise UsageError(f"{what} file '{path}' does not exist") from None
     except json.JSONDecodeError as err:
         raise UsageError(f"{what} file '{path}' is not valid JSON: {err}") from None
+
+
+def scenario_from_args(args):
+    """The ``EnvParams`` of ``--scenario`` (with ``--auvs``/``--targets`` for 'random')."""
+    from apaa_jax.env.scenario_io import resolve_scenario
+    from apaa_jax.env.scenarios import RandomScenarioConfig
+
+    n_u, n_m = getattr(args, "auvs", 3), getattr(args, "targets", 5)
+    if not 1 <= n_u <= 16:
+        raise UsageError(f"--auvs must be in 1..16, got {n_u}")
+    if not 1 <= n_m <= 24:
+        raise UsageError(f"--targets must be in 1..24, got {n_m}")
+    if args.scenario != "random" and (n_u, n_m) != (3, 5):
+        raise UsageError("--auvs and --targets size a random scenario; use --scenario random")
+    return resolve_scenario(args.scenario, args.seed,
+                            RandomScenarioConfig(num_auvs=n_u, num_targets=n_m))

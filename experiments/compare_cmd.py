@@ -10,12 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from apaa_jax.env.scenario_io import resolve_scenario
 from apaa_jax.training import metrics_log
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import ALGOS, TrainConfig
 from experiments.analysis import ci95, episodes_to_fraction, final_level, seed_curves
-from experiments.common import UsageError, write_json
+from experiments.common import UsageError, scenario_from_args, write_json
 from experiments.plots import plot_comparison
 from experiments.train_cmd import run_eval, train_and_report
 
@@ -100,7 +99,7 @@ def run_compare(args) -> dict:
     missing = [a for a in algos if a not in ALGOS]
     if missing:
         raise UsageError(f"algorithms {missing} are not available in this build (have {list(ALGOS)})")
-    params = resolve_scenario(args.scenario, args.seed)
+    params = scenario_from_args(args)
     out = Path(args.out)
     _prepare(out, _settings(args), args.overwrite)
 

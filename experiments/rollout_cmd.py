@@ -6,7 +6,7 @@ import jax
 import numpy as np
 
 from apaa_jax.env.actions import check_actions
-from apaa_jax.env.scenario_io import resolve_scenario, save_scenario
+from apaa_jax.env.scenario_io import save_scenario
 from apaa_jax.env.trajectory import trajectory_to_dict
 from apaa_jax.policies import POLICIES
 from apaa_jax.training.rollout import replay, rollout
@@ -16,6 +16,7 @@ from experiments.common import (
     default_run_dir,
     prepare_out_dir,
     read_json,
+    scenario_from_args,
     write_json,
 )
 from experiments.plots import plot_trajectory
@@ -29,7 +30,7 @@ def _print_metrics(m: dict) -> None:
 
 
 def run_rollout(args) -> dict:
-    params = resolve_scenario(args.scenario, args.seed)
+    params = scenario_from_args(args)
     out = prepare_out_dir(args.out or default_run_dir("rollout"), args.overwrite)
     policy = POLICIES[args.policy]
     # params traced, not baked in as constants: XLA would fold them differently from
@@ -49,7 +50,7 @@ def run_rollout(args) -> dict:
 
 
 def run_replay(args) -> dict:
-    params = resolve_scenario(args.scenario, args.seed)
+    params = scenario_from_args(args)
     spec = read_json(args.actions, "actions")
     if not isinstance(spec, dict) or set(spec) != {"actions"}:
         raise UsageError(f"actions file '{args.actions}' must be an object with the single key 'actions'")

@@ -30,8 +30,11 @@ MAIN_JOB = ["train", "--algo", "apaa", "--scenario", "paper", "--episodes", "500
 
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper",
-                   help="'paper' (Tables 6-8), 'random' (Sec. 6.1, drawn from --seed) or a JSON file")
+                   help="'paper' (Tables 6-8), 'random' (Sec. 6.1, drawn from --seed; train draws "
+                   "a new one every episode) or a JSON file")
     p.add_argument("--seed", type=int, default=0, help="random seed (policy and random scenario)")
+    p.add_argument("--auvs", type=int, default=3, help="N_u of a random scenario (1..16)")
+    p.add_argument("--targets", type=int, default=5, help="N_m of a random scenario (1..24)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from experiments.common import UsageError, prepare_out_dir, write_json
+from experiments.common import UsageError, prepare_out_dir, scenario_from_args, write_json
 
 _SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
@@ -95,7 +95,6 @@ def run_member(args) -> dict:
     """One process of a ``jax.distributed`` sweep: join the runtime, train this process's share
     of the seeds (sharded over every device of every process), and let process 0 write the run
     directory in ``train``'s format."""
-    from apaa_jax.env.scenario_io import resolve_scenario
     from apaa_jax.training.placement import SeedSharded, initialize_distributed
     from experiments.train_cmd import config_from_args, train_and_report
 
@@ -109,7 +108,7 @@ def run_member(args) -> dict:
     except ValueError as err:
         raise UsageError(str(err)) from None
     config = config_from_args(args)
-    params = resolve_scenario(args.scenario, args.seed)
+    params = scenario_from_args(args)
     t0 = time.perf_counter()
     summary = train_and_report(config, params, Path(args.out), scenario_label=args.scenario,
                                resume=args.resume, overwrite=args.overwrite,

@@ -8,7 +8,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from apaa_jax.env.scenario_io import params_from_dict, resolve_scenario
+from apaa_jax.env.scenario_io import params_from_dict
 from apaa_jax.env.trajectory import METRIC_NAMES, metrics_to_dict, trajectory_to_dict
 from apaa_jax.training import metrics_log
 from apaa_jax.training.checkpoint import Checkpointer
@@ -18,15 +18,19 @@ from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.rollout import rollout
 from experiments.analysis import episodes_to_fraction, final_level, seed_curves
 from experiments.apaa_tables import write_tables
-from experiments.common import UsageError, default_run_dir, write_json
+from experiments.common import UsageError, default_run_dir, scenario_from_args, write_json
 from experiments.plots import plot_learning_curves, plot_trajectory
 
 REPORTED = ("task_reward", "collisions", "energy_used", "time", "salvaged")
 
 
 def config_from_args(args) -> TrainConfig:
+    """The config of ``train``'s options; ``--scenario random`` trains on a new random
+    scenario every episode (``random_scenarios``; ``--set random_scenarios=false`` keeps the
+    one drawn from ``--seed``)."""
     base = TrainConfig(algo=args.algo, episodes=args.episodes, num_envs=args.envs,
-                       num_seeds=args.seeds, seed=args.seed)
+                       num_seeds=args.seeds, seed=args.seed,
+                       random_scenarios=getattr(args, "scenario", None) == "random")
     return base.with_overrides(args.set or [])
 
 
@@ -51,7 +55,7 @@ def _print_eval_table(title: str, summary: dict) -> None:
 
 def run_train(args) -> dict:
     config = config_from_args(args)
-    params = resolve_scenario(args.scenario, args.seed)
+    params = scenario_from_args(args)
     out = Path(args.out) if args.out else default_run_dir(config.algo)
     return train_and_report(config, params, out, scenario_label=args.scenario,
                             resume=args.resume, overwrite=args.overwrite,

@@ -17,7 +17,9 @@ from apaa_jax.env.scenarios import (
     make_scenario,
     paper_params,
     paper_scenario,
+    random_config_like,
     random_params,
+    random_params_like,
     random_scenario,
 )
 
@@ -39,7 +41,9 @@ __all__ = [
     "paper_scenario",
     "params_from_dict",
     "params_to_dict",
+    "random_config_like",
     "random_params",
+    "random_params_like",
     "random_scenario",
     "reset",
     "resolve_scenario",

@@ -113,3 +113,15 @@ def random_params(key, config: RandomScenarioConfig = RandomScenarioConfig(), **
     return dataclasses.replace(
         EnvParams(scenario=random_scenario(key, config), region=config.region), **overrides
     )
+
+
+def random_config_like(params: EnvParams) -> RandomScenarioConfig:
+    """The generator's ranges (Sec. 6.1) at the sizes and region of ``params``."""
+    return RandomScenarioConfig(num_auvs=params.num_auvs, num_targets=params.num_targets,
+                                num_eddies=params.scenario.num_eddies, region=float(params.region))
+
+
+def random_params_like(template: EnvParams, key) -> EnvParams:
+    """``template`` with its scenario replaced by a random one of the same sizes (jittable,
+    vmappable over ``key``): the constants and static fields stay the template's."""
+    return template.replace(scenario=random_scenario(key, random_config_like(template)))

@@ -45,6 +45,8 @@ class EpisodeBatch:
     """:class:`~apaa_jax.env.params.EnvState` with leading axis ``E`` at ``max_steps``."""
     episode: jnp.ndarray
     """``(E,)`` 1-based episode numbers."""
+    scenario_key: jnp.ndarray | None = None
+    """``(E, 2)`` keys of the random scenarios played (``random_scenarios``), else None."""
 
 
 def flatten_valid(batch: EpisodeBatch):

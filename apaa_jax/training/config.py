@@ -57,6 +57,10 @@ class TrainConfig:
     seed_offset: int = 0
     """Index of this run's first seed: a sweep worker training seeds ``o..o+S-1`` of a larger
     sweep sets it to ``o``, so each seed is the same run wherever it trains."""
+    random_scenarios: bool = False
+    """Draw a fresh random scenario (Sec. 6.1, SPEC section 6) at every episode reset, of the
+    run scenario's size and region, instead of replaying the run scenario; greedy evaluation
+    during training stays on the run scenario. ``train --scenario random`` sets it."""
     tsm_size: int = 15
     """APAA: ``N``, rows of the task sequence matrix (Table 5)."""
     eta: float = 0.1
@@ -115,6 +119,7 @@ class TrainConfig:
             need(isinstance(getattr(self, name), int) and getattr(self, name) >= 1, name, "an integer >= 1")
         need(isinstance(self.seed_offset, int) and self.seed_offset >= 0, "seed_offset",
              "an integer >= 0")
+        need(isinstance(self.random_scenarios, bool), "random_scenarios", "true or false")
         need(isinstance(self.tsm_size, int) and self.tsm_size >= 1, "tsm_size", "an integer >= 1")
         need(isinstance(self.amend_after, int) and self.amend_after >= 0, "amend_after", "an integer >= 0")
         need(0 < self.eta < 1, "eta", "in (0, 1)")

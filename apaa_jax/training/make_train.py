@@ -17,6 +17,7 @@ from flax import struct
 from apaa_jax.env.actions import NUM_ACTIONS
 from apaa_jax.env.environment import reset, step
 from apaa_jax.env.observation import obs_dim, observe
+from apaa_jax.env.scenarios import random_params_like
 from apaa_jax.learners.replay_buffer import Transition
 from apaa_jax.training.agents import EpisodeBatch, make_agent
 from apaa_jax.training.rollout import rollout
@@ -51,14 +52,21 @@ class Train:
         The step loop is a ``lax.while_loop`` that ends when every episode is done (at most
         ``max_steps``); rows past an episode's end stay zero with ``valid`` False.
         """
-        params = self.env_params
         num_envs = self.config.num_envs
         gamma = self.config.gamma
         episode = first_episode + 1 + jnp.arange(num_envs, dtype=jnp.int32)
-        k_reset, k_steps = jax.random.split(key)
-        obs, state = jax.vmap(reset, in_axes=(0, None))(jax.random.split(k_reset, num_envs), params)
+        if self.config.random_scenarios:
+            k_reset, k_scen, k_steps = jax.random.split(key, 3)
+            scenario_keys = jax.random.split(k_scen, num_envs)
+            params = jax.vmap(self.scenario_params)(scenario_keys)
+            p_axis = 0
+        else:
+            k_reset, k_steps = jax.random.split(key)
+            scenario_keys = None
+            params, p_axis = self.env_params, None
+        obs, state = jax.vmap(reset, in_axes=(0, p_axis))(jax.random.split(k_reset, num_envs), params)
 
-        def env_step(obs, state, k, ep):
+        def env_step(obs, state, k, ep, params):
             k_act, k_env = jax.random.split(k)
             actions = self.agent.act(agent_state, k_act, obs, state, ep)
             nobs, nstate, rew, _, info = step(k_env, state, actions, params)
@@ -67,10 +75,11 @@ class Train:
             return nobs, nstate, tr, info["valid"]
 
         # Shapes of one step's outputs, to preallocate the (T, E, ...) record.
+        vstep = jax.vmap(env_step, in_axes=(0, 0, 0, 0, p_axis))
         proto = jax.eval_shape(
-            lambda: jax.vmap(env_step)(obs, state, jax.random.split(k_steps, num_envs), episode)
+            lambda: vstep(obs, state, jax.random.split(k_steps, num_envs), episode, params)
         )
-        horizon = params.max_steps
+        horizon = self.env_params.max_steps
         record = jax.tree.map(lambda x: jnp.zeros((horizon, *x.shape), x.dtype), proto[2:])
 
         def cond(carry):
@@ -81,7 +90,7 @@ class Train:
         def body(carry):
             t, obs, state, rec = carry
             keys = jax.random.split(jax.random.fold_in(k_steps, t), num_envs)
-            nobs, nstate, tr, valid = jax.vmap(env_step)(obs, state, keys, episode)
+            nobs, nstate, tr, valid = vstep(obs, state, keys, episode, params)
             rec = jax.tree.map(lambda r, x: jax.lax.dynamic_update_index_in_dim(r, x, t, 0),
                                rec, (tr, valid))
             return t + 1, nobs, nstate, rec
@@ -91,7 +100,13 @@ class Train:
         )
         # Time-major record -> each episode's steps together, as the pool wants them.
         tr = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), tr)
-        return EpisodeBatch(transitions=tr, valid=valid.T, final_state=final, episode=episode)
+        return EpisodeBatch(transitions=tr, valid=valid.T, final_state=final, episode=episode,
+                            scenario_key=scenario_keys)
+
+    def scenario_params(self, key):
+        """The random scenario that ``key`` draws (``random_scenarios``): the run scenario's
+        sizes, region and constants around :func:`~apaa_jax.env.random_scenario`."""
+        return random_params_like(self.env_params, key)
 
     def iteration(self, rs: RunnerState):
         """One compiled training iteration: E episodes, then ``learn``."""
@@ -100,6 +115,8 @@ class Train:
         batch = self.collect(rs.agent, k_collect, rs.episodes)
         agent_state = self.agent.learn(rs.agent, k_learn, batch)
         out = {"metrics": batch.final_state.metrics, "epsilon": jnp.full((self.config.num_envs,), eps)}
+        if batch.scenario_key is not None:
+            out["scenario_key"] = batch.scenario_key
         rs = RunnerState(agent=agent_state, key=key, episodes=rs.episodes + self.config.num_envs)
         return rs, out
 
