@@ -75,6 +75,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace a comparison with other settings")
     p.add_argument("--no-progress", action="store_true")
 
+    p = sub.add_parser("generalize", help="train on random scenarios; every learner and allocator "
+                       "on the same held-out scenarios and the paper scenario")
+    p.add_argument("--algos", nargs="+", default=["ddqn", "per", "ppo", "apaa"])
+    p.add_argument("--episodes", type=int, default=5000)
+    p.add_argument("--envs", type=int, default=1)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0, help="base training seed")
+    p.add_argument("--heldout", type=int, default=1000, help="held-out random scenarios")
+    p.add_argument("--sizes", nargs="+", default=["3x5"],
+                   help="scenario sizes AUVSxTARGETS, e.g. 2x3 3x5 8x12 (one table row each)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="override a config field for every learner (repeatable)")
+    p.add_argument("--out", required=True, help="output directory (resumed if interrupted)")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+
     p = sub.add_parser("sweep", help="a seed sweep split over worker processes, one per core")
     p.add_argument("--algo", default="ddqn", choices=list(ALGOS))
     _add_scenario_args(p)
@@ -127,6 +143,7 @@ COMMANDS = {
     "plot": ("experiments.train_cmd", "run_plot"),
     "compare": ("experiments.compare_cmd", "run_compare"),
     "sweep": ("experiments.sweep_cmd", "run_sweep"),
+    "generalize": ("experiments.generalize_cmd", "run_generalize"),
     "rollout": ("experiments.rollout_cmd", "run_rollout"),
     "replay": ("experiments.rollout_cmd", "run_replay"),
 }

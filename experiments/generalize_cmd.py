@@ -1,0 +1,242 @@
+"""``generalize``: train every learner on random scenarios, then evaluate every learner and
+every classical allocator on the same held-out random scenarios and on the paper scenario.
+
+    python experiments/run.py generalize --episodes 5000 --seeds 3 --out DIR
+        [--algos ddqn per ppo apaa] [--heldout 1000] [--sizes 3x5 2x3 8x12]
+
+For each size ``NuxNm`` (default only the paper's 3x5) the learners train with
+``random_scenarios`` (a new scenario at every episode reset) in ``DIR/<size>/<algo>/``; the
+held-out set is :func:`apaa_jax.training.evaluation.heldout_keys` (a key chain training never
+uses), the same for every method. Writes ``generalize.json``, ``report.md`` and
+``generalization.png``; an interrupted run resumes its learners from their checkpoints.
+"""
+
+from __future__ import annotations
+
+import time
+import types
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from apaa_jax.env.scenarios import RandomScenarioConfig, paper_params, random_params
+from apaa_jax.policies import ALLOCATORS, POLICIES
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.evaluation import (
+    agent_policy,
+    evaluate_batch,
+    heldout_keys,
+    max_task_reward,
+    scenario_batch,
+)
+from experiments.analysis import ci95
+from experiments.common import UsageError, write_json
+from experiments.compare_cmd import ORDER, _prepare, _train_one
+
+METRICS = (("salvage_rate", "salvage rate", True, 3), ("task_fraction", "task reward / max", True, 3),
+           ("energy_used", "energy [J]", False, 0), ("collisions", "collisions", False, 2),
+           ("time", "time [s]", False, 1))
+"""(key, label, higher is better, digits) of the report's columns."""
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        n_u, n_m = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--sizes entries must look like 3x5 (AUVs x targets), got '{text}'") from None
+    if not (1 <= n_u <= 16 and 1 <= n_m <= 24):
+        raise UsageError(f"--sizes '{text}': AUVs must be in 1..16 and targets in 1..24")
+    return n_u, n_m
+
+
+def _settings(args) -> dict:
+    return {"command": "generalize", "episodes": args.episodes, "envs": args.envs,
+            "seeds": args.seeds, "seed": args.seed, "algos": list(args.algos),
+            "heldout": args.heldout, "sizes": list(args.sizes), "set": args.set or []}
+
+
+def _per_episode(metrics, params_batch) -> dict:
+    """Per-scenario metrics as NumPy arrays, with the two normalised ones."""
+    m = jax.device_get(metrics)
+    n_m = params_batch.scenario.target_pos.shape[-2]
+    return {
+        "salvage_rate": np.asarray(m.salvaged, float) / n_m,
+        "task_fraction": np.asarray(m.task_reward) / np.asarray(max_task_reward(params_batch)),
+        "task_reward": np.asarray(m.task_reward, float),
+        "tcr": np.asarray(m.tcr, float),
+        "energy_used": np.asarray(m.energy_used, float),
+        "collisions": np.asarray(m.collisions, float),
+        "time": np.asarray(m.time, float),
+    }
+
+
+def _summarise(per_seed: list[dict]) -> dict:
+    """Mean and 95 % CI over scenarios of the seed-averaged value of each scenario; the sd
+    over seeds of each seed's mean."""
+    out = {}
+    for k in per_seed[0]:
+        x = np.stack([d[k] for d in per_seed])  # (S, B)
+        by_scenario = x.mean(axis=0)
+        half = float(ci95(by_scenario[:, None])[0]) if by_scenario.size > 1 else float(
+            ci95(x.mean(axis=1)[:, None])[0])
+        out[k] = {"mean": float(by_scenario.mean()), "ci95": half,
+                  "seed_sd": float(x.mean(axis=1).std()) if x.shape[0] > 1 else 0.0}
+    return out
+
+
+def _train(algo, args, template, out: Path) -> dict:
+    """Train (or resume) one learner on random scenarios of ``template``'s size."""
+    ns = types.SimpleNamespace(episodes=args.episodes, envs=args.envs, seeds=args.seeds,
+                               seed=args.seed, set=["random_scenarios=true", *(args.set or [])],
+                               scenario="random", no_progress=args.no_progress)
+    return _train_one(algo, ns, template, out)
+
+
+def _evaluate_size(args, n_u: int, n_m: int, out: Path) -> dict:
+    from experiments.train_cmd import load_run
+
+    size = f"{n_u}x{n_m}"
+    template = random_params(jax.random.PRNGKey(args.seed),
+                             RandomScenarioConfig(num_auvs=n_u, num_targets=n_m))
+    heldout = scenario_batch(template, heldout_keys(args.heldout))
+    paper = paper_params() if (n_u, n_m) == (3, 5) else None
+    sets = {"heldout": heldout}
+    if paper is not None:
+        sets["paper"] = jax.tree.map(lambda x: jnp.asarray(x)[None], paper)
+    results = {name: {} for name in sets}
+    training = {}
+    for algo in args.algos:
+        print(f"[{size} {algo}] training {args.seeds} seed(s) x {args.episodes} episodes on "
+              "random scenarios ...", flush=True)
+        summary = _train(algo, args, template, out)
+        training[algo] = {"wall_s": summary["wall_s"], "compile_s": summary["compile_s"]}
+        config, _, train, rs = load_run(out / algo)
+        variants = {algo: None}
+        if hasattr(train.agent, "plain_greedy"):
+            variants[f"{algo}-plain"] = train.agent.plain_greedy
+        for label, greedy in variants.items():
+            for set_name, batch in sets.items():
+                def one_seed(agent_state, batch=batch, greedy=greedy, agent=train.agent):
+                    return evaluate_batch(agent_policy(agent, agent_state, greedy), batch)
+
+                metrics = jax.jit(jax.vmap(one_seed))(rs.agent)
+                per_seed = [_per_episode(jax.tree.map(lambda x, s=s: x[s], metrics), batch)
+                            for s in range(config.num_seeds)]
+                results[set_name][label] = _summarise(per_seed)
+        print(f"[{size} {algo}] held-out salvage rate "
+              f"{results['heldout'][algo]['salvage_rate']['mean']:.3f}", flush=True)
+    for name in ALLOCATORS:
+        for set_name, batch in sets.items():
+            t0 = time.perf_counter()
+            metrics = jax.jit(lambda b, pol=POLICIES[name]: evaluate_batch(pol, b))(batch)
+            results[set_name][name] = _summarise([_per_episode(metrics, batch)])
+            results[set_name][name]["eval_s"] = time.perf_counter() - t0
+    return {"size": size, "num_auvs": n_u, "num_targets": n_m, "results": results,
+            "training": training}
+
+
+def run_generalize(args) -> dict:
+    algos = [a for a in ORDER if a in args.algos]
+    if not algos or set(args.algos) - set(ORDER):
+        raise UsageError(f"--algos must name some of {list(ORDER)}, got {args.algos}")
+    args.algos = algos
+    if args.heldout < 2:
+        raise UsageError(f"--heldout must be >= 2 scenarios, got {args.heldout}")
+    sizes = [parse_size(s) for s in args.sizes]
+    TrainConfig(episodes=args.episodes, num_envs=args.envs, num_seeds=args.seeds).with_overrides(
+        args.set or [])  # a bad --set fails here, before anything is written
+    out = Path(args.out)
+    _prepare(out, _settings(args), args.overwrite)
+    per_size = [_evaluate_size(args, n_u, n_m, out / f"{n_u}x{n_m}") for n_u, n_m in sizes]
+    result = {"settings": _settings(args), "sizes": per_size}
+    write_json(out / "generalize.json", result)
+    plot_generalization(per_size[0], out / "generalization.png")
+    (out / "report.md").write_text(render_report(args, per_size))
+    print(f"wrote {out}/report.md, generalization.png and generalize.json")
+    return result
+
+
+def _methods(block: dict) -> list[str]:
+    learned = [k for k in block if k.split("-")[0] in ORDER]
+    return learned + [k for k in ALLOCATORS if k in block]
+
+
+def plot_generalization(size_result: dict, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sets = list(size_result["results"])
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    for ax, (key, label) in zip(axes, (("salvage_rate", "salvage rate"),
+                                        ("task_fraction", "task reward / maximum"))):
+        methods = _methods(size_result["results"]["heldout"])
+        width = 0.8 / len(sets)
+        for i, s in enumerate(sets):
+            block = size_result["results"][s]
+            ms = [m for m in methods if m in block]
+            xs = np.array([methods.index(m) for m in ms]) + (i - (len(sets) - 1) / 2) * width
+            ax.bar(xs, [block[m][key]["mean"] for m in ms], width,
+                   yerr=[block[m][key]["ci95"] for m in ms], capsize=3,
+                   label=s)
+        ax.set_xticks(range(len(methods)))
+        ax.set_xticklabels(methods, rotation=30, ha="right", fontsize=8)
+        ax.set_ylabel(label)
+        ax.set_ylim(0, 1.05)
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{size_result['size']} scenarios: mean and 95% CI (held-out: over scenarios)",
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _cell(stat: dict, digits: int) -> str:
+    return f"{stat['mean']:.{digits}f} ± {stat['ci95']:.{digits}f}"
+
+
+def render_report(args, per_size: list[dict]) -> str:
+    lines = [
+        "# Generalization to held-out random scenarios",
+        "",
+        f"Each learner trained {args.seeds} seed(s) x {args.episodes} episodes (E = {args.envs}) "
+        "on random scenarios (SPEC section 6), a new one at every episode reset; then every "
+        f"learner (greedy, eps = 0) and every allocator played the same {args.heldout} held-out "
+        "random scenarios (a key chain training never uses) and the paper scenario.",
+        "Learners: mean ± 95 % CI over scenarios of the seed-averaged value (the paper row: over "
+        "seeds). `-plain` = the APAA networks' plain Q argmax, without the amendment.",
+        "",
+        "```bash",
+        f"python experiments/run.py generalize --episodes {args.episodes} --seeds {args.seeds} "
+        f"--envs {args.envs} --heldout {args.heldout} --sizes {' '.join(args.sizes)} --out DIR"
+        + "".join(f" --set {x}" for x in (args.set or [])),
+        "```",
+    ]
+    for block in per_size:
+        for set_name, res in block["results"].items():
+            title = (f"{args.heldout} held-out {block['size']} scenarios" if set_name == "heldout"
+                     else "the paper scenario")
+            lines += ["", f"## {title}", "",
+                      "| method | " + " | ".join(lab for _, lab, _, _ in METRICS) + " |",
+                      "|---|" + "---:|" * len(METRICS)]
+            for m in _methods(res):
+                lines.append(f"| {m} | " + " | ".join(_cell(res[m][k], d) for k, _, _, d in METRICS) + " |")
+        if block["training"]:
+            lines += ["", f"Training cost ({block['size']}): " + ", ".join(
+                f"{a.upper()} {t['wall_s']:.0f} s (compile {t['compile_s']:.0f} s)"
+                for a, t in block["training"].items()) + f" for {args.seeds} seed(s) together."]
+    if len(per_size) > 1:
+        methods = _methods(per_size[0]["results"]["heldout"])
+        lines += ["", "## Salvage rate by scenario size (held-out)", "",
+                  "| method | " + " | ".join(b["size"] for b in per_size) + " |",
+                  "|---|" + "---:|" * len(per_size)]
+        for m in methods:
+            lines.append(f"| {m} | " + " | ".join(
+                _cell(b["results"]["heldout"][m]["salvage_rate"], 3) if m in b["results"]["heldout"]
+                else "—" for b in per_size) + " |")
+    lines += ["", "![held-out and paper scenario](generalization.png)", ""]
+    return "\n".join(lines)
