@@ -7,8 +7,10 @@ For each batch size ``E`` on the paper scenario:
 
 * ``jax_random``: a jitted ``lax.scan`` of ``--steps`` steps over ``E`` vmapped episodes with
   uniformly random actions (:func:`random_joint_actions`: one random word per environment);
+  no observation is read, so none is computed (like the NumPy baselines);
 * ``jax_qnet``: the same with greedy actions of the shared Q-network (``MLP(17)``, hidden 64,
-  2 layers, parameters from ``init``) on ``apaa_jax.env.observe`` observations;
+  2 layers, parameters from ``init``) on ``apaa_jax.env.observe`` observations (computed
+  every step: the full gymnax-style step);
 * ``numpy_vectorized``: :func:`benchmarks.numpy_env.step_batch` over ``E`` environments (the
   number of steps is capped so the large sizes finish quickly).
 
@@ -78,8 +80,11 @@ def make_jax_run(params, num_envs: int, num_steps: int, policy: str, net_params=
             s, o = carry
             if policy == "random":
                 a = random_joint_actions(k, num_envs, params.num_auvs)
-            else:
-                a = jnp.argmax(net.apply(net_params, o), axis=-1).astype(jnp.int32)
+                # Nothing reads the observation, so it is not carried and XLA drops it: the
+                # same work as the NumPy baselines, which compute no observations.
+                _, s, r, _, _ = vstep(s, a)
+                return (s, o), r.sum()
+            a = jnp.argmax(net.apply(net_params, o), axis=-1).astype(jnp.int32)
             o, s, r, _, _ = vstep(s, a)
             return (s, o), r.sum()
 
@@ -221,7 +226,8 @@ def main(argv=None) -> dict:
         "settings": {"sizes": sizes, "steps": steps, "repeats": repeats, "quick": args.quick,
                      "numpy_single_steps": single_steps,
                      "numpy_batch_work_cap": NUMPY_BATCH_WORK, "numpy_dtype": "float32",
-                     "random_actions": "one threefry word per env, N_u base-17 digits",
+                     "random_actions": "one threefry word per env, N_u base-17 digits; "
+                                       "observations not computed (as in the NumPy baselines)",
                      "qnet": {"outputs": NUM_ACTIONS, "hidden": 64, "layers": 2,
                               "params": "init(PRNGKey(0))", "policy": "greedy argmax"}},
         "baselines": {"numpy_single": single,
