@@ -8,13 +8,18 @@ import shutil
 import types
 from pathlib import Path
 
+import jax
 import numpy as np
 
+from apaa_jax.env.trajectory import metrics_to_dict
+from apaa_jax.policies import ALLOCATORS, POLICIES
 from apaa_jax.training import metrics_log
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import ALGOS, TrainConfig
+from apaa_jax.training.rollout import rollout
 from experiments.analysis import ci95, episodes_to_fraction, final_level, seed_curves
 from experiments.common import UsageError, scenario_from_args, write_json
+from experiments.plan_cmd import gap_cells, yardstick
 from experiments.plots import plot_comparison
 from experiments.train_cmd import run_eval, train_and_report
 
@@ -39,7 +44,8 @@ TABLE10_COLUMNS = (("task_reward", "task reward", True), ("collisions", "collisi
 
 def _settings(args) -> dict:
     return {"scenario": args.scenario, "seed": args.seed, "episodes": args.episodes,
-            "envs": args.envs, "seeds": args.seeds, "algos": list(args.algos), "set": args.set or []}
+            "envs": args.envs, "seeds": args.seeds, "algos": list(args.algos), "set": args.set or [],
+            "plan_width": args.plan_width}
 
 
 def _prepare(out: Path, settings: dict, overwrite: bool) -> None:
@@ -151,15 +157,39 @@ def run_compare(args) -> dict:
         conv[a] = {"final_tcr": _mean_ci(finals[a]), "to_90pct_best": _mean_ci(reach),
                    "reached": int(np.isfinite(reach).sum()), "to_90pct_own": _mean_ci(own),
                    "auc": _mean_ci(c.mean(axis=1))}
+    # The classical allocators and the best plan found on the same scenario.
+    allocators = {}
+    for name in ALLOCATORS:
+        final = jax.jit(lambda k, p, pol=POLICIES[name]: rollout(k, p, pol)[1])(
+            jax.random.PRNGKey(0), params)
+        allocators[name] = metrics_to_dict(final.metrics)
+    eval_tcr = {a: float(np.mean(_last4_per_seed(evals[a], "tcr"))) for a in algos}
+    plan = None
+    if args.plan_width:
+        print(f"[plan] beam search, width {args.plan_width}, both objectives ...", flush=True)
+        plan = yardstick(params, args.plan_width)
+        gaps = {a: gap_cells(eval_tcr[a], table10[a]["task_reward"][0], plan) for a in algos}
+        gaps.update({n: gap_cells(m["tcr"], m["task_reward"], plan) for n, m in allocators.items()})
+        plan["gaps"] = gaps
     result = {"algos": algos, "table9": {a: {"wall_s": summaries[a]["wall_s"],
                                              "compile_s": summaries[a]["compile_s"]} for a in algos},
               "table10": table10, "convergence": conv, "best_algo": best_algo,
-              "best_final_tcr": best_final}
+              "best_final_tcr": best_final, "eval_tcr": eval_tcr, "allocators": allocators,
+              "plan": plan}
     write_json(out / "compare_results.json", result)
     (out / "report.md").write_text(render_report(args, result))
     print(f"wrote {out}/report.md, fig7_tcr.png, fig8_task_reward.png, fig9_energy_collisions.png, "
           f"fig10_trajectories.png, compare_results.json")
     return result
+
+
+def _last4_per_seed(evals: dict, col: str) -> list[float]:
+    out = []
+    for s in np.unique(evals["seed"]):
+        sel = evals["seed"] == s
+        order = np.argsort(evals["episode"][sel])
+        out.append(float(np.mean(evals[col][sel][order][-4:])))
+    return out
 
 
 def _rank(values: dict, higher: bool) -> list[str]:
@@ -218,6 +248,30 @@ def render_report(args, r: dict) -> str:
         c = conv[a]
         lines.append(f"| {a.upper()} | {_fmt(*c['final_tcr'])} | {_fmt(*c['to_90pct_best'], 0)} "
                      f"({c['reached']}/{S}) | {_fmt(*c['to_90pct_own'], 0)} | {_fmt(*c['auc'])} |")
+    lines += ["", "## Classical allocators and the best plan", "",
+              "One episode of each allocator (deterministic) on the same scenario; learners as in "
+              "Table 10 (TCR likewise from the last 4 greedy evaluations)."]
+    plan = r.get("plan")
+    if plan:
+        lines += [f"Optimality gap: the share of the best plan's TCR ({plan['tcr']:.1f}) and task "
+                  f"reward ({plan['task_reward']:.1f}) each method reaches; beam search of width "
+                  f"{plan['width']}, one search per objective ({plan['search_s']:.0f} s), so these "
+                  "are shares of the best plan found, not of a proven optimum."]
+    lines += ["", "| method | TCR | task reward | energy [J] | collisions | time [s] |"
+              + (" share of plan TCR | share of plan task reward |" if plan else ""),
+              "|---|---:|---:|---:|---:|---:|" + ("---:|---:|" if plan else "")]
+    for a in algos:
+        row = (f"| {a.upper()} | {r['eval_tcr'][a]:.1f} | " + " | ".join(
+            f"{t10[a][c][0]:.1f}" for c in ("task_reward", "energy_used", "collisions", "time")) + " |")
+        if plan:
+            row += f" {plan['gaps'][a][0]:.2f} | {plan['gaps'][a][1]:.2f} |"
+        lines.append(row)
+    for n, m in r["allocators"].items():
+        row = (f"| {n} | {m['tcr']:.1f} | " + " | ".join(
+            f"{m[c]:.1f}" for c in ("task_reward", "energy_used", "collisions", "time")) + " |")
+        if plan:
+            row += f" {plan['gaps'][n][0]:.2f} | {plan['gaps'][n][1]:.2f} |"
+        lines.append(row)
     lines += ["", "## Figures", "",
               "![Fig. 7](fig7_tcr.png)", "", "![Fig. 8](fig8_task_reward.png)", "",
               "![Fig. 9](fig9_energy_collisions.png)", "", "![Fig. 10](fig10_trajectories.png)", "",

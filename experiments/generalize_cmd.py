@@ -34,11 +34,16 @@ from apaa_jax.training.evaluation import (
 from experiments.analysis import ci95
 from experiments.common import UsageError, write_json
 from experiments.compare_cmd import ORDER, _prepare, _train_one
+from experiments.plan_cmd import gap_cells, yardstick
 
 METRICS = (("salvage_rate", "salvage rate", True, 3), ("task_fraction", "task reward / max", True, 3),
            ("energy_used", "energy [J]", False, 0), ("collisions", "collisions", False, 2),
            ("time", "time [s]", False, 1))
 """(key, label, higher is better, digits) of the report's columns."""
+
+
+MAX_PLAN_CHILDREN = 4_000_000
+"""Largest ``17^N_u * width`` the generalize report's planner runs."""
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -54,7 +59,8 @@ def parse_size(text: str) -> tuple[int, int]:
 def _settings(args) -> dict:
     return {"command": "generalize", "episodes": args.episodes, "envs": args.envs,
             "seeds": args.seeds, "seed": args.seed, "algos": list(args.algos),
-            "heldout": args.heldout, "sizes": list(args.sizes), "set": args.set or []}
+            "heldout": args.heldout, "sizes": list(args.sizes), "set": args.set or [],
+            "plan_width": args.plan_width, "plan_scenarios": args.plan_scenarios}
 
 
 def _per_episode(metrics, params_batch) -> dict:
@@ -72,10 +78,14 @@ def _per_episode(metrics, params_batch) -> dict:
     }
 
 
-def _summarise(per_seed: list[dict]) -> dict:
+def _summarise(per_seed: list[dict], first: int = 0) -> dict:
     """Mean and 95 % CI over scenarios of the seed-averaged value of each scenario; the sd
-    over seeds of each seed's mean."""
+    over seeds of each seed's mean; ``first_k``: TCR and task reward averaged over the first
+    ``first`` scenarios (those the planner also solved)."""
     out = {}
+    if first:
+        out["first_k"] = {k: float(np.mean([d[k][:first] for d in per_seed]))
+                          for k in ("tcr", "task_reward")}
     for k in per_seed[0]:
         x = np.stack([d[k] for d in per_seed])  # (S, B)
         by_scenario = x.mean(axis=0)
@@ -107,6 +117,26 @@ def _evaluate_size(args, n_u: int, n_m: int, out: Path) -> dict:
         sets["paper"] = jax.tree.map(lambda x: jnp.asarray(x)[None], paper)
     results = {name: {} for name in sets}
     training = {}
+    # The planner expands 17^N_u joint actions per beam state: past a few million children
+    # per step it would take hours, so larger sizes get no yardstick.
+    plan_ok = bool(args.plan_width) and 17**n_u * args.plan_width <= MAX_PLAN_CHILDREN
+    if args.plan_width and not plan_ok:
+        print(f"[{size}] no planner: 17^{n_u} x width {args.plan_width} children per step is "
+              f"past {MAX_PLAN_CHILDREN:,}", flush=True)
+    plan_k = {"heldout": min(args.plan_scenarios, args.heldout) if plan_ok else 0,
+              "paper": 1 if plan_ok else 0}
+    plans = {}
+    if args.plan_width:
+        for set_name, batch in sets.items():
+            refs = [yardstick(jax.tree.map(lambda x, i=i: x[i], batch), args.plan_width)
+                    for i in range(plan_k[set_name])]
+            plans[set_name] = {"width": args.plan_width, "scenarios": len(refs),
+                               "tcr": float(np.mean([r["tcr"] for r in refs])),
+                               "task_reward": float(np.mean([r["task_reward"] for r in refs])),
+                               "search_s": float(sum(r["search_s"] for r in refs))}
+            print(f"[{size}] best plans (W={args.plan_width}) on {len(refs)} {set_name} "
+                  f"scenario(s): TCR {plans[set_name]['tcr']:.1f}, task reward "
+                  f"{plans[set_name]['task_reward']:.1f}", flush=True)
     for algo in args.algos:
         print(f"[{size} {algo}] training {args.seeds} seed(s) x {args.episodes} episodes on "
               "random scenarios ...", flush=True)
@@ -124,17 +154,17 @@ def _evaluate_size(args, n_u: int, n_m: int, out: Path) -> dict:
                 metrics = jax.jit(jax.vmap(one_seed))(rs.agent)
                 per_seed = [_per_episode(jax.tree.map(lambda x, s=s: x[s], metrics), batch)
                             for s in range(config.num_seeds)]
-                results[set_name][label] = _summarise(per_seed)
+                results[set_name][label] = _summarise(per_seed, plan_k[set_name])
         print(f"[{size} {algo}] held-out salvage rate "
               f"{results['heldout'][algo]['salvage_rate']['mean']:.3f}", flush=True)
     for name in ALLOCATORS:
         for set_name, batch in sets.items():
             t0 = time.perf_counter()
             metrics = jax.jit(lambda b, pol=POLICIES[name]: evaluate_batch(pol, b))(batch)
-            results[set_name][name] = _summarise([_per_episode(metrics, batch)])
+            results[set_name][name] = _summarise([_per_episode(metrics, batch)], plan_k[set_name])
             results[set_name][name]["eval_s"] = time.perf_counter() - t0
     return {"size": size, "num_auvs": n_u, "num_targets": n_m, "results": results,
-            "training": training}
+            "training": training, "plans": plans}
 
 
 def run_generalize(args) -> dict:
@@ -223,8 +253,22 @@ def render_report(args, per_size: list[dict]) -> str:
             lines += ["", f"## {title}", "",
                       "| method | " + " | ".join(lab for _, lab, _, _ in METRICS) + " |",
                       "|---|" + "---:|" * len(METRICS)]
+            ref = block["plans"].get(set_name)
+            gap_head = " | share of plan TCR | share of plan task reward" if ref else ""
+            lines[-2] += gap_head + (" |" if ref else "")
+            lines[-1] += "---:|---:|" if ref else ""
             for m in _methods(res):
-                lines.append(f"| {m} | " + " | ".join(_cell(res[m][k], d) for k, _, _, d in METRICS) + " |")
+                row = f"| {m} | " + " | ".join(_cell(res[m][k], d) for k, _, _, d in METRICS) + " |"
+                if ref:
+                    g_tcr, g_task = gap_cells(res[m]["first_k"]["tcr"], res[m]["first_k"]["task_reward"], ref)
+                    row += f" {g_tcr:.2f} | {g_task:.2f} |"
+                lines.append(row)
+            if ref:
+                lines += ["", f"Optimality gap: shares of the best plans found by beam search "
+                          f"(`plan`, width {ref['width']}, one search per objective) on the first "
+                          f"{ref['scenarios']} scenario(s) of this set: mean plan TCR "
+                          f"{ref['tcr']:.1f}, task reward {ref['task_reward']:.1f} "
+                          f"({ref['search_s']:.0f} s of search). Ratios of means over those scenarios."]
         if block["training"]:
             lines += ["", f"Training cost ({block['size']}): " + ", ".join(
                 f"{a.upper()} {t['wall_s']:.0f} s (compile {t['compile_s']:.0f} s)"

@@ -73,6 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a config field for every algorithm (repeatable)")
     p.add_argument("--out", required=True, help="comparison directory (resumed if interrupted)")
     p.add_argument("--overwrite", action="store_true", help="replace a comparison with other settings")
+    p.add_argument("--plan-width", type=int, default=32,
+                   help="beam width of the best-plan yardstick for the optimality gap (0: none)")
     p.add_argument("--no-progress", action="store_true")
 
     p = sub.add_parser("generalize", help="train on random scenarios; every learner and allocator "
@@ -83,6 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--seed", type=int, default=0, help="base training seed")
     p.add_argument("--heldout", type=int, default=1000, help="held-out random scenarios")
+    p.add_argument("--plan-width", type=int, default=16,
+                   help="beam width of the optimality-gap yardstick (0: no planner)")
+    p.add_argument("--plan-scenarios", type=int, default=10,
+                   help="held-out scenarios the planner solves for the gap")
     p.add_argument("--sizes", nargs="+", default=["3x5"],
                    help="scenario sizes AUVSxTARGETS, e.g. 2x3 3x5 8x12 (one table row each)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
@@ -90,6 +96,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory (resumed if interrupted)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--no-progress", action="store_true")
+
+    p = sub.add_parser("plan", help="beam search over joint actions: the best plan found, replayable")
+    _add_scenario_args(p)
+    p.add_argument("--width", type=int, default=32, help="beam width W (top W kept per step)")
+    p.add_argument("--objective", default="tcr", choices=["tcr", "task"],
+                   help="maximise the team reward or the task (completion) reward")
+    p.add_argument("--out", default=None, help="output directory (default: runs/plan-<time>)")
+    p.add_argument("--overwrite", action="store_true")
 
     p = sub.add_parser("sweep", help="a seed sweep split over worker processes, one per core")
     p.add_argument("--algo", default="ddqn", choices=list(ALGOS))
@@ -144,6 +158,7 @@ COMMANDS = {
     "compare": ("experiments.compare_cmd", "run_compare"),
     "sweep": ("experiments.sweep_cmd", "run_sweep"),
     "generalize": ("experiments.generalize_cmd", "run_generalize"),
+    "plan": ("experiments.plan_cmd", "run_plan"),
     "rollout": ("experiments.rollout_cmd", "run_rollout"),
     "replay": ("experiments.rollout_cmd", "run_replay"),
 }

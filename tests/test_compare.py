@@ -10,7 +10,7 @@ from experiments.run import main
 
 TINY = ["--seeds", "2", "--episodes", "24", "--envs", "4", "--no-progress",
         "--set", "buffer_size=2000", "--set", "batch_size=32", "--set", "eval_every=8",
-        "--set", "amend_after=4"]
+        "--set", "amend_after=4", "--plan-width", "2"]
 FILES = ("report.md", "fig7_tcr.png", "fig8_task_reward.png", "fig9_energy_collisions.png",
          "fig10_trajectories.png", "compare_results.json", "compare.json")
 
@@ -34,7 +34,18 @@ def test_compare_writes_every_file(comparison):
         assert set(res["table10"][algo]) == {"task_reward", "collisions", "energy_used", "time"}
         assert res["table9"][algo]["wall_s"] > res["table9"][algo]["compile_s"] > 0
         assert set(res["convergence"][algo]) >= {"final_tcr", "to_90pct_best", "auc"}
+    # Allocators and the optimality gaps against the best plan found.
+    assert set(res["allocators"]) == {"greedy", "assign", "coalition"}
+    plan = res["plan"]
+    assert plan["width"] == 2 and plan["task_reward"] > 0
+    for name in [*res["algos"], *res["allocators"]]:
+        tcr_share, task_share = plan["gaps"][name]
+        tcr = res["eval_tcr"][name] if name in res["algos"] else res["allocators"][name]["tcr"]
+        assert tcr_share == pytest.approx(tcr / plan["tcr"]), name
+    assert plan["gaps"]["greedy"][1] == pytest.approx(
+        res["allocators"]["greedy"]["task_reward"] / plan["task_reward"])
     report = (comparison / "report.md").read_text()
+    assert "share of plan task reward" in report and "| coalition |" in report
     for needle in ("Table 10", "Table 9", "Convergence", "where we agree", "fig7_tcr.png",
                    "| APAA |", "| PPO |", "117", "3.77"):
         assert needle.lower() in report.lower(), needle

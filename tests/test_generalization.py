@@ -1,0 +1,158 @@
+"""Training on a new random scenario every episode, the held-out key chain, ``generalize``
+and ``plan`` end to end at tiny size."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from apaa_jax.env import random_params, random_params_like
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.evaluation import heldout_keys, max_task_reward, scenario_batch
+from apaa_jax.training.make_train import make_train, seed_keys
+from experiments.generalize_cmd import parse_size
+from experiments.run import main
+
+SMALL = dict(buffer_size=500, batch_size=16, eval_every=8, hidden=16)
+
+
+def _template(max_steps=10):
+    return dataclasses.replace(random_params(jax.random.PRNGKey(7)), max_steps=max_steps)
+
+
+@pytest.mark.parametrize("algo", ["ddqn", "per", "ppo", "apaa"])
+def test_every_learner_trains_on_a_new_scenario_each_episode(algo):
+    """Two iterations of E = 4: eight distinct scenario keys, and each env's final state is
+    its own scenario's: a target still open after 10 steps has w0 (1 - 10 alpha) of the w0
+    that its key draws (Eq. 7), which another scenario's weights would not match."""
+    template = _template()
+    config = TrainConfig(algo=algo, num_envs=4, num_seeds=1, random_scenarios=True, **SMALL)
+    train = make_train(config, template)
+    rs = train.init(seed_keys(config)[0])
+    rs, out = jax.jit(lambda r: train.chunk(r, 2))(rs)
+    keys = np.asarray(out["scenario_key"]).reshape(-1, 2)
+    assert len({tuple(k) for k in keys.tolist()}) == 8
+    assert np.isfinite(np.asarray(out["metrics"].tcr)).all()
+    # One collect, to look at its final states.
+    rs0 = train.init(seed_keys(config)[0])
+    batch = jax.jit(train.collect)(rs0.agent, rs0.key, rs0.episodes)
+    w0 = np.stack([np.asarray(random_params_like(template, k).scenario.target_weight)
+                   for k in np.asarray(batch.scenario_key)])
+    final = batch.final_state
+    open_ = ~np.asarray(final.completed) & (np.asarray(final.t)[:, None] == 10)
+    assert open_.any()
+    np.testing.assert_allclose(np.asarray(final.target_weight)[open_], (0.9 * w0)[open_], rtol=1e-5)
+    assert len({tuple(np.round(w, 4)) for w in w0}) == 4  # four different scenarios
+
+
+def test_fixed_scenario_training_is_unchanged_by_the_option():
+    """``random_scenarios=False`` (the default) plays the run scenario in every env."""
+    template = _template()
+    config = TrainConfig(num_envs=3, num_seeds=1, **SMALL)
+    train = make_train(config, template)
+    rs = train.init(seed_keys(config)[0])
+    batch = jax.jit(train.collect)(rs.agent, rs.key, rs.episodes)
+    assert batch.scenario_key is None
+    # Targets do not depend on actions until completed: open ones match the template's.
+    final = batch.final_state
+    open_ = ~np.asarray(final.completed)
+    expect = np.broadcast_to(0.9 * np.asarray(template.scenario.target_weight), open_.shape)
+    np.testing.assert_allclose(np.asarray(final.target_weight)[open_], expect[open_], rtol=1e-5)
+
+
+def test_heldout_keys_are_disjoint_from_training_keys():
+    """Every scenario key a run draws (3 seeds x 5 iterations x E = 8) is outside the 1000
+    held-out keys, and the held-out set is the same on every call."""
+    template = _template()
+    config = TrainConfig(num_envs=8, num_seeds=3, random_scenarios=True, **SMALL)
+    train = make_train(config, template)
+    rs = jax.vmap(train.init)(seed_keys(config))
+    _, out = jax.jit(jax.vmap(lambda r: train.chunk(r, 5)))(rs)
+    train_keys = {tuple(k) for k in np.asarray(out["scenario_key"]).reshape(-1, 2).tolist()}
+    assert len(train_keys) == 3 * 5 * 8
+    held = np.asarray(heldout_keys(1000))
+    held_set = {tuple(k) for k in held.tolist()}
+    assert len(held_set) == 1000 and not (train_keys & held_set)
+    np.testing.assert_array_equal(held, np.asarray(heldout_keys(1000)))
+    # And the scenarios themselves differ: no held-out scenario repeats a training one.
+    train_w = {tuple(np.round(np.asarray(random_params_like(template, jnp.asarray(k, jnp.uint32))
+                                         .scenario.target_weight), 5)) for k in list(train_keys)[:40]}
+    held_w = {tuple(np.round(w, 5)) for w in
+              np.asarray(scenario_batch(template, held[:200]).scenario.target_weight)}
+    assert not (train_w & held_w)
+
+
+def test_max_task_reward_is_n_u_times_the_emergencies():
+    b = scenario_batch(_template(), heldout_keys(4))
+    np.testing.assert_allclose(np.asarray(max_task_reward(b)),
+                               3 * np.asarray(b.scenario.target_emergency).sum(axis=1), rtol=1e-6)
+
+
+def test_parse_size():
+    assert parse_size("3x5") == (3, 5) and parse_size("8X12") == (8, 12)
+    from experiments.common import UsageError
+    for bad in ("3", "ax5", "0x5", "3x30"):
+        with pytest.raises(UsageError):
+            parse_size(bad)
+
+
+TINY = ["--episodes", "8", "--envs", "4", "--seeds", "2", "--heldout", "12", "--no-progress",
+        "--plan-width", "2", "--plan-scenarios", "2", "--set", "buffer_size=500",
+        "--set", "batch_size=16", "--set", "eval_every=8", "--set", "hidden=16"]
+
+
+def test_generalize_writes_every_file_and_resumes(tmp_path):
+    out = tmp_path / "g"
+    assert main(["generalize", "--out", str(out), "--algos", "ddqn", "apaa", "--sizes", "3x5",
+                 "2x3", *TINY]) == 0
+    for name in ("report.md", "generalization.png", "generalize.json", "compare.json"):
+        assert (out / name).stat().st_size > 0, name
+    res = json.loads((out / "generalize.json").read_text())
+    assert [b["size"] for b in res["sizes"]] == ["3x5", "2x3"]
+    first = res["sizes"][0]
+    assert set(first["results"]) == {"heldout", "paper"}
+    assert set(res["sizes"][1]["results"]) == {"heldout"}  # the paper scenario is 3x5
+    methods = {"ddqn", "apaa", "apaa-plain", "greedy", "assign", "coalition"}
+    assert set(first["results"]["heldout"]) == methods
+    for m in methods:
+        stat = first["results"]["heldout"][m]
+        assert 0.0 <= stat["salvage_rate"]["mean"] <= 1.0
+        assert 0.0 <= stat["task_fraction"]["mean"] <= 1.0 + 1e-6
+        assert stat["salvage_rate"]["ci95"] >= 0.0
+    assert first["plans"]["heldout"]["scenarios"] == 2 and first["plans"]["paper"]["scenarios"] == 1
+    report = (out / "report.md").read_text()
+    for needle in ("held-out 3x5", "the paper scenario", "share of plan TCR", "by scenario size",
+                   "| coalition |", "| apaa-plain |"):
+        assert needle in report, needle
+    before = (out / "3x5" / "ddqn" / "metrics.csv").read_bytes()
+    assert main(["generalize", "--out", str(out), "--algos", "ddqn", "apaa", "--sizes", "3x5",
+                 "2x3", *TINY]) == 0
+    assert (out / "3x5" / "ddqn" / "metrics.csv").read_bytes() == before
+
+
+def test_plan_writes_a_replayable_plan(tmp_path):
+    out = tmp_path / "plan"
+    assert main(["plan", "--scenario", "paper", "--width", "2", "--objective", "task",
+                 "--out", str(out)]) == 0
+    for name in ("actions.json", "trajectory.json", "plan.json", "scenario.json", "plan.png"):
+        assert (out / name).stat().st_size > 0, name
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["metrics"]["task_reward"] > 0 and plan["width"] == 2
+    # The reported metrics are those of replaying the written files, bit for bit.
+    rep = tmp_path / "replay.json"
+    assert main(["replay", "--scenario", str(out / "scenario.json"), "--actions",
+                 str(out / "actions.json"), "--out", str(rep)]) == 0
+    assert json.loads(rep.read_text())["metrics"] == plan["metrics"]
+    # And they match what the planner itself computed (to float rounding).
+    assert plan["planner_value"] == pytest.approx(plan["metrics"]["task_reward"], abs=1e-3)
+
+
+def test_plan_rejects_a_bad_width(tmp_path, capsys):
+    assert main(["plan", "--width", "0", "--out", str(tmp_path / "p")]) == 2
+    assert "--width" in capsys.readouterr().err
+    assert not (tmp_path / "p").exists()
