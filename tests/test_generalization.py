@@ -156,3 +156,21 @@ def test_plan_rejects_a_bad_width(tmp_path, capsys):
     assert main(["plan", "--width", "0", "--out", str(tmp_path / "p")]) == 2
     assert "--width" in capsys.readouterr().err
     assert not (tmp_path / "p").exists()
+
+
+@pytest.mark.parametrize("n_u,n_m", [(2, 3), (8, 12)])
+def test_the_same_code_runs_other_sizes(n_u, n_m):
+    """Static shapes per run: APAA trains one iteration on random scenarios of N_u x N_m, and
+    the episode metrics stay within their bounds."""
+    from apaa_jax.env import RandomScenarioConfig
+
+    template = dataclasses.replace(
+        random_params(jax.random.PRNGKey(1), RandomScenarioConfig(num_auvs=n_u, num_targets=n_m)),
+        max_steps=12)
+    config = TrainConfig(algo="apaa", num_envs=2, random_scenarios=True, amend_after=0, **SMALL)
+    train = make_train(config, template)
+    rs, out = jax.jit(lambda r: train.chunk(r, 2))(train.init(seed_keys(config)[0]))
+    m = out["metrics"]
+    assert np.asarray(m.salvaged).max() <= n_m and np.isfinite(np.asarray(m.tcr)).all()
+    assert rs.agent.amend.tsm.seq.shape[-2:] == (n_u, n_m)
+    assert rs.agent.amend.apam.shape[-3:] == (n_u, n_m, n_m)
