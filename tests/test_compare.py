@@ -16,7 +16,7 @@ FILES = ("report.md", "fig7_tcr.png", "fig8_task_reward.png", "fig9_energy_colli
 
 
 @pytest.fixture(scope="module")
-def comparison(tmp_path_factory):
+def comparison(tmp_path_factory, compile_cache):
     out = tmp_path_factory.mktemp("cmp") / "c"
     assert main(["compare", "--out", str(out), *TINY]) == 0
     return out

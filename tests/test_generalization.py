@@ -106,7 +106,7 @@ TINY = ["--episodes", "8", "--envs", "4", "--seeds", "2", "--heldout", "12", "--
         "--set", "batch_size=16", "--set", "eval_every=8", "--set", "hidden=16"]
 
 
-def test_generalize_writes_every_file_and_resumes(tmp_path):
+def test_generalize_writes_every_file_and_resumes(tmp_path, compile_cache):
     out = tmp_path / "g"
     assert main(["generalize", "--out", str(out), "--algos", "ddqn", "apaa", "--sizes", "3x5",
                  "2x3", *TINY]) == 0
