@@ -255,7 +255,8 @@ def render_report(args, per_size: list[dict]) -> str:
                       "|---|" + "---:|" * len(METRICS)]
             ref = block["plans"].get(set_name)
             gap_head = " | share of plan TCR | share of plan task reward" if ref else ""
-            lines[-2] += gap_head + (" |" if ref else "")
+            if ref:
+                lines[-2] = lines[-2][:-2] + gap_head + " |"
             lines[-1] += "---:|---:|" if ref else ""
             for m in _methods(res):
                 row = f"| {m} | " + " | ".join(_cell(res[m][k], d) for k, _, _, d in METRICS) + " |"

@@ -124,8 +124,6 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--process-id", type=int, default=None)
     g.add_argument("--cluster", action="store_true",
                    help="let jax.distributed detect coordinator and ranks (SLURM, Open MPI)")
-    g.add_argument("--local-devices", type=int, default=None,
-                   help="XLA CPU devices in this process (default 1)")
     g.add_argument("--resume", action="store_true", help="continue the run in --out")
     g.add_argument("--no-progress", action="store_true")
 

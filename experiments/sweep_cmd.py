@@ -98,8 +98,7 @@ def run_member(args) -> dict:
     from apaa_jax.training.placement import SeedSharded, initialize_distributed
     from experiments.train_cmd import config_from_args, train_and_report
 
-    initialize_distributed(args.coordinator, args.num_processes, args.process_id,
-                           args.local_devices)
+    initialize_distributed(args.coordinator, args.num_processes, args.process_id)
     import jax
 
     placement = SeedSharded()

@@ -3,9 +3,9 @@
 The host loop (:mod:`apaa_jax.training.loop`) asks a placement to build its seed-vmapped
 programs and to bring results to the host. :class:`LocalPlacement` is plain ``jit(vmap(f))``.
 :class:`SeedSharded` splits the seed axis over every device of every process
-(``jax.distributed``; CPU collectives through gloo): each device runs ``vmap(f)`` on its own
-block of seeds inside ``shard_map``, so nothing crosses devices during training, and results
-are all-gathered for process 0, the only one that writes logs.
+(``jax.distributed``; CPU collectives through gloo): each process runs ``jit(vmap(f))`` on its
+own block of seeds, so nothing crosses processes during training, and results are
+all-gathered for process 0, the only one that writes logs.
 """
 
 from __future__ import annotations
@@ -45,16 +45,23 @@ class LocalPlacement:
 
 
 class SeedSharded:
-    """The seed axis split over a 1-D mesh of all devices of all processes.
+    """The seed axis split over a 1-D mesh of all processes, one CPU device each.
 
-    Seed ``s`` lives on device ``s // (S / D)``; it runs the same per-seed program as in a
-    single process (``seed_keys`` are global), so its results do not depend on the layout.
+    Seed ``s`` lives on process ``s // (S / P)``. The runner state is a global ``jax.Array``
+    sharded along the seed axis (``NamedSharding``), which is what Orbax checkpoints and what
+    the logs are all-gathered from; but each process runs *the same* ``jit(vmap(f))`` program
+    a single process would run on its block of seeds, fed with its own shard. (Running the
+    block inside ``shard_map`` instead compiles a different program, whose last-bit
+    differences made long runs drift apart from single-process ones.)
     """
 
     distributed = True
 
     def __init__(self, devices=None):
         devices = jax.devices() if devices is None else devices
+        if jax.local_device_count() != 1:
+            raise ValueError("a distributed sweep runs one CPU device per process (start one "
+                             f"process per core), this process has {jax.local_device_count()}")
         self.mesh = Mesh(np.asarray(devices), (SEED_AXIS,))
         self.sharding = NamedSharding(self.mesh, P(SEED_AXIS))
         self.is_writer = jax.process_index() == 0
@@ -66,22 +73,30 @@ class SeedSharded:
     def check_seeds(self, num_seeds: int) -> None:
         if num_seeds % self.num_devices:
             raise ValueError(
-                f"--seeds must be a multiple of the number of devices over all processes "
-                f"({self.num_devices}: {jax.process_count()} process(es) x "
-                f"{jax.local_device_count()} device(s)), got {num_seeds}"
+                f"--seeds must be a multiple of the number of processes ({self.num_devices}), "
+                f"got {num_seeds}"
             )
 
     def put_keys(self, keys):
-        """The global ``(S, 2)`` key array, each process holding its devices' rows."""
+        """The global ``(S, 2)`` key array, each process holding its own rows."""
         host = np.asarray(keys)
         return jax.make_array_from_callback(host.shape, self.sharding, lambda idx: host[idx])
 
+    def _local(self, tree):
+        return jax.tree.map(lambda x: x.addressable_shards[0].data, tree)
+
+    def _global(self, tree):
+        n = self.num_devices
+
+        def one(x):
+            shape = (x.shape[0] * n, *x.shape[1:])
+            return jax.make_array_from_single_device_arrays(shape, self.sharding, [x])
+
+        return jax.tree.map(one, tree)
+
     def vmap_jit(self, fn):
-        # No collectives inside (seeds are independent), so the varying-axes check, which
-        # rejects scan carries initialised from constants, has nothing to protect.
-        mapped = jax.shard_map(jax.vmap(fn), mesh=self.mesh, in_specs=P(SEED_AXIS),
-                               out_specs=P(SEED_AXIS), check_vma=False)
-        return jax.jit(mapped)
+        """``jit(vmap(fn))`` on this process's seeds, from and to global seed-sharded arrays."""
+        return _LocalProgram(self, jax.jit(jax.vmap(fn)))
 
     def to_host(self, tree):
         """All-gather every seed's rows into NumPy arrays on every process."""
@@ -92,16 +107,33 @@ class SeedSharded:
         multihost_utils.sync_global_devices(name)
 
 
+class _LocalProgram:
+    """A local program behind a global-array interface (see :class:`SeedSharded`)."""
+
+    def __init__(self, placement: SeedSharded, fn):
+        self._pl, self._fn = placement, fn
+
+    def __call__(self, *trees):
+        return self._pl._global(self._fn(*(self._pl._local(t) for t in trees)))
+
+    def lower(self, *trees):
+        lowered = self._fn.lower(*(self._pl._local(t) for t in trees))
+        pl = self._pl
+
+        class _Lowered:
+            def compile(self):
+                return _LocalProgram(pl, lowered.compile())
+
+        return _Lowered()
+
+
 def initialize_distributed(coordinator: str | None, num_processes: int | None,
-                           process_id: int | None, local_devices: int | None = None) -> None:
+                           process_id: int | None) -> None:
     """Join JAX's multi-process runtime with CPU collectives over gloo.
 
     With all three of ``coordinator``, ``num_processes`` and ``process_id`` left ``None``,
     :func:`jax.distributed.initialize` detects them from the cluster (SLURM, Open MPI, ...).
-    ``local_devices`` splits this process's CPU into that many XLA devices.
     """
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
-    if local_devices is not None:
-        jax.config.update("jax_num_cpu_devices", int(local_devices))
     jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
                                process_id=process_id)
