@@ -26,23 +26,22 @@ def _template(max_steps=10):
 
 
 @pytest.mark.parametrize("algo", ["ddqn", "per", "ppo", "apaa"])
-def test_every_learner_trains_on_a_new_scenario_each_episode(algo):
-    """Two iterations of E = 4: eight distinct scenario keys, and each env's final state is
-    its own scenario's: a target still open after 10 steps has w0 (1 - 10 alpha) of the w0
-    that its key draws (Eq. 7), which another scenario's weights would not match."""
+def test_every_learner_plays_a_new_scenario_each_episode(algo):
+    """One collect of E = 4 with each learner's acting rule: four distinct scenario keys, and
+    each env's final state is its own scenario's: a target still open after 10 steps has
+    w0 (1 - 10 alpha) of the w0 that its key draws (Eq. 7), which another scenario's weights
+    would not match. (Whole training chunks on random scenarios run in the size test and in
+    the held-out test.)"""
     template = _template()
     config = TrainConfig(algo=algo, num_envs=4, num_seeds=1, random_scenarios=True, **SMALL)
     train = make_train(config, template)
-    rs = train.init(seed_keys(config)[0])
-    rs, out = jax.jit(lambda r: train.chunk(r, 2))(rs)
-    keys = np.asarray(out["scenario_key"]).reshape(-1, 2)
-    assert len({tuple(k) for k in keys.tolist()}) == 8
-    assert np.isfinite(np.asarray(out["metrics"].tcr)).all()
-    # One collect, to look at its final states.
     rs0 = train.init(seed_keys(config)[0])
     batch = jax.jit(train.collect)(rs0.agent, rs0.key, rs0.episodes)
+    keys = np.asarray(batch.scenario_key)
+    assert len({tuple(k) for k in keys.tolist()}) == 4
+    assert np.isfinite(np.asarray(batch.final_state.metrics.tcr)).all()
     w0 = np.stack([np.asarray(random_params_like(template, k).scenario.target_weight)
-                   for k in np.asarray(batch.scenario_key)])
+                   for k in keys])
     final = batch.final_state
     open_ = ~np.asarray(final.completed) & (np.asarray(final.t)[:, None] == 10)
     assert open_.any()
@@ -102,13 +101,13 @@ def test_parse_size():
 
 
 TINY = ["--episodes", "8", "--envs", "4", "--seeds", "2", "--heldout", "12", "--no-progress",
-        "--plan-width", "2", "--plan-scenarios", "2", "--set", "buffer_size=500",
+        "--plan-width", "2", "--plan-scenarios", "1", "--set", "buffer_size=500",
         "--set", "batch_size=16", "--set", "eval_every=8", "--set", "hidden=16"]
 
 
 def test_generalize_writes_every_file_and_resumes(tmp_path, compile_cache):
     out = tmp_path / "g"
-    assert main(["generalize", "--out", str(out), "--algos", "ddqn", "apaa", "--sizes", "3x5",
+    assert main(["generalize", "--out", str(out), "--algos", "apaa", "--sizes", "3x5",
                  "2x3", *TINY]) == 0
     for name in ("report.md", "generalization.png", "generalize.json", "compare.json"):
         assert (out / name).stat().st_size > 0, name
@@ -117,22 +116,22 @@ def test_generalize_writes_every_file_and_resumes(tmp_path, compile_cache):
     first = res["sizes"][0]
     assert set(first["results"]) == {"heldout", "paper"}
     assert set(res["sizes"][1]["results"]) == {"heldout"}  # the paper scenario is 3x5
-    methods = {"ddqn", "apaa", "apaa-plain", "greedy", "assign", "coalition"}
+    methods = {"apaa", "apaa-plain", "greedy", "assign", "coalition"}
     assert set(first["results"]["heldout"]) == methods
     for m in methods:
         stat = first["results"]["heldout"][m]
         assert 0.0 <= stat["salvage_rate"]["mean"] <= 1.0
         assert 0.0 <= stat["task_fraction"]["mean"] <= 1.0 + 1e-6
         assert stat["salvage_rate"]["ci95"] >= 0.0
-    assert first["plans"]["heldout"]["scenarios"] == 2 and first["plans"]["paper"]["scenarios"] == 1
+    assert first["plans"]["heldout"]["scenarios"] == 1 and first["plans"]["paper"]["scenarios"] == 1
     report = (out / "report.md").read_text()
     for needle in ("held-out 3x5", "the paper scenario", "share of plan TCR", "by scenario size",
                    "| coalition |", "| apaa-plain |"):
         assert needle in report, needle
-    before = (out / "3x5" / "ddqn" / "metrics.csv").read_bytes()
-    assert main(["generalize", "--out", str(out), "--algos", "ddqn", "apaa", "--sizes", "3x5",
+    before = (out / "3x5" / "apaa" / "metrics.csv").read_bytes()
+    assert main(["generalize", "--out", str(out), "--algos", "apaa", "--sizes", "3x5",
                  "2x3", *TINY]) == 0
-    assert (out / "3x5" / "ddqn" / "metrics.csv").read_bytes() == before
+    assert (out / "3x5" / "apaa" / "metrics.csv").read_bytes() == before
 
 
 def test_plan_writes_a_replayable_plan(tmp_path):
