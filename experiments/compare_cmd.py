@@ -21,7 +21,7 @@ from experiments.analysis import ci95, episodes_to_fraction, final_level, seed_c
 from experiments.common import UsageError, scenario_from_args, write_json
 from experiments.plan_cmd import gap_cells, yardstick
 from experiments.plots import plot_comparison
-from experiments.train_cmd import run_eval, train_and_report
+from experiments.train_cmd import last_evals, run_eval, train_and_report
 
 ORDER = ("ddqn", "per", "ppo", "apaa")
 """Algorithms in the paper's order (Tables 9-10)."""
@@ -134,17 +134,8 @@ def run_compare(args) -> dict:
     shutil.copy(out / traj_algo / "eval_best.png", out / "fig10_trajectories.png")
 
     # Table 10 (greedy evaluation, mean of the last 4 per seed) and convergence.
-    table10 = {}
-    for a in algos:
-        row = {}
-        for col, _, _ in TABLE10_COLUMNS:
-            per_seed = []
-            for s in np.unique(evals[a]["seed"]):
-                sel = evals[a]["seed"] == s
-                order = np.argsort(evals[a]["episode"][sel])
-                per_seed.append(np.mean(evals[a][col][sel][order][-4:]))
-            row[col] = (float(np.mean(per_seed)), float(np.std(per_seed)))
-        table10[a] = row
+    last4 = {a: last_evals(evals[a]) for a in algos}
+    table10 = {a: {col: last4[a][col] for col, _, _ in TABLE10_COLUMNS} for a in algos}
     ep_tcr = {a: curves["tcr"][a] for a in algos}
     last = min(500, max(1, len(ep_tcr[algos[0]][0]) // 2))
     finals = {a: final_level(c, last) for a, (_, c) in ep_tcr.items()}
@@ -163,7 +154,7 @@ def run_compare(args) -> dict:
         final = jax.jit(lambda k, p, pol=POLICIES[name]: rollout(k, p, pol)[1])(
             jax.random.PRNGKey(0), params)
         allocators[name] = metrics_to_dict(final.metrics)
-    eval_tcr = {a: float(np.mean(_last4_per_seed(evals[a], "tcr"))) for a in algos}
+    eval_tcr = {a: last4[a]["tcr"][0] for a in algos}
     plan = None
     if args.plan_width:
         print(f"[plan] beam search, width {args.plan_width}, both objectives ...", flush=True)
@@ -181,15 +172,6 @@ def run_compare(args) -> dict:
     print(f"wrote {out}/report.md, fig7_tcr.png, fig8_task_reward.png, fig9_energy_collisions.png, "
           f"fig10_trajectories.png, compare_results.json")
     return result
-
-
-def _last4_per_seed(evals: dict, col: str) -> list[float]:
-    out = []
-    for s in np.unique(evals["seed"]):
-        sel = evals["seed"] == s
-        order = np.argsort(evals["episode"][sel])
-        out.append(float(np.mean(evals[col][sel][order][-4:])))
-    return out
 
 
 def _rank(values: dict, higher: bool) -> list[str]:
