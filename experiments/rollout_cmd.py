@@ -8,8 +8,8 @@ import numpy as np
 from apaa_jax.env.actions import check_actions
 from apaa_jax.env.scenario_io import save_scenario
 from apaa_jax.env.trajectory import trajectory_to_dict
-from apaa_jax.policies import POLICIES
 from apaa_jax.training.rollout import replay, rollout
+from apaa_jax.training.runs import policy_from_spec
 from experiments.common import (
     UsageError,
     check_new_file,
@@ -32,7 +32,10 @@ def _print_metrics(m: dict) -> None:
 def run_rollout(args) -> dict:
     params = scenario_from_args(args)
     out = prepare_out_dir(args.out or default_run_dir("rollout"), args.overwrite)
-    policy = POLICIES[args.policy]
+    try:
+        policy = policy_from_spec(args.policy)
+    except (ValueError, RuntimeError) as err:
+        raise UsageError(str(err)) from None
     # params traced, not baked in as constants: XLA would fold them differently from
     # `replay`'s program and the replayed steps could differ by an ulp.
     run = jax.jit(lambda k, p: rollout(k, p, policy))

@@ -62,6 +62,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--preset", default=None,
+                   help="named config overrides applied before --set: 'generalist' trains the "
+                   "size-agnostic attention policy on random scenarios (docs/generalization.md)")
+    p.add_argument("--max-minutes", type=float, default=None,
+                   help="network=attention: stop after the chunk that passes this wall time "
+                   "and keep what was trained (--resume continues)")
 
     p = sub.add_parser("compare", help="train DDQN, PER, PPO-Clip and APAA; Figs. 7-10, Tables 9-10")
     _add_scenario_args(p)
@@ -96,6 +102,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory (resumed if interrupted)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--no-progress", action="store_true")
+
+    p = sub.add_parser("evaluate", help="several policies on the same random scenarios (or one "
+                       "scenario): a table and a JSON of means with 95 % intervals")
+    p.add_argument("--policy", action="append", metavar="P",
+                   help="a policy (repeatable): random, heading, greedy, assign, coalition, "
+                   "learned (the shipped generalist) or run:DIR (default: learned, coalition, "
+                   "greedy, random)")
+    p.add_argument("--scenarios", type=int, default=1000, help="N random scenarios")
+    p.add_argument("--scenario-seed", type=int, default=0,
+                   help="K: scenario i is drawn from fold_in(PRNGKey(K), i)")
+    p.add_argument("--auvs", type=int, default=3, help="N_u of the random scenarios (1..16)")
+    p.add_argument("--targets", type=int, default=5, help="N_m of the random scenarios (1..24)")
+    p.add_argument("--scenario", default=None,
+                   help="'paper' or a scenario JSON file: evaluate on that one scenario instead")
+    p.add_argument("--out", required=True, help="JSON file to write")
+    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
 
     p = sub.add_parser("plan", help="beam search over joint actions: the best plan found, replayable")
     _add_scenario_args(p)
@@ -137,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("rollout", help="run a non-learning policy for one episode and draw it")
     _add_scenario_args(p)
     p.add_argument("--policy", default="greedy",
-                   choices=["random", "heading", "greedy", "assign", "coalition"])
+                   help="random, heading, greedy, assign, coalition, learned (the shipped "
+                   "generalist) or run:DIR (a trained run)")
     p.add_argument("--out", default=None, help="output directory (default: runs/rollout-<time>)")
     p.add_argument("--overwrite", action="store_true", help="replace results already in --out")
 
@@ -156,6 +179,7 @@ COMMANDS = {
     "compare": ("experiments.compare_cmd", "run_compare"),
     "sweep": ("experiments.sweep_cmd", "run_sweep"),
     "generalize": ("experiments.generalize_cmd", "run_generalize"),
+    "evaluate": ("experiments.evaluate_cmd", "run_evaluate"),
     "plan": ("experiments.plan_cmd", "run_plan"),
     "rollout": ("experiments.rollout_cmd", "run_rollout"),
     "replay": ("experiments.rollout_cmd", "run_replay"),

@@ -28,10 +28,13 @@ def config_from_args(args) -> TrainConfig:
     """The config of ``train``'s options; ``--scenario random`` trains on a new random
     scenario every episode (``random_scenarios``; ``--set random_scenarios=false`` keeps the
     one drawn from ``--seed``)."""
+    from apaa_jax.training.presets import preset_overrides
+
     base = TrainConfig(algo=args.algo, episodes=args.episodes, num_envs=args.envs,
                        num_seeds=args.seeds, seed=args.seed,
                        random_scenarios=getattr(args, "scenario", None) == "random")
-    return base.with_overrides(args.set or [])
+    preset = getattr(args, "preset", None)
+    return base.with_overrides([*(preset_overrides(preset) if preset else []), *(args.set or [])])
 
 
 def last_evals(evals: dict, count: int = 4) -> dict:
@@ -56,6 +59,8 @@ def _print_eval_table(title: str, summary: dict) -> None:
 def run_train(args) -> dict:
     config = config_from_args(args)
     params = scenario_from_args(args)
+    if config.network == "attention":
+        return _train_generalist(config, params, args)
     out = Path(args.out) if args.out else default_run_dir(config.algo)
     return train_and_report(config, params, out, scenario_label=args.scenario,
                             resume=args.resume, overwrite=args.overwrite,
@@ -100,6 +105,30 @@ def train_and_report(config, params, out: Path, scenario_label: str, *, resume=F
         _, _, _, rs = load_run(out)
         write_tables(rs.agent.amend, out)
         say(f"wrote {out}/tsm.md, tsm.csv (Table 1) and apam.md, apam.csv (Table 2)")
+    return summary
+
+
+def _train_generalist(config, params, args) -> dict:
+    """``train`` with ``network=attention``: the generalist trainer on random scenarios."""
+    from apaa_jax.training.generalist_loop import run_generalist
+
+    if config.num_seeds != 1:
+        raise UsageError("network=attention trains one seed per run (--seeds 1)")
+    out = Path(args.out) if args.out else default_run_dir("generalist")
+    limit = getattr(args, "max_minutes", None)
+    summary = run_generalist(config, params, out, resume=args.resume, overwrite=args.overwrite,
+                             progress=not args.no_progress,
+                             max_wall_s=None if limit is None else 60.0 * limit)
+    final = summary["final"]
+    held = ", ".join(f"{k[len('heldout_'):-len('_task_fraction')]} {v:.3f}"
+                     for k, v in final.items() if k.endswith("_task_fraction") and
+                     k.startswith("heldout_"))
+    print(f"trained {summary['iterations']} iterations, {summary['env_steps']:.3g} env steps in "
+          f"{summary['wall_s']:.0f} s (compile {summary['compile_s']:.0f} s)"
+          + (f"; stopped: {summary['stopped']}" if summary.get("stopped") else ""))
+    print(f"held-out task reward / max (greedy) by size: {held}")
+    print(f"wrote {out}/config.json, curve.csv, params.msgpack and summary.json; use it with "
+          f"--policy run:{out}")
     return summary
 
 

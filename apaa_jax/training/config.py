@@ -7,6 +7,12 @@ import typing
 
 ALGOS = ("ddqn", "per", "ppo", "apaa")
 """Learners ``--algo`` accepts."""
+NETWORKS = ("mlp", "attention")
+"""``mlp``: the paper's flat network (Table 3); ``attention``: the size-agnostic generalist."""
+INTERFACES = ("motion", "macro")
+"""``motion``: the 17 motion actions (Sec. 4.2); ``macro``: pick a target or stay."""
+ATTENTION_ALGOS = ("ppo",)
+"""Learners the attention trainer runs (``docs/generalization.md``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,6 +107,43 @@ class TrainConfig:
     """PPO: value-loss coefficient (SPEC is silent; the usual 0.5)."""
     ppo_max_grad_norm: float = 0.5
     """PPO: global gradient-norm clip (SPEC is silent; the usual 0.5)."""
+    network: str = "mlp"
+    """Policy network: ``mlp`` (the paper's, Table 3; for reproducing the paper) or
+    ``attention`` (egocentric entity features, attention over AUVs and targets, one set of
+    weights for any fleet size; trained by the generalist trainer, docs/generalization.md)."""
+    interface: str = "motion"
+    """Action interface: ``motion`` (the 17 actions of Sec. 4.2) or ``macro`` (each AUV picks
+    a target or stays; current-compensated steering drives it). ``macro`` needs
+    ``network=attention``."""
+    sizes: str = ""
+    """Attention trainer: comma-separated scenario sizes ``AUVSxTARGETS`` trained side by side,
+    each with ``num_envs`` episodes, e.g. ``2x3,3x5,6x10``; empty = the run scenario's size."""
+    rollout_steps: int = 32
+    """Attention trainer: steps per environment per iteration (episodes auto-reset to a new
+    random scenario when they end)."""
+    ppo_iterations: int = 100
+    """Attention trainer: PPO iterations after the imitation warm start."""
+    imitation_iterations: int = 0
+    """Attention trainer: warm-start iterations that imitate the coalition allocator
+    (DAgger: labels on the states the mixed policy visits; ``macro`` only)."""
+    imitation_mix: float = 0.5
+    """Attention trainer: probability that an AUV executes the teacher's action during the
+    warm start (the rest sample the learner's own policy)."""
+    attention_dim: int = 64
+    """Attention network: embedding width."""
+    attention_heads: int = 4
+    """Attention network: attention heads (must divide ``attention_dim``)."""
+    reward_task: float = 1.0
+    """Attention trainer: weight of the completion reward ``r_c`` (Eq. 17) in the training
+    reward; 1, 1, 1, 1 is the paper's reward (Eq. 18)."""
+    reward_energy: float = 1.0
+    """Attention trainer: weight of the energy reward ``r_e`` (Eq. 14)."""
+    reward_move: float = 1.0
+    """Attention trainer: weight of the move reward ``r_m`` (Eq. 15)."""
+    reward_collision: float = 1.0
+    """Attention trainer: weight of the collision reward ``r_o`` (Eq. 16)."""
+    eval_scenarios: int = 256
+    """Attention trainer: held-out random scenarios of the learning curve, per size."""
 
     def __post_init__(self):
         self.validate()
@@ -147,6 +190,28 @@ class TrainConfig:
         need(0 <= self.gamma <= 1, "gamma", "in [0, 1]")
         need(0 <= self.eps0 <= 1, "eps0", "in [0, 1]")
         need(0 < self.eps_decay <= 1, "eps_decay", "in (0, 1]")
+        need(self.network in NETWORKS, "network", f"one of {list(NETWORKS)}")
+        need(self.interface in INTERFACES, "interface", f"one of {list(INTERFACES)}")
+        for name in ("rollout_steps", "attention_dim", "attention_heads",
+                     "eval_scenarios"):
+            need(isinstance(getattr(self, name), int) and getattr(self, name) >= 1, name,
+                 "an integer >= 1")
+        for name in ("imitation_iterations", "ppo_iterations"):
+            need(isinstance(getattr(self, name), int) and getattr(self, name) >= 0, name,
+                 "an integer >= 0")
+        need(0 <= self.imitation_mix <= 1, "imitation_mix", "in [0, 1]")
+        need(self.attention_dim % self.attention_heads == 0, "attention_dim",
+             f"a multiple of attention_heads={self.attention_heads}")
+        for name in ("reward_task", "reward_energy", "reward_move", "reward_collision"):
+            need(getattr(self, name) >= 0, name, ">= 0")
+        need(self.interface == "motion" or self.network == "attention", "interface",
+             "'motion' unless network=attention")
+        need(self.network == "mlp" or self.algo in ATTENTION_ALGOS, "algo",
+             f"one of {list(ATTENTION_ALGOS)} with network=attention")
+        need(self.imitation_iterations == 0 or self.interface == "macro", "imitation_iterations",
+             "0 unless interface=macro (the teacher allocates targets)")
+        if self.sizes:
+            parse_sizes(self.sizes)
         need(self.num_envs % self.train_every == 0, "num_envs", f"a multiple of train_every={self.train_every}")
 
     @property
@@ -203,6 +268,22 @@ class TrainConfig:
                 raise ValueError(f"config field '{name}' expects {typ.__name__}, got {raw!r}") from None
             updates[name] = value
         return dataclasses.replace(self, **updates)
+
+
+def parse_sizes(text: str) -> tuple[tuple[int, int], ...]:
+    """``"2x3,3x5"`` -> ``((2, 3), (3, 5))``; errors name the field and the allowed range."""
+    sizes = []
+    for item in text.split(","):
+        try:
+            n_u, n_m = (int(x) for x in item.strip().lower().split("x"))
+        except ValueError:
+            raise ValueError(f"config field 'sizes' entries must look like 3x5 (AUVs x "
+                             f"targets), got {item.strip()!r}") from None
+        if not (1 <= n_u <= 16 and 1 <= n_m <= 24):
+            raise ValueError(f"config field 'sizes': {item.strip()!r} needs AUVs in 1..16 and "
+                             "targets in 1..24")
+        sizes.append((n_u, n_m))
+    return tuple(sizes)
 
 
 def describe_fields() -> str:

@@ -55,3 +55,80 @@ def max_task_reward(params):
     ``emerg <= e0``), so ``N_u * sum(e0)`` (124.47 on the paper scenario). Batched params
     give one value per scenario."""
     return params.scenario.auv_pos.shape[-2] * jnp.sum(params.scenario.target_emergency, axis=-1)
+
+
+EVALUATE_FIELDS = ("salvage_rate", "task_fraction", "energy", "collisions", "time")
+"""The per-policy fields of ``evaluate``'s JSON (means over scenarios)."""
+
+
+def per_scenario(metrics, params_batch) -> dict:
+    """Per-scenario metrics of :func:`evaluate_batch` as NumPy arrays, with the normalised
+    ones: ``salvage_rate`` = salvaged / N_m and ``task_fraction`` = task reward /
+    :func:`max_task_reward`."""
+    import numpy as np
+
+    m = jax.device_get(metrics)
+    n_m = params_batch.scenario.target_pos.shape[-2]
+    return {
+        "salvage_rate": np.asarray(m.salvaged, float) / n_m,
+        "task_fraction": np.asarray(m.task_reward, float) / np.asarray(max_task_reward(params_batch)),
+        "task_reward": np.asarray(m.task_reward, float),
+        "tcr": np.asarray(m.tcr, float),
+        "energy_used": np.asarray(m.energy_used, float),
+        "collisions": np.asarray(m.collisions, float),
+        "time": np.asarray(m.time, float),
+    }
+
+
+def mean_ci(x, low=-float("inf"), high=float("inf"), level: float = 0.95):
+    """``(mean, lo, hi)``: the Student-t interval of the mean of ``x`` (``scipy.stats.t``),
+    clipped to the possible range ``[low, high]``; one sample gives ``lo = hi = mean``."""
+    import numpy as np
+    from scipy import stats
+
+    x = np.asarray(x, float)
+    mean = float(x.mean())
+    if x.size < 2:
+        return mean, mean, mean
+    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size))
+    return mean, max(low, mean - half), min(high, mean + half)
+
+
+def evaluation_scenarios(template, count: int, seed: int):
+    """The ``count`` random scenarios of ``template``'s size that ``evaluate --scenario-seed
+    seed`` plays: scenario ``i`` is drawn from ``fold_in(PRNGKey(seed), i)``."""
+    root = jax.random.PRNGKey(seed)
+    keys = jax.vmap(lambda i: jax.random.fold_in(root, i))(jnp.arange(count))
+    return scenario_batch(template, keys)
+
+
+def evaluate_policy(policy, params_batch, chunk: int = 250, progress=None) -> dict:
+    """:func:`per_scenario` metrics of ``policy`` on every scenario of ``params_batch``,
+    ``chunk`` scenarios per compiled call (each scenario is independent, so chunking changes
+    no number); ``progress(done, total)`` is called after each chunk."""
+    import numpy as np
+
+    total = params_batch.scenario.auv_pos.shape[0]
+    run = jax.jit(lambda b: evaluate_batch(policy, b))
+    parts = []
+    for start in range(0, total, chunk):
+        part = jax.tree.map(lambda x, s=start: x[s:s + chunk], params_batch)
+        parts.append(per_scenario(run(part), part))
+        if progress is not None:
+            progress(min(start + chunk, total), total)
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def summarize_evaluation(per: dict, params_batch) -> tuple[dict, dict]:
+    """``evaluate``'s per-policy means (:data:`EVALUATE_FIELDS` and ``n``) and their 95 %
+    intervals ``{field: [lo, hi]}``, each inside what is possible."""
+    horizon = float(params_batch.max_steps * params_batch.dt)
+    bounds = {"salvage_rate": ("salvage_rate", 0.0, 1.0), "task_fraction": ("task_fraction", 0.0, 1.0),
+              "energy": ("energy_used", 0.0, float("inf")),
+              "collisions": ("collisions", 0.0, float("inf")), "time": ("time", 0.0, horizon)}
+    means, cis = {}, {}
+    for field, (key, lo, hi) in bounds.items():
+        m, a, b = mean_ci(per[key], lo, hi)
+        means[field], cis[field] = m, [a, b]
+    means["n"] = int(per["salvage_rate"].size)
+    return means, cis

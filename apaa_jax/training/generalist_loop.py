@@ -1,0 +1,203 @@
+"""The generalist trainer's host loop: compiled chunks, a held-out learning curve, the run
+directory, checkpoints and resume.
+
+A run directory holds ``config.json`` (the :class:`TrainConfig` and the scenario constants),
+``curve.csv`` (one row per chunk: env steps, wall time, training and held-out metrics),
+``params.msgpack`` (the final network), ``summary.json`` and Orbax ``checkpoints/``.
+:func:`load_generalist` reads it back as a policy.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+from apaa_jax.env.entities import entity_observation
+from apaa_jax.env.environment import reset
+from apaa_jax.env.scenario_io import params_to_dict
+from apaa_jax.training import metrics_log
+from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.evaluation import (
+    evaluate_batch,
+    heldout_keys,
+    max_task_reward,
+    scenario_batch,
+)
+from apaa_jax.training.generalist import (
+    make_generalist_train,
+    make_network,
+    network_policy,
+    size_template,
+)
+from apaa_jax.training.loop import RunDirError
+
+CURVE_COLUMNS_BASE = ("iteration", "phase", "env_steps", "episodes", "wall_s", "train_salvage_rate",
+                      "train_task_fraction", "reward", "policy_loss", "value_loss", "entropy",
+                      "imitation_loss")
+"""Columns of ``curve.csv`` before the held-out ones (``heldout_<size>_<metric>``)."""
+PARAMS_FILE = "params.msgpack"
+"""The final network parameters (``flax.serialization``)."""
+_OWN_FILES = ("config.json", "curve.csv", "summary.json", PARAMS_FILE)
+
+
+def _chunks(config: TrainConfig):
+    """``[(phase, iterations), ...]`` of the run, at most ``iters_per_call`` (or 10) each."""
+    k = config.iters_per_call or 10
+    out = []
+    for phase, total in (("imitation", config.imitation_iterations), ("ppo", config.ppo_iterations)):
+        done = 0
+        while done < total:
+            out.append((phase, min(k, total - done)))
+            done += out[-1][1]
+    return out
+
+
+def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = False,
+                   overwrite: bool = False, progress: bool = True, log=print,
+                   max_wall_s: float | None = None) -> dict:
+    """Train the attention generalist of ``config`` into ``out_dir``; returns the summary.
+
+    ``env_params`` gives the model constants (and the size when ``config.sizes`` is empty).
+    ``resume`` continues from the newest checkpoint and gives the numbers of an uninterrupted
+    run. ``max_wall_s`` stops after the first chunk that ends past that much wall time (this
+    segment's, compile included) and keeps what was trained: ``summary.json`` then says
+    ``"stopped": "time limit"``, and ``--resume`` with the same config continues the run.
+    """
+    from tqdm.auto import tqdm
+
+    out = Path(out_dir)
+    record = {"config": config.to_dict(), "scenario": params_to_dict(env_params),
+              "trainer": "generalist"}
+    if resume:
+        if not (out / "config.json").exists():
+            raise RunDirError(f"--resume: '{out}' holds no config.json, so there is no run to resume")
+        stored = json.loads((out / "config.json").read_text())
+        for name, value in record["config"].items():
+            if name not in ("ppo_iterations", "keep_checkpoints") and stored["config"].get(name) != value:
+                raise CheckpointError(f"--resume: config field '{name}' is {value!r} but the run in "
+                                      f"'{out}' used {stored['config'].get(name)!r}")
+    elif out.exists() and any(out.iterdir()) and not overwrite:
+        raise RunDirError(f"'{out}' already holds results; pass --resume to continue that run or "
+                          "--overwrite to replace it")
+    else:
+        for name in _OWN_FILES:
+            (out / name).unlink(missing_ok=True)
+        shutil.rmtree(out / "checkpoints", ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(record, indent=1))
+
+    train = make_generalist_train(config, env_params)
+    batches = {f"{u}x{m}": scenario_batch(t, heldout_keys(config.eval_scenarios))
+               for (u, m), t in zip(train.sizes, train.templates)}
+    columns = CURVE_COLUMNS_BASE + tuple(f"heldout_{s}_{k}" for s in batches
+                                         for k in ("salvage_rate", "task_fraction"))
+    gs = jax.jit(train.init)(jax.random.PRNGKey(config.seed))
+    ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
+    chunks = _chunks(config)
+    done_chunks, prev_wall = 0, 0.0
+    if resume:
+        gs = ck.restore(gs)
+        it = int(gs.iteration)
+        bounds = np.cumsum([k for _, k in chunks])
+        done_chunks = int(np.searchsorted(bounds, it, side="right"))
+        metrics_log.truncate(out / "curve.csv", lambda r: int(r["iteration"]) <= it)
+        timing = out / "summary.json"
+        prev_wall = json.loads(timing.read_text()).get("wall_s", 0.0) if timing.exists() else 0.0
+        log(f"resuming '{out}' at iteration {it}")
+
+    fns = {}
+    eval_fn = jax.jit(lambda p: {k: evaluate_batch(network_policy(train.network, p,
+                                                                  config.interface), b)
+                                 for k, b in batches.items()})
+    total_it = sum(k for _, k in chunks)
+    bar = tqdm(total=total_it, initial=int(gs.iteration), unit="it", disable=not progress,
+               file=sys.stderr, dynamic_ncols=True, desc="generalist")
+    t_start = time.perf_counter()
+    compile_s = 0.0
+    last = {}
+    stopped = None
+    for phase, k in chunks[done_chunks:]:
+        if max_wall_s is not None and time.perf_counter() - t_start > max_wall_s:
+            stopped = "time limit"
+            log(f"stopping at iteration {int(gs.iteration)}: past the time limit of "
+                f"{max_wall_s:.0f} s")
+            break
+        key = (phase, k)
+        if key not in fns:
+            t_c = time.perf_counter()
+            fns[key] = jax.jit(lambda s, k=k, im=phase == "imitation": train.chunk(s, k, im)
+                               ).lower(gs).compile()
+            compile_s += time.perf_counter() - t_c
+        gs, logs = fns[key](gs)
+        logs = jax.device_get(logs)
+        ev = jax.device_get(eval_fn(gs.params))
+        wall = prev_wall + time.perf_counter() - t_start
+        row = {"iteration": int(gs.iteration), "phase": phase, "env_steps": float(gs.env_steps),
+               "episodes": float(np.sum(logs["episodes"])), "wall_s": wall,
+               "train_salvage_rate": float(np.mean(logs["salvage_rate"])),
+               "train_task_fraction": float(np.mean(logs["task_fraction"])),
+               **{n: float(np.mean(logs[n])) for n in ("reward", "policy_loss", "value_loss",
+                                                       "entropy", "imitation_loss")}}
+        for label, b in batches.items():
+            m = ev[label]
+            row[f"heldout_{label}_salvage_rate"] = float(
+                np.mean(np.asarray(m.salvaged) / b.scenario.target_pos.shape[-2]))
+            row[f"heldout_{label}_task_fraction"] = float(
+                np.mean(np.asarray(m.task_reward) / np.asarray(max_task_reward(b))))
+        metrics_log.append_rows(out / "curve.csv", columns,
+                                [[row[c] if c != "phase" else (0 if phase == "imitation" else 1)
+                                  for c in columns]])
+        ck.save(int(gs.iteration), gs)
+        last = row
+        first = next(iter(batches))
+        bar.set_postfix(phase=phase, heldout_task=f"{row[f'heldout_{first}_task_fraction']:.3f}",
+                        steps=f"{row['env_steps']:.2e}", refresh=False)
+        bar.update(k)
+        (out / "summary.json").write_text(json.dumps(
+            {"wall_s": wall, "compile_s": compile_s, "env_steps": row["env_steps"],
+             "iterations": row["iteration"], "finished": False}, indent=1))
+    bar.close()
+    ck.close()
+    (out / PARAMS_FILE).write_bytes(serialization.to_bytes(jax.device_get(gs.params)))
+    summary = {"wall_s": prev_wall + time.perf_counter() - t_start, "compile_s": compile_s,
+               "env_steps": float(gs.env_steps), "iterations": int(gs.iteration),
+               "finished": stopped is None, "stopped": stopped, "final": last}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def load_generalist(run_dir):
+    """``(config, network, net_params)`` of a generalist run directory (or the shipped
+    weights' folder). Errors name the file and what is wrong with it."""
+    run = Path(run_dir)
+    cfg_path, params_path = run / "config.json", run / PARAMS_FILE
+    if not cfg_path.exists() or not params_path.exists():
+        raise RunDirError(f"'{run}' is not a finished generalist run: it needs config.json and "
+                          f"{PARAMS_FILE}")
+    try:
+        record = json.loads(cfg_path.read_text())
+        config = TrainConfig.from_dict(record["config"])
+    except (json.JSONDecodeError, KeyError, TypeError) as err:
+        raise RunDirError(f"'{cfg_path}' is not a generalist run config ({err})") from None
+    if config.network != "attention":
+        raise RunDirError(f"'{run}' was trained with network={config.network!r}, not attention")
+    network = make_network(config)
+    t = size_template(3, 5)
+    _, s0 = reset(None, t)
+    like = network.init(jax.random.PRNGKey(0), entity_observation(s0, t))
+    try:
+        net_params = serialization.from_bytes(like, params_path.read_bytes())
+    except Exception as err:  # msgpack raises many types for a corrupt file
+        raise CheckpointError(f"'{params_path}' is corrupt or does not match the network of "
+                              f"its config.json ({type(err).__name__})") from None
+    net_params = jax.tree.map(jnp.asarray, net_params)
+    return config, network, net_params

@@ -1,0 +1,23 @@
+"""Named sets of config overrides for ``train --preset NAME``."""
+
+from __future__ import annotations
+
+PRESETS = {
+    "generalist": (
+        "algo=ppo", "network=attention", "interface=macro", "sizes=2x3,3x5,4x6,6x10",
+        "num_envs=32", "rollout_steps=32", "attention_dim=32", "attention_heads=4",
+        "lr=0.0003", "ppo_epochs=2", "ppo_minibatches=4", "ppo_ent_coef=0.001",
+        "imitation_iterations=60", "ppo_iterations=1000", "iters_per_call=20",
+        "eval_scenarios=128",
+    ),
+}
+"""``generalist``: the shipped generalist's recipe (docs/generalization.md): PPO-Clip on the
+attention network with macro actions, on random scenarios of four sizes side by side, after an
+imitation warm start on the coalition allocator."""
+
+
+def preset_overrides(name: str) -> list[str]:
+    """The ``--set`` strings of preset ``name``; the error lists the known presets."""
+    if name not in PRESETS:
+        raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {name!r}")
+    return list(PRESETS[name])

@@ -1,0 +1,93 @@
+"""``evaluate``: several policies on the same scenarios, one table and one JSON.
+
+    python experiments/run.py evaluate --policy learned --policy coalition --scenarios 1000 \
+        --scenario-seed 7 [--auvs 3 --targets 5 | --scenario paper|FILE] --out F.json
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import jax
+
+from apaa_jax.env.scenario_io import resolve_scenario
+from apaa_jax.env.scenarios import RandomScenarioConfig, random_params
+from apaa_jax.training.evaluation import (
+    EVALUATE_FIELDS,
+    evaluate_policy,
+    evaluation_scenarios,
+    summarize_evaluation,
+)
+from apaa_jax.training.runs import policy_from_spec
+from experiments.common import UsageError, check_new_file, write_json
+
+DIGITS = {"salvage_rate": 3, "task_fraction": 3, "energy": 0, "collisions": 2, "time": 1}
+
+
+def scenarios_from_args(args):
+    """The batch ``evaluate`` plays, and its label."""
+    if not 1 <= args.auvs <= 16 or not 1 <= args.targets <= 24:
+        raise UsageError(f"--auvs must be in 1..16 and --targets in 1..24, got {args.auvs}x{args.targets}")
+    if args.scenario is not None:
+        if (args.auvs, args.targets) != (3, 5):
+            raise UsageError("--auvs and --targets size random scenarios; drop them with --scenario")
+        one = resolve_scenario(args.scenario, 0, RandomScenarioConfig())
+        return jax.tree.map(lambda x: jax.numpy.asarray(x)[None], one), f"scenario '{args.scenario}'"
+    if args.scenarios < 1:
+        raise UsageError(f"--scenarios must be >= 1, got {args.scenarios}")
+    template = random_params(jax.random.PRNGKey(0),
+                             RandomScenarioConfig(num_auvs=args.auvs, num_targets=args.targets))
+    batch = evaluation_scenarios(template, args.scenarios, args.scenario_seed)
+    return batch, (f"{args.scenarios} random {args.auvs}x{args.targets} scenarios "
+                   f"(seed {args.scenario_seed})")
+
+
+def run_evaluate(args) -> dict:
+    specs = args.policy or ["learned", "coalition", "greedy", "random"]
+    if len(set(specs)) != len(specs):
+        raise UsageError(f"--policy names a policy twice: {specs}")
+    out = check_new_file(args.out, args.overwrite)
+    policies = {}
+    for spec in specs:
+        try:
+            policies[spec] = policy_from_spec(spec)
+        except (ValueError, RuntimeError) as err:
+            raise UsageError(str(err)) from None
+    batch, label = scenarios_from_args(args)
+    result = {"policies": {}, "ci95": {}, "settings": {
+        "scenarios": label, "policies": specs, "scenario_seed": args.scenario_seed,
+        "auvs": args.auvs, "targets": args.targets, "scenario": args.scenario}}
+    print(f"evaluating {len(specs)} policies on {label}")
+    for spec, policy in policies.items():
+        t0 = time.perf_counter()
+
+        def progress(done, total, spec=spec, t0=t0):
+            print(f"\r  {spec}: {done}/{total} scenarios, {time.perf_counter() - t0:.0f} s",
+                  end="", file=sys.stderr, flush=True)
+
+        try:
+            per = evaluate_policy(policy, batch, progress=progress)
+        except ValueError as err:
+            raise UsageError(f"--policy {spec}: {err}") from None
+        print(file=sys.stderr)
+        means, cis = summarize_evaluation(per, batch)
+        result["policies"][spec], result["ci95"][spec] = means, cis
+    write_json(out, result)
+    print(render_table(result))
+    print(f"wrote {out}")
+    return result
+
+
+def render_table(result: dict) -> str:
+    """Markdown table: mean [95 % interval] per policy and field."""
+    lines = ["| policy | " + " | ".join(EVALUATE_FIELDS) + " | n |",
+             "|---|" + "---:|" * (len(EVALUATE_FIELDS) + 1)]
+    for spec, m in result["policies"].items():
+        cells = []
+        for f in EVALUATE_FIELDS:
+            d = DIGITS[f]
+            lo, hi = result["ci95"][spec][f]
+            cells.append(f"{m[f]:.{d}f} [{lo:.{d}f}, {hi:.{d}f}]")
+        lines.append(f"| {spec} | " + " | ".join(cells) + f" | {m['n']} |")
+    return "\n".join(lines)
