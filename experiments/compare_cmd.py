@@ -12,11 +12,12 @@ import jax
 import numpy as np
 
 from apaa_jax.env.trajectory import metrics_to_dict
-from apaa_jax.policies import ALLOCATORS, POLICIES
+from apaa_jax.policies import ALLOCATORS
 from apaa_jax.training import metrics_log
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import ALGOS, TrainConfig
 from apaa_jax.training.rollout import rollout
+from apaa_jax.training.runs import policy_from_spec
 from experiments.analysis import ci95, episodes_to_fraction, final_level, seed_curves
 from experiments.common import UsageError, scenario_from_args, write_json
 from experiments.plan_cmd import gap_cells, yardstick
@@ -150,8 +151,8 @@ def run_compare(args) -> dict:
                    "auc": _mean_ci(c.mean(axis=1))}
     # The classical allocators and the best plan found on the same scenario.
     allocators = {}
-    for name in ALLOCATORS:
-        final = jax.jit(lambda k, p, pol=POLICIES[name]: rollout(k, p, pol)[1])(
+    for name in (*ALLOCATORS, *(getattr(args, "policy", None) or [])):
+        final = jax.jit(lambda k, p, pol=policy_from_spec(name): rollout(k, p, pol)[1])(
             jax.random.PRNGKey(0), params)
         allocators[name] = metrics_to_dict(final.metrics)
     eval_tcr = {a: last4[a]["tcr"][0] for a in algos}

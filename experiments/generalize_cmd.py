@@ -22,15 +22,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from apaa_jax.env.scenarios import RandomScenarioConfig, paper_params, random_params
-from apaa_jax.policies import ALLOCATORS, POLICIES
+from apaa_jax.policies import ALLOCATORS
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.evaluation import (
     agent_policy,
     evaluate_batch,
     heldout_keys,
-    max_task_reward,
+    per_scenario,
     scenario_batch,
 )
+from apaa_jax.training.runs import policy_from_spec
 from experiments.analysis import ci95
 from experiments.common import UsageError, write_json
 from experiments.compare_cmd import ORDER, _prepare, _train_one
@@ -65,17 +66,7 @@ def _settings(args) -> dict:
 
 def _per_episode(metrics, params_batch) -> dict:
     """Per-scenario metrics as NumPy arrays, with the two normalised ones."""
-    m = jax.device_get(metrics)
-    n_m = params_batch.scenario.target_pos.shape[-2]
-    return {
-        "salvage_rate": np.asarray(m.salvaged, float) / n_m,
-        "task_fraction": np.asarray(m.task_reward) / np.asarray(max_task_reward(params_batch)),
-        "task_reward": np.asarray(m.task_reward, float),
-        "tcr": np.asarray(m.tcr, float),
-        "energy_used": np.asarray(m.energy_used, float),
-        "collisions": np.asarray(m.collisions, float),
-        "time": np.asarray(m.time, float),
-    }
+    return per_scenario(metrics, params_batch)
 
 
 def _summarise(per_seed: list[dict], first: int = 0) -> dict:
@@ -157,10 +148,12 @@ def _evaluate_size(args, n_u: int, n_m: int, out: Path) -> dict:
                 results[set_name][label] = _summarise(per_seed, plan_k[set_name])
         print(f"[{size} {algo}] held-out salvage rate "
               f"{results['heldout'][algo]['salvage_rate']['mean']:.3f}", flush=True)
-    for name in ALLOCATORS:
+    # The floor (random, heading), the classical allocators, and any --policy (e.g. learned).
+    for name in _baselines(args):
+        policy = policy_from_spec(name)
         for set_name, batch in sets.items():
             t0 = time.perf_counter()
-            metrics = jax.jit(lambda b, pol=POLICIES[name]: evaluate_batch(pol, b))(batch)
+            metrics = jax.jit(lambda b, pol=policy: evaluate_batch(pol, b))(batch)
             results[set_name][name] = _summarise([_per_episode(metrics, batch)], plan_k[set_name])
             results[set_name][name]["eval_s"] = time.perf_counter() - t0
     return {"size": size, "num_auvs": n_u, "num_targets": n_m, "results": results,
@@ -188,9 +181,18 @@ def run_generalize(args) -> dict:
     return result
 
 
+FLOOR = ("random", "heading")
+"""Policies every generalization table shows as the floor."""
+
+
+def _baselines(args) -> list[str]:
+    extra = [p for p in (getattr(args, "policy", None) or []) if p not in (*FLOOR, *ALLOCATORS)]
+    return [*FLOOR, *ALLOCATORS, *extra]
+
+
 def _methods(block: dict) -> list[str]:
     learned = [k for k in block if k.split("-")[0] in ORDER]
-    return learned + [k for k in ALLOCATORS if k in block]
+    return learned + [k for k in block if k not in learned]
 
 
 def plot_generalization(size_result: dict, path) -> None:

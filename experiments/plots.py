@@ -148,3 +148,33 @@ def plot_comparison(panels, path, title: str = "", window: int = 50) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_generalist_curve(curve: dict, references: dict, path, title: str | None = None) -> None:
+    """Held-out task reward / max and salvage rate against env steps, one colour per size,
+    with the ``random`` floor (dotted) and ``coalition`` (dashed) on the same scenarios."""
+    sizes = list(references)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    steps = np.asarray(curve["env_steps"])
+    imitation_end = steps[np.asarray(curve["phase"]) == 0]
+    for ax, key, label in ((axes[0], "task_fraction", "held-out task reward / max"),
+                           (axes[1], "salvage_rate", "held-out salvage rate")):
+        for i, size in enumerate(sizes):
+            c = _AUV_COLORS[i % len(_AUV_COLORS)]
+            ax.plot(steps, curve[f"heldout_{size}_{key}"], color=c, label=f"learner {size}")
+            ax.axhline(references[size]["coalition"][key], color=c, ls="--", lw=1,
+                       label=f"coalition {size}")
+            ax.axhline(references[size]["random"][key], color=c, ls=":", lw=1,
+                       label=f"random {size}")
+        if imitation_end.size:
+            ax.axvline(imitation_end.max(), color="grey", lw=0.8)
+            ax.text(imitation_end.max(), ax.get_ylim()[0], " imitation | PPO", fontsize=7,
+                    color="grey", va="bottom")
+        ax.set_xlabel("environment steps (all sizes)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=6, ncol=2, loc="lower right")
+    fig.suptitle(title or "generalist: greedy policy on held-out random scenarios", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -77,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override a config field for every algorithm (repeatable)")
+    p.add_argument("--policy", action="append", metavar="P",
+                   help="an extra policy row next to the allocators (repeatable): learned, "
+                   "run:DIR, random, heading")
     p.add_argument("--out", required=True, help="comparison directory (resumed if interrupted)")
     p.add_argument("--overwrite", action="store_true", help="replace a comparison with other settings")
     p.add_argument("--plan-width", type=int, default=32,
@@ -99,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scenario sizes AUVSxTARGETS, e.g. 2x3 3x5 8x12 (one table row each)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override a config field for every learner (repeatable)")
+    p.add_argument("--policy", action="append", metavar="P",
+                   help="an extra policy row (repeatable): learned or run:DIR; random, heading "
+                   "and the allocators are always there")
     p.add_argument("--out", required=True, help="output directory (resumed if interrupted)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--no-progress", action="store_true")

@@ -19,7 +19,7 @@ from apaa_jax.training.rollout import rollout
 from experiments.analysis import episodes_to_fraction, final_level, seed_curves
 from experiments.apaa_tables import write_tables
 from experiments.common import UsageError, default_run_dir, scenario_from_args, write_json
-from experiments.plots import plot_learning_curves, plot_trajectory
+from experiments.plots import plot_generalist_curve, plot_learning_curves, plot_trajectory
 
 REPORTED = ("task_reward", "collisions", "energy_used", "time", "salvaged")
 
@@ -119,6 +119,7 @@ def _train_generalist(config, params, args) -> dict:
     summary = run_generalist(config, params, out, resume=args.resume, overwrite=args.overwrite,
                              progress=not args.no_progress,
                              max_wall_s=None if limit is None else 60.0 * limit)
+    path = plot_generalist_run(out)
     final = summary["final"]
     held = ", ".join(f"{k[len('heldout_'):-len('_task_fraction')]} {v:.3f}"
                      for k, v in final.items() if k.endswith("_task_fraction") and
@@ -127,9 +128,26 @@ def _train_generalist(config, params, args) -> dict:
           f"{summary['wall_s']:.0f} s (compile {summary['compile_s']:.0f} s)"
           + (f"; stopped: {summary['stopped']}" if summary.get("stopped") else ""))
     print(f"held-out task reward / max (greedy) by size: {held}")
-    print(f"wrote {out}/config.json, curve.csv, params.msgpack and summary.json; use it with "
-          f"--policy run:{out}")
+    print(f"wrote {out}/config.json, curve.csv, params.msgpack, summary.json and {path.name}; "
+          f"use it with --policy run:{out}")
     return summary
+
+
+def plot_generalist_run(run: Path) -> Path:
+    """``learning_curve.png`` of a generalist run (references computed if missing)."""
+    from apaa_jax.training.generalist import make_generalist_train
+    from apaa_jax.training.generalist_loop import heldout_batches, reference_metrics
+
+    ref_path = run / "references.json"
+    if not ref_path.exists():
+        stored = json.loads((run / "config.json").read_text())
+        config = TrainConfig.from_dict(stored["config"])
+        train = make_generalist_train(config, params_from_dict(stored["scenario"]))
+        write_json(ref_path, reference_metrics(heldout_batches(train, config.eval_scenarios)))
+    references = json.loads(ref_path.read_text())
+    path = run / "learning_curve.png"
+    plot_generalist_curve(metrics_log.read_csv(run / "curve.csv"), references, path)
+    return path
 
 
 def load_run(run_dir):
@@ -197,6 +215,10 @@ def run_eval(args) -> dict:
 
 def run_plot(args) -> Path:
     run = Path(args.run)
+    if (run / "curve.csv").exists():
+        path = plot_generalist_run(run)
+        print(f"wrote {path}")
+        return path
     if not (run / "metrics.csv").exists():
         raise UsageError(f"--run '{run}' holds no metrics.csv")
     metrics = metrics_log.read_csv(run / "metrics.csv")

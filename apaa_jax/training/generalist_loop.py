@@ -46,7 +46,33 @@ CURVE_COLUMNS_BASE = ("iteration", "phase", "env_steps", "episodes", "wall_s", "
 """Columns of ``curve.csv`` before the held-out ones (``heldout_<size>_<metric>``)."""
 PARAMS_FILE = "params.msgpack"
 """The final network parameters (``flax.serialization``)."""
-_OWN_FILES = ("config.json", "curve.csv", "summary.json", PARAMS_FILE)
+_OWN_FILES = ("config.json", "curve.csv", "summary.json", "references.json", PARAMS_FILE)
+
+
+REFERENCE_POLICIES = ("random", "coalition")
+"""The floor and the best classical allocator, drawn beside the learning curve."""
+
+
+def heldout_batches(train, count: int) -> dict:
+    """``{"UxM": params batch}``: the learning curve's held-out scenarios of every size."""
+    return {f"{u}x{m}": scenario_batch(t, heldout_keys(count))
+            for (u, m), t in zip(train.sizes, train.templates)}
+
+
+def reference_metrics(batches: dict) -> dict:
+    """``{size: {policy: {"salvage_rate", "task_fraction"}}}`` of :data:`REFERENCE_POLICIES`
+    on the learning curve's held-out scenarios."""
+    from apaa_jax.policies import POLICIES
+
+    out = {}
+    for label, batch in batches.items():
+        out[label] = {}
+        for name in REFERENCE_POLICIES:
+            m = jax.device_get(jax.jit(lambda b, p=POLICIES[name]: evaluate_batch(p, b))(batch))
+            out[label][name] = {
+                "salvage_rate": float(np.mean(m.salvaged / batch.scenario.target_pos.shape[-2])),
+                "task_fraction": float(np.mean(m.task_reward / np.asarray(max_task_reward(batch))))}
+    return out
 
 
 def _chunks(config: TrainConfig):
@@ -96,8 +122,9 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
     (out / "config.json").write_text(json.dumps(record, indent=1))
 
     train = make_generalist_train(config, env_params)
-    batches = {f"{u}x{m}": scenario_batch(t, heldout_keys(config.eval_scenarios))
-               for (u, m), t in zip(train.sizes, train.templates)}
+    batches = heldout_batches(train, config.eval_scenarios)
+    if not (out / "references.json").exists():
+        (out / "references.json").write_text(json.dumps(reference_metrics(batches), indent=1))
     columns = CURVE_COLUMNS_BASE + tuple(f"heldout_{s}_{k}" for s in batches
                                          for k in ("salvage_rate", "task_fraction"))
     gs = jax.jit(train.init)(jax.random.PRNGKey(config.seed))
@@ -125,12 +152,8 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
     compile_s = 0.0
     last = {}
     stopped = None
-    for phase, k in chunks[done_chunks:]:
-        if max_wall_s is not None and time.perf_counter() - t_start > max_wall_s:
-            stopped = "time limit"
-            log(f"stopping at iteration {int(gs.iteration)}: past the time limit of "
-                f"{max_wall_s:.0f} s")
-            break
+    todo = chunks[done_chunks:]
+    for index, (phase, k) in enumerate(todo):
         key = (phase, k)
         if key not in fns:
             t_c = time.perf_counter()
@@ -165,6 +188,12 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
         (out / "summary.json").write_text(json.dumps(
             {"wall_s": wall, "compile_s": compile_s, "env_steps": row["env_steps"],
              "iterations": row["iteration"], "finished": False}, indent=1))
+        if (max_wall_s is not None and time.perf_counter() - t_start > max_wall_s
+                and index + 1 < len(todo)):
+            stopped = "time limit"
+            log(f"stopping at iteration {int(gs.iteration)}: past the time limit of "
+                f"{max_wall_s:.0f} s (--resume continues)")
+            break
     bar.close()
     ck.close()
     (out / PARAMS_FILE).write_bytes(serialization.to_bytes(jax.device_get(gs.params)))

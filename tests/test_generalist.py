@@ -1,0 +1,205 @@
+"""The generalist trainer, its run directories as policies, the shipped weights and
+``evaluate`` (tiny sizes; compiled programs shared through the module's XLA cache)."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from apaa_jax.env import paper_params
+from apaa_jax.policies import POLICIES
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.evaluation import (
+    evaluate_batch,
+    evaluate_policy,
+    evaluation_scenarios,
+    mean_ci,
+    summarize_evaluation,
+)
+from apaa_jax.training.generalist import make_generalist_train, size_template
+from apaa_jax.training.generalist_loop import load_generalist, run_generalist
+from apaa_jax.training.rollout import rollout
+from apaa_jax.training.runs import PRETRAINED_DIR, policy_from_spec
+from experiments.run import main
+
+TINY = dict(algo="ppo", network="attention", interface="macro", sizes="2x3", num_envs=8,
+            rollout_steps=16, attention_dim=16, attention_heads=2, ppo_minibatches=2,
+            ppo_epochs=2, lr=1e-3, eval_scenarios=16, iters_per_call=2)
+
+
+def _heldout_task_fraction(train, net_params, count=32):
+    batch = evaluation_scenarios(train.templates[0], count, 11)
+    per = evaluate_policy(train.policy(net_params), batch)
+    return float(per["task_fraction"].mean())
+
+
+@pytest.mark.parametrize("name, allowed", [
+    ("interface", "'motion' unless network=attention"),
+    ("algo", "one of ['ppo'] with network=attention"),
+])
+def test_config_errors_name_the_field(name, allowed):
+    bad = {"interface": dict(interface="macro"),
+           "algo": dict(network="attention", algo="ddqn")}[name]
+    with pytest.raises(ValueError, match=f"config field '{name}' must be {allowed}"):
+        TrainConfig(**bad)
+    with pytest.raises(ValueError, match="config field 'sizes'"):
+        TrainConfig(network="attention", algo="ppo", sizes="3by5")
+    with pytest.raises(ValueError, match="config field 'sizes'"):
+        TrainConfig(network="attention", algo="ppo", sizes="0x5")
+    with pytest.raises(ValueError, match="config field 'imitation_iterations'"):
+        TrainConfig(network="attention", algo="ppo", imitation_iterations=3)
+    with pytest.raises(ValueError, match="ppo_minibatches"):
+        make_generalist_train(TrainConfig(**{**TINY, "ppo_minibatches": 3}))
+
+
+def test_mean_ci_hand_computed_and_clipped():
+    # x = 1, 2, 3: sd 1, t(0.975, 2) = 4.3027, half width 4.3027 / sqrt(3) = 2.4841.
+    m, lo, hi = mean_ci([1.0, 2.0, 3.0])
+    assert m == 2.0
+    np.testing.assert_allclose([lo, hi], [2.0 - 2.48414, 2.0 + 2.48414], rtol=1e-5)
+    # A rate's interval stays inside [0, 1].
+    m, lo, hi = mean_ci([0.0, 1.0], 0.0, 1.0)
+    assert (m, lo, hi) == (0.5, 0.0, 1.0)
+    assert mean_ci([0.7]) == (0.7, 0.7, 0.7)
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(compile_cache, tmp_path_factory):
+    """One macro run (imitation then PPO) written to disk, and the same run interrupted after
+    its first chunk and resumed."""
+    root = tmp_path_factory.mktemp("generalist")
+    config = TrainConfig(**TINY, imitation_iterations=4, ppo_iterations=4)
+    full = run_generalist(config, paper_params(), root / "full", progress=False)
+    part = run_generalist(config, paper_params(), root / "part", progress=False, max_wall_s=0.0)
+    resumed = run_generalist(config, paper_params(), root / "part", resume=True, progress=False)
+    return config, root, full, part, resumed
+
+
+def test_run_directory_and_resume_is_exact(tiny_runs):
+    config, root, full, part, resumed = tiny_runs
+    assert part["stopped"] == "time limit" and not part["finished"]
+    assert part["iterations"] == config.iters_per_call
+    assert full["finished"] and resumed["finished"]
+    assert full["iterations"] == resumed["iterations"] == 8
+    _, _, a = load_generalist(root / "full")
+    _, _, b = load_generalist(root / "part")
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    curve_a = (root / "full" / "curve.csv").read_text()
+    curve_b = (root / "part" / "curve.csv").read_text().splitlines()
+    # Same rows apart from wall time.
+    strip = lambda rows: [r.split(",")[:4] + r.split(",")[5:] for r in rows]  # noqa: E731
+    assert strip(curve_a.splitlines()) == strip(curve_b)
+    assert len(curve_b) == 1 + 8 // config.iters_per_call
+
+
+def test_resume_refuses_another_config(tiny_runs):
+    config, root, *_ = tiny_runs
+    from apaa_jax.training.checkpoint import CheckpointError
+
+    other = TrainConfig(**{**TINY, "lr": 5e-4}, imitation_iterations=4, ppo_iterations=4)
+    with pytest.raises(CheckpointError, match="config field 'lr'"):
+        run_generalist(other, paper_params(), root / "full", resume=True, progress=False)
+    before = (root / "full" / "curve.csv").read_text()
+    from apaa_jax.training.loop import RunDirError
+
+    with pytest.raises(RunDirError, match="already holds results"):
+        run_generalist(config, paper_params(), root / "full", progress=False)
+    assert (root / "full" / "curve.csv").read_text() == before
+
+
+def test_corrupt_weights_are_a_clear_error(tiny_runs, tmp_path):
+    import shutil
+
+    from apaa_jax.training.checkpoint import CheckpointError
+
+    _, root, *_ = tiny_runs
+    shutil.copytree(root / "full", tmp_path / "run", ignore=shutil.ignore_patterns("checkpoints"))
+    (tmp_path / "run" / "params.msgpack").write_bytes(b"\x00garbage")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_generalist(tmp_path / "run")
+
+
+@pytest.mark.parametrize("interface", ["macro", "motion"])
+def test_tiny_training_improves_on_the_initial_policy(compile_cache, interface):
+    """A few PPO iterations (after a short imitation warm start for macro actions) beat the
+    initial network: macro on held-out task reward, motion on the training reward."""
+    config = TrainConfig(**{**TINY, "interface": interface},
+                         imitation_iterations=6 if interface == "macro" else 0)
+    train = make_generalist_train(config)
+    gs = jax.jit(train.init)(jax.random.PRNGKey(0))
+    before = _heldout_task_fraction(train, gs.params)
+    if interface == "macro":
+        gs, _ = jax.jit(lambda s: train.chunk(s, 6, True))(gs)
+    gs, logs = jax.jit(lambda s: train.chunk(s, 12))(gs)
+    after = _heldout_task_fraction(train, gs.params)
+    reward = np.asarray(logs["reward"])
+    if interface == "macro":
+        assert after > before + 0.1, (before, after)
+    else:
+        assert reward[-3:].mean() > reward[:3].mean(), reward
+
+
+def test_run_policy_plays_any_size_and_cli(tiny_runs, tmp_path):
+    _, root, *_ = tiny_runs
+    policy = policy_from_spec(f"run:{root / 'full'}")
+    for n_u, n_m in ((2, 3), (5, 8)):
+        batch = evaluation_scenarios(size_template(n_u, n_m), 3, 0)
+        m = jax.jit(lambda b: evaluate_batch(policy, b))(batch)
+        assert np.asarray(m.salvaged).shape == (3,)
+    out = tmp_path / "roll"
+    assert main(["rollout", "--scenario", "random", "--auvs", "4", "--targets", "6",
+                 "--policy", f"run:{root / 'full'}", "--out", str(out)]) == 0
+    assert (out / "trajectory.json").exists()
+
+
+def test_evaluate_writes_every_field_and_matches_generalize(tmp_path):
+    from experiments.generalize_cmd import _per_episode, _summarise
+
+    out = tmp_path / "e.json"
+    rc = main(["evaluate", "--policy", "coalition", "--policy", "random", "--scenarios", "6",
+               "--scenario-seed", "5", "--auvs", "2", "--targets", "3", "--out", str(out)])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    batch = evaluation_scenarios(size_template(2, 3), 6, 5)
+    for name in ("coalition", "random"):
+        row = data["policies"][name]
+        assert set(row) == {"salvage_rate", "task_fraction", "energy", "collisions", "time", "n"}
+        assert row["n"] == 6
+        metrics = jax.jit(lambda b, pol=POLICIES[name]: evaluate_batch(pol, b))(batch)
+        ref = _summarise([_per_episode(metrics, batch)])
+        for field, key in (("salvage_rate", "salvage_rate"), ("task_fraction", "task_fraction"),
+                           ("energy", "energy_used"), ("collisions", "collisions"),
+                           ("time", "time")):
+            assert row[field] == pytest.approx(ref[key]["mean"], rel=1e-6, abs=1e-9), (name, field)
+            lo, hi = data["ci95"][name][field]
+            assert lo <= row[field] <= hi
+        assert 0.0 <= data["ci95"][name]["salvage_rate"][0]
+        assert data["ci95"][name]["salvage_rate"][1] <= 1.0
+    # Chunked evaluation gives the same per-scenario numbers as one call.
+    per = evaluate_policy(POLICIES["coalition"], batch, chunk=4)
+    means, _ = summarize_evaluation(per, batch)
+    assert means["salvage_rate"] == data["policies"]["coalition"]["salvage_rate"]
+    # Existing output is kept; bad policies are clear errors.
+    assert main(["evaluate", "--policy", "greedy", "--scenarios", "2", "--out", str(out)]) == 2
+    assert json.loads(out.read_text()) == data
+    assert main(["evaluate", "--policy", "nonsense", "--scenarios", "2",
+                 "--out", str(tmp_path / "x.json")]) == 2
+    assert main(["evaluate", "--policy", f"run:{tmp_path / 'missing'}", "--scenarios", "2",
+                 "--out", str(tmp_path / "y.json")]) == 2
+    assert not (tmp_path / "x.json").exists() and not (tmp_path / "y.json").exists()
+
+
+@pytest.mark.skipif(not (PRETRAINED_DIR / "params.msgpack").exists(),
+                    reason="no pretrained weights in this checkout")
+def test_pretrained_policy_loads_and_plays():
+    params = paper_params()
+    final = jax.jit(lambda p: rollout(jax.random.PRNGKey(0), p, POLICIES["learned"])[1])(params)
+    assert int(final.metrics.salvaged) == 5
+    assert float(final.metrics.task_reward) > 100.0
+    batch = evaluation_scenarios(size_template(8, 12), 2, 0)
+    m = jax.jit(lambda b: evaluate_batch(POLICIES["learned"], b))(batch)
+    assert np.asarray(m.salvaged).min() >= 10
