@@ -196,7 +196,7 @@ def run_eval(args) -> dict:
     def policy(key, state, p):
         from apaa_jax.env.observation import observe
 
-        return train.agent.greedy(agent_state, observe(state, p), state)
+        return train.agent.greedy(agent_state, observe(state, p), state, p)
 
     s0, sf, traj = jax.jit(lambda k: rollout(k, params, policy))(jax.random.PRNGKey(0))
     data = trajectory_to_dict(s0, traj, sf)

@@ -41,6 +41,7 @@ class AmendmentConfig:
     momentum: bool = True
     renormalize: bool = True
     entropy_clip: float = 10.0
+    key: str = "index"
 
 
 def init_amendment(cfg: AmendmentConfig, num_auvs: int, num_targets: int) -> AmendmentState:

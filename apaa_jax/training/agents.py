@@ -4,10 +4,12 @@ An agent is a small set of pure functions that :func:`apaa_jax.training.make_tra
 plugs into one loop:
 
 - ``init(key) -> agent_state``
-- ``act(agent_state, key, obs, env_state, episode) -> actions``: one environment, ``episode``
-  the 1-based number of the episode being played (SPEC section 9).
+- ``act(agent_state, key, obs, env_state, episode, params) -> actions``: one environment,
+  ``episode`` the 1-based number of the episode being played (SPEC section 9), ``params`` its
+  :class:`~apaa_jax.env.params.EnvParams` (the rank-keyed amendment reads the targets' ranks).
 - ``learn(agent_state, key, batch: EpisodeBatch) -> agent_state``: after the ``E`` episodes.
-- ``greedy(agent_state, obs, env_state) -> actions``: evaluation policy (``eps = 0``).
+- ``greedy(agent_state, obs, env_state, params=None) -> actions``: evaluation policy
+  (``eps = 0``).
 - ``epsilon(agent_state) -> scalar``: for logging.
 """
 
@@ -21,6 +23,7 @@ from flax import struct
 
 from apaa_jax.amendment.action import amended_distributions
 from apaa_jax.amendment.apam import apam_for_episode
+from apaa_jax.amendment.keys import apam_by_target, sequences_to_ranks, target_ranks
 from apaa_jax.amendment.state import (
     AmendmentConfig,
     AmendmentState,
@@ -47,6 +50,8 @@ class EpisodeBatch:
     """``(E,)`` 1-based episode numbers."""
     scenario_key: jnp.ndarray | None = None
     """``(E, 2)`` keys of the random scenarios played (``random_scenarios``), else None."""
+    target_rank: jnp.ndarray | None = None
+    """``(E, N_m)`` each target's rank under the amendment's key (APAA), else None."""
 
 
 def flatten_valid(batch: EpisodeBatch):
@@ -68,13 +73,13 @@ class DQNAgent:
     def init(self, key) -> DQNState:
         return self.learner.init(key)
 
-    def act(self, state: DQNState, key, obs, env_state, episode):
-        del env_state, episode
+    def act(self, state: DQNState, key, obs, env_state, episode, params=None):
+        del env_state, episode, params
         q = self.learner.q_values(state.params, obs)
         return self.learner.epsilon_greedy(key, q, state.epsilon)
 
-    def greedy(self, state: DQNState, obs, env_state):
-        del env_state
+    def greedy(self, state: DQNState, obs, env_state, params=None):
+        del env_state, params
         return jnp.argmax(self.learner.q_values(state.params, obs), axis=-1).astype(jnp.int32)
 
     def store(self, state: DQNState, batch: EpisodeBatch) -> DQNState:
@@ -117,31 +122,48 @@ class APAAAgent:
         return APAAState(dqn=self.dqn.init(key),
                          amend=init_amendment(self.amendment, self.num_auvs, self.num_targets))
 
-    def distribution(self, state: APAAState, obs, env_state, episode, amend: bool = True):
+    def ranks(self, params):
+        """``(N_m,)`` rank of each target under the amendment's key (``index``: identity)."""
+        if self.amendment.key == "index":
+            return None
+        if params is None:
+            raise ValueError(f"apaa_key={self.amendment.key!r} needs the scenario params to rank "
+                             "the targets")
+        return target_ranks(params.scenario, self.amendment.key)
+
+    def distribution(self, state: APAAState, obs, env_state, episode, amend: bool = True,
+                     params=None):
         """The amended action distribution of every AUV, ``(N_u, 17)``."""
         q = self.dqn.learner.q_values(state.dqn.params, obs)
         apam, active = apam_for_episode(state.amend.apam, state.amend.momentum, episode,
                                         self.amendment.amend_after, self.amendment.momentum)
+        ranks = self.ranks(params)
+        if ranks is not None:
+            apam = apam_by_target(apam, ranks)
         return amended_distributions(q, apam, env_state, active & amend)
 
-    def act(self, state: APAAState, key, obs, env_state, episode):
-        p = self.distribution(state, obs, env_state, episode)
+    def act(self, state: APAAState, key, obs, env_state, episode, params=None):
+        p = self.distribution(state, obs, env_state, episode, params=params)
         return self.dqn.learner.epsilon_greedy(key, p, state.dqn.epsilon)
 
-    def greedy(self, state: APAAState, obs, env_state):
+    def greedy(self, state: APAAState, obs, env_state, params=None):
         """The APAA policy at eps = 0: argmax of the amended distribution (APAM without the
         momentum term, i.e. an odd episode past ``M``)."""
         m = self.amendment.amend_after
         episode = jnp.asarray(m + 1 if (m + 1) % 2 else m + 2, jnp.int32)
-        return jnp.argmax(self.distribution(state, obs, env_state, episode), axis=-1).astype(jnp.int32)
+        p = self.distribution(state, obs, env_state, episode, params=params)
+        return jnp.argmax(p, axis=-1).astype(jnp.int32)
 
-    def plain_greedy(self, state: APAAState, obs, env_state):
+    def plain_greedy(self, state: APAAState, obs, env_state, params=None):
         """The plain Q argmax, without amendment."""
         return self.dqn.greedy(state.dqn, obs, env_state)
 
     def learn(self, state: APAAState, key, batch: EpisodeBatch) -> APAAState:
         fs = batch.final_state
-        amend = observe_episodes(self.amendment, state.amend, fs.task_seq, fs.metrics.tcr,
+        seq = fs.task_seq
+        if self.amendment.key != "index":
+            seq = sequences_to_ranks(seq, batch.target_rank)
+        amend = observe_episodes(self.amendment, state.amend, seq, fs.metrics.tcr,
                                  fs.subtask_reward)
         return APAAState(dqn=self.dqn.learn(state.dqn, key, batch), amend=amend)
 
@@ -155,6 +177,7 @@ def amendment_config(config) -> AmendmentConfig:
         tsm_size=config.tsm_size, eta=config.eta, w2=config.w2, w3=config.w3,
         amend_after=config.amend_after, terms=config.apaa_terms, momentum=config.apaa_momentum,
         renormalize=config.apam_renormalize, entropy_clip=config.entropy_clip,
+        key=config.apaa_key,
     )
 
 
@@ -168,12 +191,12 @@ class PPOAgent:
     def init(self, key) -> PPOState:
         return self.learner.init(key)
 
-    def act(self, state: PPOState, key, obs, env_state, episode):
-        del env_state, episode
+    def act(self, state: PPOState, key, obs, env_state, episode, params=None):
+        del env_state, episode, params
         return self.learner.act(state, key, obs)
 
-    def greedy(self, state: PPOState, obs, env_state):
-        del env_state
+    def greedy(self, state: PPOState, obs, env_state, params=None):
+        del env_state, params
         return self.learner.greedy(state, obs)
 
     def learn(self, state: PPOState, key, batch: EpisodeBatch) -> PPOState:

@@ -85,6 +85,10 @@ class TrainConfig:
     """APAA: renormalise Eq. 30's weights over defined indicators (see docs/apaa.md)."""
     entropy_clip: float = 10.0
     """APAA: clip of the exponent of ``w_e`` (Eq. 25, SPEC section 8)."""
+    apaa_key: str = "index"
+    """APAA: what the TSM and APAM rows are keyed by: ``index`` (the paper's target index,
+    Sec. 5.1), or the target's rank by initial ``emergency`` or by initial ``weight`` (largest
+    first), which means the same thing in every scenario (docs/apaa.md)."""
     per_alpha: float = 0.6
     """PER: priority exponent ``alpha`` (SPEC section 10)."""
     per_beta0: float = 0.4
@@ -190,6 +194,8 @@ class TrainConfig:
         need(0 <= self.gamma <= 1, "gamma", "in [0, 1]")
         need(0 <= self.eps0 <= 1, "eps0", "in [0, 1]")
         need(0 < self.eps_decay <= 1, "eps_decay", "in (0, 1]")
+        need(self.apaa_key in ("index", "emergency", "weight"), "apaa_key",
+             "one of ['index', 'emergency', 'weight']")
         need(self.network in NETWORKS, "network", f"one of {list(NETWORKS)}")
         need(self.interface in INTERFACES, "interface", f"one of {list(INTERFACES)}")
         for name in ("rollout_steps", "attention_dim", "attention_heads",

@@ -38,7 +38,7 @@ def agent_policy(agent, agent_state, greedy=None):
 
     def policy(key, state, params):
         del key
-        return greedy(agent_state, observe(state, params), state)
+        return greedy(agent_state, observe(state, params), state, params)
 
     return policy
 

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from apaa_jax.amendment.keys import target_ranks
 from apaa_jax.env.actions import NUM_ACTIONS
 from apaa_jax.env.environment import reset, step
 from apaa_jax.env.observation import obs_dim, observe
@@ -68,7 +69,7 @@ class Train:
 
         def env_step(obs, state, k, ep, params):
             k_act, k_env = jax.random.split(k)
-            actions = self.agent.act(agent_state, k_act, obs, state, ep)
+            actions = self.agent.act(agent_state, k_act, obs, state, ep, params)
             nobs, nstate, rew, _, info = step(k_env, state, actions, params)
             discount = jnp.where(info["terminated"], 0.0, gamma) * jnp.ones_like(rew)
             tr = Transition(obs=obs, action=actions, reward=rew, next_obs=nobs, discount=discount)
@@ -100,8 +101,12 @@ class Train:
         )
         # Time-major record -> each episode's steps together, as the pool wants them.
         tr = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), tr)
+        ranks = None
+        if getattr(self.agent, "amendment", None) is not None and self.agent.amendment.key != "index":
+            ranks = target_ranks(params.scenario, self.agent.amendment.key)
+            ranks = jnp.broadcast_to(ranks, (num_envs, ranks.shape[-1]))
         return EpisodeBatch(transitions=tr, valid=valid.T, final_state=final, episode=episode,
-                            scenario_key=scenario_keys)
+                            scenario_key=scenario_keys, target_rank=ranks)
 
     def scenario_params(self, key):
         """The random scenario that ``key`` draws (``random_scenarios``): the run scenario's
@@ -135,7 +140,7 @@ class Train:
 
         def policy(key, state, p):
             del key
-            return greedy(agent_state, observe(state, p), state)
+            return greedy(agent_state, observe(state, p), state, p)
 
         _, final, _ = rollout(jax.random.PRNGKey(0), params, policy)
         return final

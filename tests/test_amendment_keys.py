@@ -1,0 +1,58 @@
+"""The rank-keyed amendment: ranks, re-keyed sequences and APAM rows, and its equivalence with
+the paper's index key on a fixed scenario."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from apaa_jax.amendment.keys import apam_by_target, sequences_to_ranks, target_ranks
+from apaa_jax.env import make_scenario, paper_params
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.make_train import make_train
+
+
+def _scenario(e0, w0):
+    n = len(e0)
+    return make_scenario(auv_pos=[[1, 1]], auv_speed=[1], auv_power=[1], auv_energy=[600],
+                         target_pos=[[i, i] for i in range(n)], target_weight=w0,
+                         target_emergency=e0, eddy_center=[[5, 5]], eddy_strength=[1.0])
+
+
+def test_ranks_hand_computed():
+    sc = _scenario([7.0, 9.0, 8.0, 9.0], [2.0, 5.0, 3.0, 4.0])
+    # emergency, largest first, ties to the lower index: target 1 (9), 3 (9), 2 (8), 0 (7).
+    np.testing.assert_array_equal(target_ranks(sc, "emergency"), [3, 0, 2, 1])
+    np.testing.assert_array_equal(target_ranks(sc, "weight"), [3, 0, 2, 1])
+    np.testing.assert_array_equal(target_ranks(sc, "index"), [0, 1, 2, 3])
+    sc2 = _scenario([7.0, 9.0, 8.0], [5.0, 2.0, 3.0])
+    np.testing.assert_array_equal(target_ranks(sc2, "weight"), [0, 2, 1])
+
+
+def test_sequences_and_apam_rows_follow_the_ranks():
+    ranks = jnp.array([2, 0, 1])
+    seq = jnp.array([[0, 2, -1], [1, -1, -1]])
+    np.testing.assert_array_equal(sequences_to_ranks(seq, ranks), [[2, 1, -1], [0, -1, -1]])
+    apam = jnp.arange(18, dtype=jnp.float32).reshape(2, 3, 3)
+    by_target = apam_by_target(apam, ranks)
+    for t in range(3):
+        np.testing.assert_array_equal(by_target[:, t], apam[:, int(ranks[t])])
+
+
+def test_rank_key_is_a_relabelling_on_a_fixed_scenario():
+    """On one fixed scenario a rank is a fixed relabelling of the indices, so the rank-keyed
+    APAA plays the same episodes: its TSM holds the same rows with targets renamed."""
+    params = paper_params()
+    runs = {}
+    for key in ("index", "emergency"):
+        config = TrainConfig(algo="apaa", episodes=120, num_envs=4, amend_after=20,
+                             updates_per_round=1, batch_size=32, apaa_key=key)
+        train = make_train(config, params)
+        rs, out = jax.jit(lambda k, t=train: t.train(k))(jax.random.PRNGKey(3))
+        runs[key] = (rs.agent.amend, out["metrics"])
+    ranks = target_ranks(params.scenario, "emergency")
+    a, b = runs["index"][0], runs["emergency"][0]
+    assert int(a.changes) > 3
+    np.testing.assert_array_equal(sequences_to_ranks(a.tsm.seq, ranks), b.tsm.seq)
+    np.testing.assert_array_equal(a.tsm.v_r, b.tsm.v_r)
+    np.testing.assert_allclose(apam_by_target(b.apam, ranks), a.apam, atol=1e-6)
+    np.testing.assert_array_equal(runs["index"][1].salvaged, runs["emergency"][1].salvaged)
