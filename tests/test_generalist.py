@@ -193,9 +193,8 @@ def test_evaluate_writes_every_field_and_matches_generalize(tmp_path):
     assert not (tmp_path / "x.json").exists() and not (tmp_path / "y.json").exists()
 
 
-@pytest.mark.skipif(not (PRETRAINED_DIR / "params.msgpack").exists(),
-                    reason="no pretrained weights in this checkout")
 def test_pretrained_policy_loads_and_plays():
+    assert (PRETRAINED_DIR / "params.msgpack").exists() and (PRETRAINED_DIR / "config.json").exists()
     params = paper_params()
     final = jax.jit(lambda p: rollout(jax.random.PRNGKey(0), p, POLICIES["learned"])[1])(params)
     assert int(final.metrics.salvaged) == 5

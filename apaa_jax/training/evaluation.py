@@ -122,7 +122,9 @@ def evaluate_policy(policy, params_batch, chunk: int = 250, progress=None) -> di
 def summarize_evaluation(per: dict, params_batch) -> tuple[dict, dict]:
     """``evaluate``'s per-policy means (:data:`EVALUATE_FIELDS` and ``n``) and their 95 %
     intervals ``{field: [lo, hi]}``, each inside what is possible."""
-    horizon = float(params_batch.max_steps * params_batch.dt)
+    import numpy as np
+
+    horizon = float(np.max(params_batch.max_steps * np.asarray(params_batch.dt)))
     bounds = {"salvage_rate": ("salvage_rate", 0.0, 1.0), "task_fraction": ("task_fraction", 0.0, 1.0),
               "energy": ("energy_used", 0.0, float("inf")),
               "collisions": ("collisions", 0.0, float("inf")), "time": ("time", 0.0, horizon)}

@@ -86,7 +86,7 @@ class GeneralistState:
     iteration: jnp.ndarray
     """Iterations done (int32)."""
     env_steps: jnp.ndarray
-    """Environment steps taken so far, all sizes (float32: exact up to 2^24 per chunk sum)."""
+    """Environment steps taken so far, all sizes (int32)."""
 
 
 @struct.dataclass
@@ -139,7 +139,7 @@ class GeneralistTrain:
                      zip(self.templates, jax.random.split(k_env, len(self.templates))))
         return GeneralistState(params=net_params, opt_state=self.optimizer.init(net_params),
                                envs=envs, key=k_run, iteration=jnp.zeros((), jnp.int32),
-                               env_steps=jnp.zeros((), jnp.float32))
+                               env_steps=jnp.zeros((), jnp.int32))
 
     # -------------------------------------------------------------- rollouts
     def _reward(self, info):
@@ -151,7 +151,7 @@ class GeneralistTrain:
     def _rollout(self, net_params, envs: Envs, template, key, imitation: bool):
         """``rollout_steps`` steps of one size; returns ``(envs, Rollout, last_value, log)``."""
         c = self.config
-        use_teacher = imitation or False
+        use_teacher = imitation
         apply = jax.vmap(self.network.apply, in_axes=(None, 0))
 
         def one(carry, k):
@@ -287,7 +287,7 @@ class GeneralistTrain:
                 log[name] = log[name] + finished[name]
             log["reward"] = log["reward"] + jnp.mean(rec.reward)
         params, opt_state, metrics = self._update(gs, k_upd, data, imitation)
-        steps = float(c.rollout_steps * c.num_envs * len(self.templates))
+        steps = c.rollout_steps * c.num_envs * len(self.templates)
         log = {"episodes": log["episodes"],
                "salvage_rate": log["salvage_rate"] / jnp.maximum(log["episodes"], 1.0),
                "task_fraction": log["task_fraction"] / jnp.maximum(log["episodes"], 1.0),

@@ -7,13 +7,15 @@ PRESETS = {
         "algo=ppo", "network=attention", "interface=macro", "sizes=2x3,3x5,4x6,6x10",
         "num_envs=32", "rollout_steps=32", "attention_dim=32", "attention_heads=4",
         "lr=0.0003", "ppo_epochs=2", "ppo_minibatches=4", "ppo_ent_coef=0.001",
-        "imitation_iterations=60", "ppo_iterations=1000", "iters_per_call=20",
-        "eval_scenarios=128",
+        "imitation_iterations=80", "ppo_iterations=1000", "iters_per_call=20",
+        "eval_scenarios=128", "reward_energy=0.1", "reward_move=0",
     ),
 }
 """``generalist``: the shipped generalist's recipe (docs/generalization.md): PPO-Clip on the
 attention network with macro actions, on random scenarios of four sizes side by side, after an
-imitation warm start on the coalition allocator."""
+imitation warm start on the coalition allocator. The training reward keeps the completion
+and collision terms, scales the energy term by 0.1 and drops the move term: with the paper's
+weights PPO unlearns salvaging (the measured run in docs/generalization.md)."""
 
 
 def preset_overrides(name: str) -> list[str]:
