@@ -11,11 +11,10 @@ import numpy as np
 from apaa_jax.env.scenario_io import params_from_dict
 from apaa_jax.env.trajectory import METRIC_NAMES, metrics_to_dict, trajectory_to_dict
 from apaa_jax.training import metrics_log
-from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training
-from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.rollout import rollout
+from apaa_jax.training.runs import load_train_run
 from experiments.analysis import episodes_to_fraction, final_level, seed_curves
 from experiments.apaa_tables import write_tables
 from experiments.common import UsageError, default_run_dir, scenario_from_args, write_json
@@ -152,19 +151,9 @@ def plot_generalist_run(run: Path) -> Path:
 
 def load_run(run_dir):
     """``(config, env_params, train, runner_state)`` of the newest checkpoint in ``run_dir``."""
-    run = Path(run_dir)
-    cfg_path = run / "config.json"
-    if not cfg_path.exists():
-        raise UsageError(f"--run '{run}' holds no config.json (not a training run directory)")
-    stored = json.loads(cfg_path.read_text())
-    config = TrainConfig.from_dict(stored["config"])
-    params = params_from_dict(stored["scenario"])
-    train = make_train(config, params)
-    template = jax.vmap(train.init)(seed_keys(config))
-    ck = Checkpointer(run / "checkpoints", keep=config.keep_checkpoints)
-    state = ck.restore(template)
-    ck.close()
-    return config, params, train, state
+    if not (Path(run_dir) / "config.json").exists():
+        raise UsageError(f"--run '{run_dir}' holds no config.json (not a training run directory)")
+    return load_train_run(run_dir)
 
 
 def _eval_table(title, metrics, num_seeds):

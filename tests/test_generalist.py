@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import jax
 import numpy as np
@@ -43,7 +44,7 @@ def _heldout_task_fraction(train, net_params, count=32):
 def test_config_errors_name_the_field(name, allowed):
     bad = {"interface": dict(interface="macro"),
            "algo": dict(network="attention", algo="ddqn")}[name]
-    with pytest.raises(ValueError, match=f"config field '{name}' must be {allowed}"):
+    with pytest.raises(ValueError, match=re.escape(f"config field '{name}' must be {allowed}")):
         TrainConfig(**bad)
     with pytest.raises(ValueError, match="config field 'sizes'"):
         TrainConfig(network="attention", algo="ppo", sizes="3by5")

@@ -16,7 +16,6 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
@@ -220,13 +219,21 @@ def load_generalist(run_dir):
     if config.network != "attention":
         raise RunDirError(f"'{run}' was trained with network={config.network!r}, not attention")
     network = make_network(config)
+    # Plain NumPy leaves: the weights may first be loaded while a policy is being traced,
+    # and must then become constants of that program, not tracers that outlive it.
     t = size_template(3, 5)
-    _, s0 = reset(None, t)
-    like = network.init(jax.random.PRNGKey(0), entity_observation(s0, t))
+    with jax.ensure_compile_time_eval():
+        _, s0 = reset(None, t)
+        shapes = jax.eval_shape(network.init, jax.random.PRNGKey(0), entity_observation(s0, t))
+    like = jax.tree.map(lambda x: np.zeros(x.shape, x.dtype), shapes)
     try:
         net_params = serialization.from_bytes(like, params_path.read_bytes())
     except Exception as err:  # msgpack raises many types for a corrupt file
         raise CheckpointError(f"'{params_path}' is corrupt or does not match the network of "
                               f"its config.json ({type(err).__name__})") from None
-    net_params = jax.tree.map(jnp.asarray, net_params)
+    net_params = jax.tree.map(np.asarray, net_params)
+    for a, b in zip(jax.tree.leaves(like), jax.tree.leaves(net_params)):
+        if a.shape != b.shape:
+            raise CheckpointError(f"'{params_path}' holds an array of shape {b.shape} where the "
+                                  f"network of its config.json has {a.shape}")
     return config, network, net_params
