@@ -211,9 +211,11 @@ def plot_generalization(size_result: dict, path) -> None:
             block = size_result["results"][s]
             ms = [m for m in methods if m in block]
             xs = np.array([methods.index(m) for m in ms]) + (i - (len(sets) - 1) / 2) * width
-            ax.bar(xs, [block[m][key]["mean"] for m in ms], width,
-                   yerr=[block[m][key]["ci95"] for m in ms], capsize=3,
-                   label=s)
+            means = np.array([block[m][key]["mean"] for m in ms])
+            half = np.array([block[m][key]["ci95"] for m in ms])
+            # Both plotted metrics are fractions: the interval stays inside [0, 1].
+            err = [means - np.maximum(means - half, 0.0), np.minimum(means + half, 1.0) - means]
+            ax.bar(xs, means, width, yerr=err, capsize=3, label=s)
         ax.set_xticks(range(len(methods)))
         ax.set_xticklabels(methods, rotation=30, ha="right", fontsize=8)
         ax.set_ylabel(label)
@@ -227,8 +229,15 @@ def plot_generalization(size_result: dict, path) -> None:
     plt.close(fig)
 
 
-def _cell(stat: dict, digits: int) -> str:
-    return f"{stat['mean']:.{digits}f} ± {stat['ci95']:.{digits}f}"
+FRACTIONS = ("salvage_rate", "task_fraction")
+"""Metrics in [0, 1], whose intervals are clipped to that range in the report."""
+
+
+def _cell(stat: dict, digits: int, key: str = "") -> str:
+    m, h = stat["mean"], stat["ci95"]
+    if key in FRACTIONS and (m - h < 0.0 or m + h > 1.0):
+        return f"{m:.{digits}f} [{max(m - h, 0.0):.{digits}f}, {min(m + h, 1.0):.{digits}f}]"
+    return f"{m:.{digits}f} ± {h:.{digits}f}"
 
 
 def render_report(args, per_size: list[dict]) -> str:
@@ -236,16 +245,18 @@ def render_report(args, per_size: list[dict]) -> str:
         "# Generalization to held-out random scenarios",
         "",
         f"Each learner trained {args.seeds} seed(s) x {args.episodes} episodes (E = {args.envs}) "
-        "on random scenarios (SPEC section 6), a new one at every episode reset; then every "
+        "on random scenarios (the ranges of Sec. 6.1), a new one at every episode reset; then every "
         f"learner (greedy, eps = 0) and every allocator played the same {args.heldout} held-out "
         "random scenarios (a key chain training never uses) and the paper scenario.",
         "Learners: mean ± 95 % CI over scenarios of the seed-averaged value (the paper row: over "
-        "seeds). `-plain` = the APAA networks' plain Q argmax, without the amendment.",
+        "seeds). `-plain` = the APAA networks' plain Q argmax, without the amendment. `random` "
+        "and `heading` are the floor; `learned` is the shipped generalist.",
         "",
         "```bash",
         f"python experiments/run.py generalize --episodes {args.episodes} --seeds {args.seeds} "
         f"--envs {args.envs} --heldout {args.heldout} --sizes {' '.join(args.sizes)} --out DIR"
-        + "".join(f" --set {x}" for x in (args.set or [])),
+        + "".join(f" --set {x}" for x in (args.set or []))
+        + "".join(f" --policy {x}" for x in (getattr(args, "policy", None) or [])),
         "```",
     ]
     for block in per_size:
@@ -261,7 +272,7 @@ def render_report(args, per_size: list[dict]) -> str:
                 lines[-2] = lines[-2][:-2] + gap_head + " |"
             lines[-1] += "---:|---:|" if ref else ""
             for m in _methods(res):
-                row = f"| {m} | " + " | ".join(_cell(res[m][k], d) for k, _, _, d in METRICS) + " |"
+                row = f"| {m} | " + " | ".join(_cell(res[m][k], d, k) for k, _, _, d in METRICS) + " |"
                 if ref:
                     g_tcr, g_task = gap_cells(res[m]["first_k"]["tcr"], res[m]["first_k"]["task_reward"], ref)
                     row += f" {g_tcr:.2f} | {g_task:.2f} |"
@@ -283,7 +294,8 @@ def render_report(args, per_size: list[dict]) -> str:
                   "|---|" + "---:|" * len(per_size)]
         for m in methods:
             lines.append(f"| {m} | " + " | ".join(
-                _cell(b["results"]["heldout"][m]["salvage_rate"], 3) if m in b["results"]["heldout"]
+                _cell(b["results"]["heldout"][m]["salvage_rate"], 3, "salvage_rate")
+                if m in b["results"]["heldout"]
                 else "—" for b in per_size) + " |")
     lines += ["", "![held-out and paper scenario](generalization.png)", ""]
     return "\n".join(lines)

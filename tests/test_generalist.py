@@ -72,7 +72,7 @@ def tiny_runs(compile_cache, tmp_path_factory):
     """One macro run (imitation then PPO) written to disk, and the same run interrupted after
     its first chunk and resumed."""
     root = tmp_path_factory.mktemp("generalist")
-    config = TrainConfig(**TINY, imitation_iterations=4, ppo_iterations=4)
+    config = TrainConfig(**TINY, imitation_iterations=4, ppo_iterations=2)
     full = run_generalist(config, paper_params(), root / "full", progress=False)
     part = run_generalist(config, paper_params(), root / "part", progress=False, max_wall_s=0.0)
     resumed = run_generalist(config, paper_params(), root / "part", resume=True, progress=False)
@@ -84,7 +84,7 @@ def test_run_directory_and_resume_is_exact(tiny_runs):
     assert part["stopped"] == "time limit" and not part["finished"]
     assert part["iterations"] == config.iters_per_call
     assert full["finished"] and resumed["finished"]
-    assert full["iterations"] == resumed["iterations"] == 8
+    assert full["iterations"] == resumed["iterations"] == 6
     _, _, a = load_generalist(root / "full")
     _, _, b = load_generalist(root / "part")
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
@@ -94,14 +94,14 @@ def test_run_directory_and_resume_is_exact(tiny_runs):
     # Same rows apart from wall time.
     strip = lambda rows: [r.split(",")[:4] + r.split(",")[5:] for r in rows]  # noqa: E731
     assert strip(curve_a.splitlines()) == strip(curve_b)
-    assert len(curve_b) == 1 + 8 // config.iters_per_call
+    assert len(curve_b) == 1 + 6 // config.iters_per_call
 
 
 def test_resume_refuses_another_config(tiny_runs):
     config, root, *_ = tiny_runs
     from apaa_jax.training.checkpoint import CheckpointError
 
-    other = TrainConfig(**{**TINY, "lr": 5e-4}, imitation_iterations=4, ppo_iterations=4)
+    other = TrainConfig(**{**TINY, "lr": 5e-4}, imitation_iterations=4, ppo_iterations=2)
     with pytest.raises(CheckpointError, match="config field 'lr'"):
         run_generalist(other, paper_params(), root / "full", resume=True, progress=False)
     before = (root / "full" / "curve.csv").read_text()
@@ -124,24 +124,26 @@ def test_corrupt_weights_are_a_clear_error(tiny_runs, tmp_path):
         load_generalist(tmp_path / "run")
 
 
-@pytest.mark.parametrize("interface", ["macro", "motion"])
-def test_tiny_training_improves_on_the_initial_policy(compile_cache, interface):
-    """A few PPO iterations (after a short imitation warm start for macro actions) beat the
-    initial network: macro on held-out task reward, motion on the training reward."""
-    config = TrainConfig(**{**TINY, "interface": interface},
-                         imitation_iterations=6 if interface == "macro" else 0)
+def test_tiny_macro_run_improves_on_its_initial_policy(tiny_runs):
+    """The tiny macro run (4 imitation + 2 PPO iterations) beats its initial network on
+    held-out task reward."""
+    config, root, *_ = tiny_runs
+    train = make_generalist_train(config, paper_params())
+    initial = jax.jit(train.init)(jax.random.PRNGKey(config.seed)).params
+    _, _, trained = load_generalist(root / "full")
+    before = _heldout_task_fraction(train, initial)
+    after = _heldout_task_fraction(train, trained)
+    assert after > before + 0.1, (before, after)
+
+
+def test_tiny_motion_ppo_improves_its_training_reward(compile_cache):
+    """PPO on the attention network with motion actions raises its training reward."""
+    config = TrainConfig(**{**TINY, "interface": "motion"})
     train = make_generalist_train(config)
     gs = jax.jit(train.init)(jax.random.PRNGKey(0))
-    before = _heldout_task_fraction(train, gs.params)
-    if interface == "macro":
-        gs, _ = jax.jit(lambda s: train.chunk(s, 6, True))(gs)
-    gs, logs = jax.jit(lambda s: train.chunk(s, 12))(gs)
-    after = _heldout_task_fraction(train, gs.params)
+    _, logs = jax.jit(lambda s: train.chunk(s, 12))(gs)
     reward = np.asarray(logs["reward"])
-    if interface == "macro":
-        assert after > before + 0.1, (before, after)
-    else:
-        assert reward[-3:].mean() > reward[:3].mean(), reward
+    assert reward[-3:].mean() > reward[:3].mean(), reward
 
 
 def test_run_policy_plays_any_size_and_cli(tiny_runs, tmp_path):
