@@ -110,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
 
     p = sub.add_parser("evaluate", help="several policies on the same random scenarios (or one "
-                       "scenario): a table and a JSON of means with 95 % intervals")
+                       "scenario): a table and a JSON of means with 95 %% intervals")
     p.add_argument("--policy", action="append", metavar="P",
                    help="a policy (repeatable): random, heading, greedy, assign, coalition, "
                    "learned (the shipped generalist) or run:DIR (default: learned, coalition, "

@@ -205,3 +205,11 @@ def test_pretrained_policy_loads_and_plays():
     batch = evaluation_scenarios(size_template(8, 12), 2, 0)
     m = jax.jit(lambda b: evaluate_batch(POLICIES["learned"], b))(batch)
     assert np.asarray(m.salvaged).min() >= 10
+
+
+@pytest.mark.parametrize("command", [None, "train", "evaluate", "rollout", "generalize", "compare"])
+def test_help_texts_render(command, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--help"] if command is None else [command, "--help"])
+    assert exit_info.value.code == 0
+    assert "usage:" in capsys.readouterr().out

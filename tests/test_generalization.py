@@ -116,7 +116,7 @@ def test_generalize_writes_every_file_and_resumes(tmp_path, compile_cache):
     first = res["sizes"][0]
     assert set(first["results"]) == {"heldout", "paper"}
     assert set(res["sizes"][1]["results"]) == {"heldout"}  # the paper scenario is 3x5
-    methods = {"apaa", "apaa-plain", "greedy", "assign", "coalition"}
+    methods = {"apaa", "apaa-plain", "random", "heading", "greedy", "assign", "coalition"}
     assert set(first["results"]["heldout"]) == methods
     for m in methods:
         stat = first["results"]["heldout"][m]
@@ -126,7 +126,7 @@ def test_generalize_writes_every_file_and_resumes(tmp_path, compile_cache):
     assert first["plans"]["heldout"]["scenarios"] == 1 and first["plans"]["paper"]["scenarios"] == 1
     report = (out / "report.md").read_text()
     for needle in ("held-out 3x5", "the paper scenario", "share of plan TCR", "by scenario size",
-                   "| coalition |", "| apaa-plain |"):
+                   "| coalition |", "| apaa-plain |", "| random |", "| heading |"):
         assert needle in report, needle
     before = (out / "3x5" / "apaa" / "metrics.csv").read_bytes()
     assert main(["generalize", "--out", str(out), "--algos", "apaa", "--sizes", "3x5",
