@@ -5,7 +5,7 @@ plugs into one loop:
 
 - ``init(key) -> agent_state``
 - ``act(agent_state, key, obs, env_state, episode, params) -> actions``: one environment,
-  ``episode`` the 1-based number of the episode being played (SPEC section 9), ``params`` its
+  ``episode`` the 1-based number of the episode being played (docs/training.md), ``params`` its
   :class:`~apaa_jax.env.params.EnvParams` (the rank-keyed amendment reads the targets' ranks).
 - ``learn(agent_state, key, batch: EpisodeBatch) -> agent_state``: after the ``E`` episodes.
 - ``greedy(agent_state, obs, env_state, params=None) -> actions``: evaluation policy

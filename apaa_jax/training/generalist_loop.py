@@ -28,7 +28,7 @@ from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.evaluation import (
     evaluate_batch,
     heldout_keys,
-    max_task_reward,
+    per_scenario,
     scenario_batch,
 )
 from apaa_jax.training.generalist import (
@@ -58,6 +58,12 @@ def heldout_batches(train, count: int) -> dict:
             for (u, m), t in zip(train.sizes, train.templates)}
 
 
+def _fractions(metrics, batch) -> dict:
+    """Mean salvage rate and task reward / max of one batch's episode metrics."""
+    per = per_scenario(metrics, batch)
+    return {k: float(np.mean(per[k])) for k in ("salvage_rate", "task_fraction")}
+
+
 def reference_metrics(batches: dict) -> dict:
     """``{size: {policy: {"salvage_rate", "task_fraction"}}}`` of :data:`REFERENCE_POLICIES`
     on the learning curve's held-out scenarios."""
@@ -67,10 +73,8 @@ def reference_metrics(batches: dict) -> dict:
     for label, batch in batches.items():
         out[label] = {}
         for name in REFERENCE_POLICIES:
-            m = jax.device_get(jax.jit(lambda b, p=POLICIES[name]: evaluate_batch(p, b))(batch))
-            out[label][name] = {
-                "salvage_rate": float(np.mean(m.salvaged / batch.scenario.target_pos.shape[-2])),
-                "task_fraction": float(np.mean(m.task_reward / np.asarray(max_task_reward(batch))))}
+            m = jax.jit(lambda b, p=POLICIES[name]: evaluate_batch(p, b))(batch)
+            out[label][name] = _fractions(m, batch)
     return out
 
 
@@ -170,11 +174,8 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
                **{n: float(np.mean(logs[n])) for n in ("reward", "policy_loss", "value_loss",
                                                        "entropy", "imitation_loss")}}
         for label, b in batches.items():
-            m = ev[label]
-            row[f"heldout_{label}_salvage_rate"] = float(
-                np.mean(np.asarray(m.salvaged) / b.scenario.target_pos.shape[-2]))
-            row[f"heldout_{label}_task_fraction"] = float(
-                np.mean(np.asarray(m.task_reward) / np.asarray(max_task_reward(b))))
+            for k, v in _fractions(ev[label], b).items():
+                row[f"heldout_{label}_{k}"] = v
         metrics_log.append_rows(out / "curve.csv", columns,
                                 [[row[c] if c != "phase" else (0 if phase == "imitation" else 1)
                                   for c in columns]])
