@@ -150,7 +150,8 @@ def plot_comparison(panels, path, title: str = "", window: int = 50) -> None:
     plt.close(fig)
 
 
-def plot_generalist_curve(curve: dict, references: dict, path, title: str | None = None) -> None:
+def plot_generalist_curve(curve: dict, references: dict, path, title: str | None = None,
+                          learner: str = "PPO") -> None:
     """Held-out task reward / max and salvage rate against env steps, one colour per size,
     with the ``random`` floor (dotted) and ``coalition`` (dashed) on the same scenarios."""
     sizes = list(references)
@@ -168,7 +169,7 @@ def plot_generalist_curve(curve: dict, references: dict, path, title: str | None
                        label=f"random {size}")
         if imitation_end.size:
             ax.axvline(imitation_end.max(), color="grey", lw=0.8)
-            ax.text(imitation_end.max(), ax.get_ylim()[0], " imitation | PPO", fontsize=7,
+            ax.text(imitation_end.max(), ax.get_ylim()[0], f" imitation | {learner}", fontsize=7,
                     color="grey", va="bottom")
         ax.set_xlabel("environment steps (all sizes)")
         ax.set_ylabel(label)

@@ -144,8 +144,10 @@ def plot_generalist_run(run: Path) -> Path:
         train = make_generalist_train(config, params_from_dict(stored["scenario"]))
         write_json(ref_path, reference_metrics(heldout_batches(train, config.eval_scenarios)))
     references = json.loads(ref_path.read_text())
+    algo = json.loads((run / "config.json").read_text())["config"].get("algo", "ppo")
     path = run / "learning_curve.png"
-    plot_generalist_curve(metrics_log.read_csv(run / "curve.csv"), references, path)
+    plot_generalist_curve(metrics_log.read_csv(run / "curve.csv"), references, path,
+                          learner=algo.upper())
     return path
 
 

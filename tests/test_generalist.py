@@ -39,11 +39,11 @@ def _heldout_task_fraction(train, net_params, count=32):
 
 @pytest.mark.parametrize("name, allowed", [
     ("interface", "'motion' unless network=attention"),
-    ("algo", "one of ['ppo'] with network=attention"),
+    ("algo", "one of ['ppo', 'ddqn', 'apaa'] with network=attention"),
 ])
 def test_config_errors_name_the_field(name, allowed):
     bad = {"interface": dict(interface="macro"),
-           "algo": dict(network="attention", algo="ddqn")}[name]
+           "algo": dict(network="attention", algo="per")}[name]
     with pytest.raises(ValueError, match=re.escape(f"config field '{name}' must be {allowed}")):
         TrainConfig(**bad)
     with pytest.raises(ValueError, match="config field 'sizes'"):

@@ -59,6 +59,8 @@ class DDQN:
     per_eps: float = per.PRIORITY_EPS
     total_updates: int = 1
     """Updates of the whole run: ``beta`` anneals over them."""
+    eps_min: float = 0.0
+    """Floor of epsilon (0: the paper's decay to zero)."""
 
     def init(self, key) -> DQNState:
         params = self.network.init(key, jnp.zeros((self.obs_dim,), jnp.float32))
@@ -124,10 +126,11 @@ class DDQN:
         return state.replace(buffer=add(state.buffer, batch, mask))
 
     def train_round(self, state: DQNState, key) -> DQNState:
-        """``G`` updates, each on its own batch, then ``eps <- beta eps`` (Eq. 34, SPEC 7)."""
+        """``G`` updates, each on its own batch, then ``eps <- max(eps_min, beta eps)``
+        (Eq. 34)."""
         keys = jax.random.split(key, self.updates_per_round)
         state, _ = jax.lax.scan(lambda s, k: (self.update(s, k), None), state, keys)
-        return state.replace(epsilon=state.epsilon * self.eps_decay)
+        return state.replace(epsilon=jnp.maximum(state.epsilon * self.eps_decay, self.eps_min))
 
     def epsilon_greedy(self, key, preference, epsilon):
         """Per AUV: a uniform action with probability ``epsilon``, else ``argmax preference``."""
@@ -158,6 +161,7 @@ def make_ddqn(config, obs_dim: int, num_actions: int) -> DDQN:
         target_period=config.target_period,
         eps0=config.eps0,
         eps_decay=config.eps_decay,
+        eps_min=config.eps_min,
         updates_per_round=config.updates_per_round,
         prioritized=config.algo == "per",
         per_alpha=config.per_alpha,

@@ -33,3 +33,14 @@ def l2_regularization_mask(params):
     from flax.traverse_util import path_aware_map
 
     return path_aware_map(lambda path, _: path[-1] == "kernel", params)
+
+
+def large_margin_loss(q, expert_action, valid, margin):
+    """Large-margin imitation loss of one state (DQfD's supervised term).
+
+    ``max_a [q_a + margin * (a != expert_action)] - q[expert_action]`` over the ``valid``
+    choices: zero once the expert's choice leads every other valid one by ``margin``.
+    """
+    bonus = jnp.where(jnp.arange(q.shape[-1]) == expert_action, 0.0, margin)
+    best = jnp.max(jnp.where(valid, q + bonus, -jnp.inf))
+    return best - q[expert_action]

@@ -11,7 +11,7 @@ NETWORKS = ("mlp", "attention")
 """``mlp``: the paper's flat network (Table 3); ``attention``: the size-agnostic generalist."""
 INTERFACES = ("motion", "macro")
 """``motion``: the 17 motion actions (Sec. 4.2); ``macro``: pick a target or stay."""
-ATTENTION_ALGOS = ("ppo",)
+ATTENTION_ALGOS = ("ppo", "ddqn", "apaa")
 """Learners the attention trainer runs (``docs/generalization.md``)."""
 
 
@@ -126,13 +126,20 @@ class TrainConfig:
     """Attention trainer: steps per environment per iteration (episodes auto-reset to a new
     random scenario when they end)."""
     ppo_iterations: int = 100
-    """Attention trainer: PPO iterations after the imitation warm start."""
+    """Attention trainer: iterations of the learner (PPO, DDQN or APAA, despite the name)
+    after the imitation warm start."""
     imitation_iterations: int = 0
     """Attention trainer: warm-start iterations that imitate the coalition allocator
     (DAgger: labels on the states the mixed policy visits; ``macro`` only)."""
     imitation_mix: float = 0.5
     """Attention trainer: probability that an AUV executes the teacher's action during the
     warm start (the rest sample the learner's own policy)."""
+    imitation_margin: float = 0.8
+    """Attention trainer, DDQN/APAA: margin of the large-margin imitation loss of the warm
+    start (DQfD's 0.8): the teacher's choice is pulled this far above every other Q-value."""
+    eps_min: float = 0.0
+    """Floor of the exploration rate: ``eps = max(eps_min, eps0 * eps_decay^n)``. 0 is the
+    paper's schedule (Eq. 34)."""
     attention_dim: int = 64
     """Attention network: embedding width."""
     attention_heads: int = 4
@@ -214,6 +221,11 @@ class TrainConfig:
              "'motion' unless network=attention")
         need(self.network == "mlp" or self.algo in ATTENTION_ALGOS, "algo",
              f"one of {list(ATTENTION_ALGOS)} with network=attention")
+        need(self.imitation_margin >= 0, "imitation_margin", ">= 0")
+        need(0 <= self.eps_min <= self.eps0, "eps_min", f"in [0, eps0={self.eps0}]")
+        need(not (self.network == "attention" and self.algo == "apaa" and self.apaa_key == "index"),
+             "apaa_key", "'emergency' or 'weight' with network=attention (target indices mean "
+             "nothing across random scenarios)")
         need(self.imitation_iterations == 0 or self.interface == "macro", "imitation_iterations",
              "0 unless interface=macro (the teacher allocates targets)")
         if self.sizes:

@@ -3,14 +3,15 @@
 PureJaxRL-style, everything here is pure and jittable. ``GeneralistTrain.iteration`` is one
 XLA program: for every scenario size of ``config.sizes`` (a static Python loop, each size its
 own static shapes) ``num_envs`` episodes step ``rollout_steps`` times, every episode that ends
-auto-resets to a fresh random scenario (Sec. 6.1 ranges), and then one PPO-Clip update (or,
-during the warm start, one imitation update) runs on all sizes together: every minibatch holds
-a slice of every size, and the loss is the mean over all real (unpadded) AUV-steps.
+auto-resets to a fresh random scenario (Sec. 6.1 ranges), and then the learner updates once on
+all sizes together. During the imitation warm start the coalition allocator's choices are
+mixed into the actions and the learner's loss imitates them (DAgger).
 
-The loss pieces (GAE, clipped surrogate, value loss) are the ones the PPO baseline uses
-(:mod:`apaa_jax.learners.ppo`); only the network (:mod:`apaa_jax.learners.attention`), the
+The loop is shared; the learner is a small set of pieces plugged into it
+(:mod:`apaa_jax.training.generalist_learners`): PPO-Clip, Double DQN, or DDQN with the
+rank-keyed amendment (APAA). Only the network (:mod:`apaa_jax.learners.attention`), the
 observation (:mod:`apaa_jax.env.entities`) and the action interface
-(:mod:`apaa_jax.policies.macro`) differ.
+(:mod:`apaa_jax.policies.macro`) differ from the paper's learners.
 """
 
 from __future__ import annotations
@@ -27,10 +28,10 @@ from apaa_jax.env.environment import reset, step
 from apaa_jax.env.params import EnvParams, EnvState
 from apaa_jax.env.scenarios import RandomScenarioConfig, random_params, random_params_like
 from apaa_jax.learners.attention import AllocationNet
-from apaa_jax.learners.ppo import gae_advantages
 from apaa_jax.policies.coalition import coalition_plan
 from apaa_jax.policies.macro import macro_from_targets, macro_to_motion
-from apaa_jax.training.config import TrainConfig, parse_sizes
+from apaa_jax.training.config import ATTENTION_ALGOS, TrainConfig, parse_sizes
+from apaa_jax.training.generalist_learners import LearnerState
 
 
 def size_template(num_auvs: int, num_targets: int, **overrides) -> EnvParams:
@@ -79,6 +80,8 @@ class GeneralistState:
     params: dict
     """Network parameters."""
     opt_state: optax.OptState
+    learner: LearnerState
+    """The learner's own state (target network, replay pools, amendment, ...)."""
     envs: tuple
     """One :class:`Envs` per size of ``config.sizes``."""
     key: jnp.ndarray
@@ -95,11 +98,15 @@ class Rollout:
 
     obs: EntityObs
     action: jnp.ndarray
-    logp: jnp.ndarray
-    value: jnp.ndarray
+    """``(T, E, N_u)`` the choice each AUV executed (the teacher's, where it was mixed in)."""
     reward: jnp.ndarray
     done: jnp.ndarray
     teacher: jnp.ndarray
+    next_obs: EntityObs | None
+    """The observation after the step, before an ended episode resets (learners that need
+    it only)."""
+    aux: dict
+    """What the learner's ``act`` returned beside the action (PPO: logits and values)."""
 
 
 def _select(flag, new, old):
@@ -107,11 +114,6 @@ def _select(flag, new, old):
     return jax.tree.map(
         lambda a, b: jnp.where(flag.reshape(flag.shape + (1,) * (a.ndim - flag.ndim)), a, b),
         new, old)
-
-
-def _log_softmax_at(logits, action):
-    logp = jax.nn.log_softmax(logits, axis=-1)
-    return jnp.take_along_axis(logp, action[..., None], axis=-1)[..., 0]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,6 +125,8 @@ class GeneralistTrain:
     templates: tuple
     network: AllocationNet
     optimizer: optax.GradientTransformation
+    learner: object
+    """PPO, DDQN or APAA pieces (:mod:`apaa_jax.training.generalist_learners`)."""
 
     # ----------------------------------------------------------------- setup
     def _fresh(self, template, key):
@@ -133,13 +137,22 @@ class GeneralistTrain:
 
     def init(self, key) -> GeneralistState:
         k_net, k_env, k_run = jax.random.split(key, 3)
-        _, s0 = reset(None, self.templates[0])
-        net_params = self.network.init(k_net, entity_observation(s0, self.templates[0]))
+        examples = []
+        for t in self.templates:
+            _, s0 = reset(None, t)
+            examples.append(entity_observation(s0, t))
+        net_params = self.network.init(k_net, examples[0])
         envs = tuple(self._fresh(t, k) for t, k in
                      zip(self.templates, jax.random.split(k_env, len(self.templates))))
         return GeneralistState(params=net_params, opt_state=self.optimizer.init(net_params),
+                               learner=self.learner.init(net_params, examples),
                                envs=envs, key=k_run, iteration=jnp.zeros((), jnp.int32),
                                env_steps=jnp.zeros((), jnp.int32))
+
+    @property
+    def log_fields(self) -> tuple:
+        """The learner's metric names, logged per iteration beside the shared ones."""
+        return self.learner.log_fields
 
     # -------------------------------------------------------------- rollouts
     def _reward(self, info):
@@ -148,27 +161,27 @@ class GeneralistTrain:
         return (c.reward_task * info["r_c"][..., None] + c.reward_energy * info["r_e"]
                 + c.reward_move * info["r_m"] + c.reward_collision * info["r_o"])
 
-    def _rollout(self, net_params, envs: Envs, template, key, imitation: bool):
-        """``rollout_steps`` steps of one size; returns ``(envs, Rollout, last_value, log)``."""
+    def _rollout(self, gs, net_params, envs: Envs, size_state, template, key, imitation: bool):
+        """``rollout_steps`` steps of one size; returns
+        ``(envs, size_state, Rollout, last_obs, log)``."""
         c = self.config
-        use_teacher = imitation
-        apply = jax.vmap(self.network.apply, in_axes=(None, 0))
+        learner = self.learner
+        shared = gs.learner.shared
 
         def one(carry, k):
-            envs = carry
+            envs, size_state = carry
             k_act, k_mix, k_new = jax.random.split(k, 3)
             params, state = envs.params, envs.state
             obs = jax.vmap(entity_observation)(state, params)
-            logits, value = apply(net_params, obs)
-            sampled = jax.random.categorical(k_act, logits).astype(jnp.int32)
-            if use_teacher:
+            own, aux = learner.act(shared, size_state, net_params, k_act, obs, state, params)
+            if imitation:
                 teacher = jax.vmap(lambda s, p: macro_from_targets(coalition_plan(s, p)))(
                     state, params)
-                mix = jax.random.bernoulli(k_mix, c.imitation_mix, sampled.shape)
-                action = jnp.where(mix, teacher, sampled)
+                mix = jax.random.bernoulli(k_mix, c.imitation_mix, own.shape)
+                action = jnp.where(mix, teacher, own)
             else:
-                teacher = jnp.zeros_like(sampled)
-                action = sampled
+                teacher = jnp.zeros_like(own)
+                action = own
             if c.interface == "macro":
                 motion = jax.vmap(macro_to_motion)(state, params, action)
             else:
@@ -176,6 +189,9 @@ class GeneralistTrain:
             _, nstate, _, done, info = jax.vmap(step, in_axes=(None, 0, 0, 0))(
                 None, state, motion, params)
             reward = self._reward(info)
+            size_state = learner.observe(size_state, nstate, params, done)
+            next_obs = (jax.vmap(entity_observation)(nstate, params)
+                        if learner.needs_next_obs else None)
             m = nstate.metrics
             finished = {
                 "episodes": jnp.sum(done.astype(jnp.float32)),
@@ -186,114 +202,44 @@ class GeneralistTrain:
             }
             fresh = self._fresh(template, k_new)
             envs = _select(done, fresh, Envs(params=params, state=nstate))
-            rec = Rollout(obs=obs, action=action, logp=_log_softmax_at(logits, action),
-                          value=value, reward=reward, done=done, teacher=teacher)
-            return envs, (rec, finished)
+            rec = Rollout(obs=obs, action=action, reward=reward, done=done, teacher=teacher,
+                          next_obs=next_obs, aux=aux)
+            return (envs, size_state), (rec, finished)
 
-        envs, (rec, finished) = jax.lax.scan(one, envs, jax.random.split(key, c.rollout_steps))
+        (envs, size_state), (rec, finished) = jax.lax.scan(
+            one, (envs, size_state), jax.random.split(key, c.rollout_steps))
         last_obs = jax.vmap(entity_observation)(envs.state, envs.params)
-        _, last_value = apply(net_params, last_obs)
-        return envs, rec, last_value, jax.tree.map(jnp.sum, finished)
-
-    # ---------------------------------------------------------------- update
-    def _targets(self, rec: Rollout, last_value):
-        """GAE advantages and returns per (env, AUV), ``(T, E, U)``; ends of episodes cut the
-        bootstrap (the next row already belongs to a new scenario)."""
-        c = self.config
-        next_values = jnp.concatenate([rec.value[1:], last_value[None]], axis=0)
-        discounts = c.gamma * (1.0 - rec.done.astype(jnp.float32))[..., None]
-        discounts = jnp.broadcast_to(discounts, rec.reward.shape)
-        valid = jnp.ones(rec.reward.shape[:1], bool)
-        gae = jax.vmap(jax.vmap(gae_advantages, in_axes=(1, 1, 1, 1, None, None), out_axes=1),
-                       in_axes=(1, 1, 1, 1, None, None), out_axes=1)
-        return gae(rec.reward, rec.value, next_values, discounts, valid, c.ppo_lambda)
-
-    def _loss(self, net_params, batches, imitation: bool):
-        """Mean over every real AUV-step of every size's minibatch slice."""
-        c = self.config
-        apply = jax.vmap(self.network.apply, in_axes=(None, 0))
-        sums = {"pg": 0.0, "vf": 0.0, "ent": 0.0, "bc": 0.0, "n": 0.0}
-        for b in batches:
-            logits, value = apply(net_params, b["obs"])
-            mask = b["obs"].auv_mask.astype(jnp.float32)
-            logp_all = jax.nn.log_softmax(logits, axis=-1)
-            logp = jnp.take_along_axis(logp_all, b["action"][..., None], axis=-1)[..., 0]
-            ratio = jnp.exp(logp - b["logp"])
-            adv = b["adv"]
-            surr = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - c.ppo_clip, 1 + c.ppo_clip) * adv)
-            probs = jnp.exp(logp_all)
-            ent = -jnp.sum(jnp.where(probs > 0, probs * logp_all, 0.0), axis=-1)
-            bc = -jnp.take_along_axis(logp_all, b["teacher"][..., None], axis=-1)[..., 0]
-            sums["pg"] += -jnp.sum(surr * mask)
-            sums["vf"] += 0.5 * jnp.sum(jnp.square(value - b["ret"]) * mask)
-            sums["ent"] += jnp.sum(ent * mask)
-            sums["bc"] += jnp.sum(bc * mask)
-            sums["n"] += jnp.sum(mask)
-        n = jnp.maximum(sums["n"], 1.0)
-        pg, vf, ent, bc = (sums[k] / n for k in ("pg", "vf", "ent", "bc"))
-        if imitation:
-            total = bc + c.ppo_vf_coef * vf
-        else:
-            total = pg + c.ppo_vf_coef * vf - c.ppo_ent_coef * ent
-        return total, {"policy_loss": pg, "value_loss": vf, "entropy": ent, "imitation_loss": bc}
-
-    def _update(self, gs: GeneralistState, key, data, imitation: bool):
-        c = self.config
-        # Advantages standardised over every real AUV-step of every size.
-        masks = [d["obs"].auv_mask.astype(jnp.float32) for d in data]
-        n = sum(jnp.sum(m) for m in masks)
-        mean = sum(jnp.sum(d["adv"] * m) for d, m in zip(data, masks)) / n
-        var = sum(jnp.sum(jnp.square(d["adv"] - mean) * m) for d, m in zip(data, masks)) / n
-        data = [dict(d, adv=(d["adv"] - mean) / (jnp.sqrt(var) + 1e-8) * m)
-                for d, m in zip(data, masks)]
-        rows = c.rollout_steps * c.num_envs
-        size = rows // c.ppo_minibatches
-        grad_fn = jax.grad(self._loss, has_aux=True)
-
-        def minibatch(carry, idx_per_size):
-            params, opt_state = carry
-            batches = [jax.tree.map(lambda x, i=i: x[i], d) for d, i in zip(data, idx_per_size)]
-            grads, metrics = grad_fn(params, batches, imitation)
-            upd, opt_state = self.optimizer.update(grads, opt_state, params)
-            return (optax.apply_updates(params, upd), opt_state), metrics
-
-        def epoch(carry, k):
-            ks = jax.random.split(k, len(data))
-            perms = tuple(jax.random.permutation(kk, rows)[: size * c.ppo_minibatches]
-                          .reshape(c.ppo_minibatches, size) for kk in ks)
-            return jax.lax.scan(minibatch, carry, perms)
-
-        (params, opt_state), metrics = jax.lax.scan(
-            epoch, (gs.params, gs.opt_state), jax.random.split(key, c.ppo_epochs))
-        return params, opt_state, jax.tree.map(jnp.mean, metrics)
+        return envs, size_state, rec, last_obs, jax.tree.map(jnp.sum, finished)
 
     def iteration(self, gs: GeneralistState, imitation: bool = False):
-        """Roll out every size, then one update; returns ``(state, log)``."""
+        """Roll out every size, then one learner update; returns ``(state, log)``."""
         c = self.config
         key, k_roll, k_upd = jax.random.split(gs.key, 3)
-        new_envs, data = [], []
+        new_envs, new_sizes, rollouts, lasts = [], [], [], []
         log = {"episodes": 0.0, "salvage_rate": 0.0, "task_fraction": 0.0, "reward": 0.0}
-        for envs, template, k in zip(gs.envs, self.templates,
-                                     jax.random.split(k_roll, len(self.templates))):
-            envs, rec, last_value, finished = self._rollout(gs.params, envs, template, k,
-                                                            imitation)
-            adv, ret = self._targets(rec, last_value)
-            flat = lambda x: x.reshape((-1, *x.shape[2:]))  # noqa: E731
-            data.append({"obs": jax.tree.map(flat, rec.obs), "action": flat(rec.action),
-                         "logp": flat(rec.logp), "adv": flat(adv), "ret": flat(ret),
-                         "teacher": flat(rec.teacher)})
+        for envs, size_state, template, k in zip(
+                gs.envs, gs.learner.sizes, self.templates,
+                jax.random.split(k_roll, len(self.templates))):
+            envs, size_state, rec, last_obs, finished = self._rollout(
+                gs, gs.params, envs, size_state, template, k, imitation)
             new_envs.append(envs)
+            new_sizes.append(size_state)
+            rollouts.append(rec)
+            lasts.append(last_obs)
             for name in ("episodes", "salvage_rate", "task_fraction"):
                 log[name] = log[name] + finished[name]
             log["reward"] = log["reward"] + jnp.mean(rec.reward)
-        params, opt_state, metrics = self._update(gs, k_upd, data, imitation)
+        learner = gs.learner.replace(sizes=tuple(new_sizes))
+        params, opt_state, learner, metrics = self.learner.update(
+            gs.params, gs.opt_state, learner, k_upd, rollouts, lasts, imitation)
         steps = c.rollout_steps * c.num_envs * len(self.templates)
         log = {"episodes": log["episodes"],
                "salvage_rate": log["salvage_rate"] / jnp.maximum(log["episodes"], 1.0),
                "task_fraction": log["task_fraction"] / jnp.maximum(log["episodes"], 1.0),
                "reward": log["reward"] / len(self.templates), **metrics}
-        gs = GeneralistState(params=params, opt_state=opt_state, envs=tuple(new_envs), key=key,
-                             iteration=gs.iteration + 1, env_steps=gs.env_steps + steps)
+        gs = GeneralistState(params=params, opt_state=opt_state, learner=learner,
+                             envs=tuple(new_envs), key=key, iteration=gs.iteration + 1,
+                             env_steps=gs.env_steps + steps)
         return gs, log
 
     def chunk(self, gs: GeneralistState, num_iterations: int, imitation: bool = False):
@@ -304,6 +250,23 @@ class GeneralistTrain:
     def policy(self, net_params):
         """The greedy policy of ``net_params`` as ``policy(key, state, params)``."""
         return network_policy(self.network, net_params, self.config.interface)
+
+
+def make_learner(config: TrainConfig, network: AllocationNet, optimizer):
+    """The generalist learner pieces of ``config.algo``."""
+    from apaa_jax.training import generalist_learners as gl
+
+    if config.algo == "ppo":
+        return gl.PPOLearner(config=config, network=network, optimizer=optimizer)
+    if config.algo == "ddqn":
+        return gl.DQNLearner(config=config, network=network, optimizer=optimizer)
+    if config.algo == "apaa":
+        from apaa_jax.training.agents import amendment_config
+
+        return gl.APAALearner(config=config, network=network, optimizer=optimizer,
+                              amendment=amendment_config(config))
+    raise ValueError(f"config field 'algo' must be one of {list(ATTENTION_ALGOS)} with "
+                     f"network=attention, got {config.algo!r}")
 
 
 def make_generalist_train(config: TrainConfig, env_params: EnvParams | None = None):
@@ -317,7 +280,7 @@ def make_generalist_train(config: TrainConfig, env_params: EnvParams | None = No
         raise ValueError("config field 'sizes' must name at least one size (e.g. 3x5) when "
                          "no scenario is given")
     rows = config.rollout_steps * config.num_envs
-    if rows % config.ppo_minibatches:
+    if config.algo == "ppo" and rows % config.ppo_minibatches:
         raise ValueError(f"config field 'ppo_minibatches' must divide rollout_steps x num_envs "
                          f"= {rows}, got {config.ppo_minibatches}")
     overrides = {}
@@ -327,5 +290,6 @@ def make_generalist_train(config: TrainConfig, env_params: EnvParams | None = No
     templates = tuple(size_template(u, m, **overrides) for u, m in sizes)
     optimizer = optax.chain(optax.clip_by_global_norm(config.ppo_max_grad_norm),
                             optax.adam(config.lr))
-    return GeneralistTrain(config=config, sizes=sizes, templates=templates,
-                           network=make_network(config), optimizer=optimizer)
+    network = make_network(config)
+    return GeneralistTrain(config=config, sizes=sizes, templates=templates, network=network,
+                           optimizer=optimizer, learner=make_learner(config, network, optimizer))

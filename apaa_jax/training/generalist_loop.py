@@ -40,9 +40,9 @@ from apaa_jax.training.generalist import (
 from apaa_jax.training.loop import RunDirError
 
 CURVE_COLUMNS_BASE = ("iteration", "phase", "env_steps", "episodes", "wall_s", "train_salvage_rate",
-                      "train_task_fraction", "reward", "policy_loss", "value_loss", "entropy",
-                      "imitation_loss")
-"""Columns of ``curve.csv`` before the held-out ones (``heldout_<size>_<metric>``)."""
+                      "train_task_fraction", "reward")
+"""Columns of ``curve.csv`` before the learner's own (its ``log_fields``: PPO's losses and
+entropy, or DDQN's TD loss and epsilon) and the held-out ones (``heldout_<size>_<metric>``)."""
 PARAMS_FILE = "params.msgpack"
 """The final network parameters (``flax.serialization``)."""
 _OWN_FILES = ("config.json", "curve.csv", "summary.json", "references.json", PARAMS_FILE)
@@ -82,7 +82,8 @@ def _chunks(config: TrainConfig):
     """``[(phase, iterations), ...]`` of the run, at most ``iters_per_call`` (or 10) each."""
     k = config.iters_per_call or 10
     out = []
-    for phase, total in (("imitation", config.imitation_iterations), ("ppo", config.ppo_iterations)):
+    for phase, total in (("imitation", config.imitation_iterations),
+                         (config.algo, config.ppo_iterations)):
         done = 0
         while done < total:
             out.append((phase, min(k, total - done)))
@@ -128,7 +129,7 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
     batches = heldout_batches(train, config.eval_scenarios)
     if not (out / "references.json").exists():
         (out / "references.json").write_text(json.dumps(reference_metrics(batches), indent=1))
-    columns = CURVE_COLUMNS_BASE + tuple(f"heldout_{s}_{k}" for s in batches
+    columns = CURVE_COLUMNS_BASE + train.log_fields + tuple(f"heldout_{s}_{k}" for s in batches
                                          for k in ("salvage_rate", "task_fraction"))
     gs = jax.jit(train.init)(jax.random.PRNGKey(config.seed))
     ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
@@ -171,8 +172,7 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
                "episodes": float(np.sum(logs["episodes"])), "wall_s": wall,
                "train_salvage_rate": float(np.mean(logs["salvage_rate"])),
                "train_task_fraction": float(np.mean(logs["task_fraction"])),
-               **{n: float(np.mean(logs[n])) for n in ("reward", "policy_loss", "value_loss",
-                                                       "entropy", "imitation_loss")}}
+               **{n: float(np.mean(logs[n])) for n in ("reward", *train.log_fields)}}
         for label, b in batches.items():
             for k, v in _fractions(ev[label], b).items():
                 row[f"heldout_{label}_{k}"] = v
@@ -200,8 +200,24 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
     summary = {"wall_s": prev_wall + time.perf_counter() - t_start, "compile_s": compile_s,
                "env_steps": float(gs.env_steps), "iterations": int(gs.iteration),
                "finished": stopped is None, "stopped": stopped, "final": last}
+    if config.algo == "apaa":
+        summary["heldout_amended"] = amended_heldout(train, gs, batches)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
+
+
+def amended_heldout(train, gs, batches: dict) -> dict:
+    """``{size: {"salvage_rate", "task_fraction"}}`` of an APAA run's amended greedy policy
+    on the learning curve's held-out scenarios of each training size (the plain greedy
+    network is the curve's last row)."""
+    from apaa_jax.training.generalist_learners import amended_policy
+
+    out = {}
+    for (label, batch), size_state in zip(batches.items(), gs.learner.sizes):
+        policy = amended_policy(train.learner, gs.params, size_state)
+        metrics = jax.jit(lambda b, pol=policy: evaluate_batch(pol, b))(batch)
+        out[label] = _fractions(metrics, batch)
+    return out
 
 
 def load_generalist(run_dir):

@@ -1,0 +1,160 @@
+"""The generalist's DDQN and APAA pieces: the large-margin loss, masked epsilon-greedy, the
+macro amendment (hand-computed), the amendment's update from episodes that end at different
+steps, and tiny runs of every learner/interface pair."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from apaa_jax.amendment.macro import (
+    amended_macro_distributions,
+    episode_score,
+    macro_amendment_factors,
+    observe_finished,
+)
+from apaa_jax.amendment.state import AmendmentConfig, init_amendment, observe_episode
+from apaa_jax.env.environment import reset, step
+from apaa_jax.learners.attention import NEG_INF
+from apaa_jax.learners.losses import large_margin_loss
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.evaluation import evaluate_batch, evaluation_scenarios, per_scenario
+from apaa_jax.training.generalist import make_generalist_train, size_template
+from apaa_jax.training.generalist_learners import epsilon_greedy_masked
+
+
+def test_large_margin_loss_hand_computed():
+    q = jnp.array([1.0, 2.0, 1.5, 9.0])
+    valid = jnp.array([True, True, True, False])
+    # expert 0: max(1 + 0, 2 + .8, 1.5 + .8) - 1 = 1.8 (the invalid 9 is ignored).
+    assert float(large_margin_loss(q, 0, valid, 0.8)) == pytest.approx(1.8)
+    # expert 1 leads by 0.5 < margin: max(1.8, 2, 2.3) - 2 = 0.3.
+    assert float(large_margin_loss(q, 1, valid, 0.8)) == pytest.approx(0.3)
+    # a lead of at least the margin costs nothing.
+    assert float(large_margin_loss(jnp.array([3.0, 2.0, 1.0]), 0, jnp.ones(3, bool), 0.8)) == 0.0
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), eps=st.sampled_from([0.0, 0.3, 1.0]))
+def test_masked_epsilon_greedy_never_picks_a_masked_choice(seed, eps):
+    key = jax.random.PRNGKey(seed)
+    k1, k2, k3 = jax.random.split(key, 3)
+    valid = jax.random.bernoulli(k1, 0.5, (64, 7)).at[:, 0].set(True)
+    pref = jax.random.normal(k2, (64, 7)) * 3.0
+    pref = jnp.where(valid, pref, pref + 100.0)  # masked choices look best, and must lose
+    a = np.asarray(epsilon_greedy_masked(k3, pref, valid, eps))
+    assert np.asarray(valid)[np.arange(64), a].all()
+    if eps == 0.0:
+        best = np.argmax(np.where(np.asarray(valid), np.asarray(pref), -np.inf), axis=-1)
+        np.testing.assert_array_equal(a, best)
+
+
+def test_masked_epsilon_greedy_explores_uniformly_over_the_open_choices():
+    valid = jnp.broadcast_to(jnp.array([True, False, True, True, False]), (20_000, 5))
+    a = np.asarray(epsilon_greedy_masked(jax.random.PRNGKey(0), jnp.zeros((20_000, 5)), valid, 1.0))
+    freq = np.bincount(a, minlength=5) / a.size
+    np.testing.assert_allclose(freq, [1 / 3, 0, 1 / 3, 1 / 3, 0], atol=0.015)
+
+
+def test_macro_amendment_hand_computed():
+    # One AUV, three targets; APAM rows keyed by rank, ranks = [2, 0, 1] (target -> rank).
+    apam = jnp.array([[[0.5, 0.1, 0.0], [0.25, 0.9, 0.0], [0.25, 0.0, 0.0]]])
+    ranks = jnp.array([2, 0, 1])
+    by_tgt = apam[0][ranks]  # row t = target t's rank row
+    is_open = jnp.array([True, True, False])
+    # subtask 0: target t's factor is 1 + APAM[rank(t), 0]; target 2 is closed.
+    np.testing.assert_allclose(macro_amendment_factors(by_tgt, 0, is_open),
+                               [1.0, 1.25, 1.5, 1.0])
+    np.testing.assert_allclose(macro_amendment_factors(by_tgt, 1, is_open), [1.0, 1.0, 1.1, 1.0])
+    np.testing.assert_allclose(macro_amendment_factors(by_tgt, 3, is_open), [1.0] * 4)
+    q = jnp.array([[0.0, jnp.log(2.0), 0.0, NEG_INF]])
+    # softmax: [1, 2, 1, 0] / 4; amended: [1, 2.5, 1.5, 0] / 5.
+    p = amended_macro_distributions(q, apam, ranks, jnp.array([0]), is_open, jnp.asarray(True))
+    np.testing.assert_allclose(p, [[0.2, 0.5, 0.3, 0.0]], atol=1e-6)
+    off = amended_macro_distributions(q, apam, ranks, jnp.array([0]), is_open, jnp.asarray(False))
+    np.testing.assert_allclose(off, [[0.25, 0.5, 0.25, 0.0]], atol=1e-6)
+
+
+def test_observe_finished_takes_exactly_the_episodes_that_ended():
+    """Masked, batched update == the paper's per-episode update looped over the ended ones."""
+    cfg = AmendmentConfig(key="emergency")
+    template = size_template(2, 3)
+    batch = evaluation_scenarios(template, 4, 3)
+    _, state = jax.jit(jax.vmap(reset, in_axes=(None, 0)), static_argnums=0)(None, batch)
+    state = jax.jit(lambda s, b: jax.vmap(step, in_axes=(None, 0, 0, 0))(
+        None, s, jnp.ones((4, 2), jnp.int32), b)[1])(state, batch)
+    state = state.replace(
+        task_seq=jnp.array([[[0, 1, -1], [2, -1, -1]], [[1, -1, -1], [0, 2, -1]],
+                            [[2, 0, 1], [-1, -1, -1]], [[0, -1, -1], [1, 2, -1]]]),
+        subtask_reward=jnp.arange(24, dtype=jnp.float32).reshape(4, 2, 3))
+    done = jnp.array([True, False, True, True])
+    got = jax.jit(lambda a, s, b, d: observe_finished(cfg, a, s, b, d))(
+        init_amendment(cfg, 2, 3), state, batch, done)
+    observe = jax.jit(lambda a, q, t, r: observe_episode(cfg, a, q, t, r))
+    ref = init_amendment(cfg, 2, 3)
+    from apaa_jax.amendment.keys import sequences_to_ranks, target_ranks
+
+    for i in (0, 2, 3):
+        fs = jax.tree.map(lambda x, i=i: x[i], state)
+        p = jax.tree.map(lambda x, i=i: x[i], batch)
+        tcr, sr = episode_score(fs, p)
+        scale = 2 * float(jnp.sum(p.scenario.target_emergency))
+        assert float(tcr) == pytest.approx(float(fs.metrics.tcr) / scale, rel=1e-6)
+        seq = sequences_to_ranks(fs.task_seq, target_ranks(p.scenario, "emergency"))
+        ref = observe(ref, seq, tcr, sr)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(ref)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6)
+    assert int(got.changes) == 3
+
+
+TINY_Q = dict(network="attention", sizes="2x3", num_envs=8, rollout_steps=16,
+              attention_dim=16, attention_heads=2, lr=1e-3, batch_size=64, buffer_size=2048,
+              target_period=20, eps0=0.5, eps_decay=0.9, eps_min=0.05, updates_per_round=3)
+
+
+def _task_fractions(train, *net_params):
+    """Held-out task reward / max of each parameter set, one compiled evaluation for all."""
+    batch = evaluation_scenarios(train.templates[0], 32, 11)
+    run = jax.jit(lambda p: evaluate_batch(train.policy(p), batch))
+    return [float(np.mean(per_scenario(run(p), batch)["task_fraction"])) for p in net_params]
+
+
+@pytest.mark.parametrize("algo", ["ddqn", "apaa"])
+def test_tiny_macro_q_run_improves_on_its_initial_policy(algo, compile_cache):
+    """A warm start of 10 iterations (DAgger data, TD + large-margin loss) lifts held-out task
+    reward of the greedy Q policy well above the untrained network's."""
+    config = TrainConfig(**TINY_Q, algo=algo, interface="macro", apaa_key="emergency",
+                         amend_after=2)
+    train = make_generalist_train(config)
+    gs = jax.jit(train.init)(jax.random.PRNGKey(0))
+    after, logs = jax.jit(lambda s: train.chunk(s, 10, True))(gs)
+    before, trained = _task_fractions(train, gs.params, after.params)
+    assert trained > before + 0.1, (before, trained)
+    assert np.asarray(logs["imitation_loss"])[-1] < np.asarray(logs["imitation_loss"])[0]
+    np.testing.assert_allclose(np.asarray(logs["epsilon"])[:3], [0.5, 0.45, 0.405], rtol=1e-6)
+    if algo == "apaa":
+        sizes = after.learner.sizes[0]
+        assert int(sizes.episodes) >= 3 and int(sizes.amend.changes) >= 3
+
+
+@pytest.mark.parametrize("algo", ["ddqn", "apaa"])
+def test_tiny_motion_q_run_improves_its_training_reward(algo, compile_cache):
+    """DDQN/APAA on the attention network with motion actions raise their training reward."""
+    config = TrainConfig(**TINY_Q, algo=algo, interface="motion", apaa_key="emergency",
+                         amend_after=2)
+    train = make_generalist_train(config)
+    gs = jax.jit(train.init)(jax.random.PRNGKey(0))
+    _, logs = jax.jit(lambda s: train.chunk(s, 12))(gs)
+    reward = np.asarray(logs["reward"])
+    assert reward[-3:].mean() > reward[:3].mean(), reward
+
+
+def test_attention_apaa_needs_a_rank_key():
+    with pytest.raises(ValueError, match="config field 'apaa_key' must be 'emergency' or 'weight'"):
+        TrainConfig(network="attention", algo="apaa", apaa_key="index")
+    with pytest.raises(ValueError, match="config field 'eps_min'"):
+        TrainConfig(eps_min=0.9, eps0=0.5)
