@@ -1,18 +1,51 @@
-"""Shared test fixtures."""
+"""Shared test fixtures.
+
+One persistent XLA compilation cache serves the whole test session: both pytest-xdist
+workers and every subprocess a test starts (``sweep`` workers, ``jax.distributed``
+processes) read and write the same directory, so a program that several tests, modules or
+processes build (a tiny training chunk, an allocator's rollout, the CLI's twin of a run) is
+compiled once. Compilation dominates the suite at its small sizes. A cache entry is keyed by
+the program and the compiler, so it cannot change a result; a racing or unreadable entry only
+costs a recompilation.
+"""
+
+import os
+from pathlib import Path
 
 import jax
 import pytest
 
 
-@pytest.fixture(scope="module")
-def compile_cache(tmp_path_factory):
-    """A persistent XLA cache for one test module: the host loop jits afresh on every call, so
-    identical programs (a run, its shorter twin, the CLI's) would otherwise compile again."""
+def _session_cache_dir(config) -> Path:
+    """A directory shared by the controller and every xdist worker of this run."""
+    worker = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    base = Path(config._tmp_path_factory.getbasetemp())  # noqa: SLF001
+    # Workers get basetemp/popen-gwN; the controller's basetemp is their parent.
+    root = base.parent if worker and base.name.startswith("popen-gw") else base
+    return root / "xla_cache"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _shared_compile_cache(request):
     from jax.experimental.compilation_cache import compilation_cache as cc
 
-    old = jax.config.jax_compilation_cache_dir
-    jax.config.update("jax_compilation_cache_dir", str(tmp_path_factory.mktemp("xla_cache")))
+    path = _session_cache_dir(request.config)
+    path.mkdir(parents=True, exist_ok=True)
+    old_dir = jax.config.jax_compilation_cache_dir
+    old_env = os.environ.get("JAX_COMPILATION_CACHE_DIR")
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = str(path)  # for subprocesses
     cc.reset_cache()
     yield
-    jax.config.update("jax_compilation_cache_dir", old)
+    jax.config.update("jax_compilation_cache_dir", old_dir)
+    if old_env is None:
+        os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
+    else:
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = old_env
     cc.reset_cache()
+
+
+@pytest.fixture(scope="module")
+def compile_cache():
+    """Kept for the tests that name it: the session-wide cache above already serves them."""
+    yield

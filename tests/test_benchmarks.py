@@ -118,19 +118,21 @@ def test_bench_train_quick_writes_every_field(tmp_path):
     from benchmarks import bench_train
 
     out = tmp_path / "train.json"
-    bench_train.main(["--quick", "--algos", "ddqn", "per", "ppo", "apaa", "--out", str(out)])
+    # Two learners cover both paths of the script (off-policy pool and on-policy update);
+    # every learner's full-size numbers come from the benchmark itself.
+    bench_train.main(["--quick", "--algos", "ddqn", "ppo", "--out", str(out)])
     data = json.loads(out.read_text())
     assert {"machine", "jax", "cpus", "grid", "protocol", "sweep"} <= set(data)
     # --quick times E = 1 and E = 4 with one seed for every algorithm, in the order given.
     assert [(r["algo"], r["envs"]) for r in data["grid"]] == [
-        (a, e) for a in ("ddqn", "per", "ppo", "apaa") for e in (1, 4)]
+        (a, e) for a in ("ddqn", "ppo") for e in (1, 4)]
     for r in data["grid"]:
         for field in ("envs", "seeds", "iterations", "compile_s", "run_s", "episodes_per_s",
                       "env_steps_per_s", "updates_per_s", "ratio_to_first_E1_S1", "cost_vs_ddqn"):
             assert field in r and r[field] == r[field], field  # present and not NaN
         assert r["episodes_per_s"] > 0
     # One paper-protocol row per algorithm with the paper's Table 9 hours beside it.
-    assert [r["algo"] for r in data["protocol"]] == ["ddqn", "per", "ppo", "apaa"]
+    assert [r["algo"] for r in data["protocol"]] == ["ddqn", "ppo"]
     for r in data["protocol"]:
         assert r["wall_s"] > r["compile_s"] > 0
         assert r["speedup_vs_paper"] == pytest.approx(r["paper_table9_h"] * 3600 / r["wall_s"])

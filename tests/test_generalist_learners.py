@@ -158,3 +158,18 @@ def test_attention_apaa_needs_a_rank_key():
         TrainConfig(network="attention", algo="apaa", apaa_key="index")
     with pytest.raises(ValueError, match="config field 'eps_min'"):
         TrainConfig(eps_min=0.9, eps0=0.5)
+
+
+def test_amended_policy_with_an_empty_apam_is_the_plain_network():
+    """Amended factors are 1 + APAM: with nothing learned the amended greedy choice is the
+    network's own argmax on every held-out scenario, for both interfaces' bookkeeping."""
+    from apaa_jax.training.generalist_loop import _fractions, amended_heldout
+
+    config = TrainConfig(**TINY_Q, algo="apaa", interface="macro", apaa_key="emergency",
+                         amend_after=0)
+    train = make_generalist_train(config)
+    gs = jax.jit(train.init)(jax.random.PRNGKey(0))
+    batch = evaluation_scenarios(train.templates[0], 8, 4)
+    amended = amended_heldout(train, gs, {"2x3": batch})["2x3"]
+    plain = jax.jit(lambda b: evaluate_batch(train.policy(gs.params), b))(batch)
+    assert amended == _fractions(plain, batch)
