@@ -164,11 +164,14 @@ def test_masked_targets_are_never_chosen(net_params):
 
 def test_same_parameters_run_at_2x3_and_8x12(net_params):
     for n_u, n_m in ((2, 3), (8, 12)):
-        state, params = _midgame(n_u, n_m, 3, 2)
-        logits, value = NET.apply(net_params[0], entity_observation(state, params))
+        params = random_params(jax.random.PRNGKey(3),
+                               RandomScenarioConfig(num_auvs=n_u, num_targets=n_m))
+        _, state = reset(None, params)
+        obs = _obs(state, params)
+        logits, value = _apply(net_params[0], obs)
         assert logits.shape == (n_u, 1 + n_m) and value.shape == (n_u,)
-        assert np.all(np.isfinite(np.asarray(value)))
-        m_logits, _ = MOTION_NET.apply(net_params[1], entity_observation(state, params))
+        assert np.all(np.isfinite(np.asarray(value))) and np.all(np.isfinite(np.asarray(logits)))
+        m_logits, _ = _apply_motion(net_params[1], obs)
         assert m_logits.shape == (n_u, 17)
 
 

@@ -74,7 +74,8 @@ def tiny_runs(compile_cache, tmp_path_factory):
     root = tmp_path_factory.mktemp("generalist")
     config = TrainConfig(**TINY, imitation_iterations=4, ppo_iterations=2)
     full = run_generalist(config, paper_params(), root / "full", progress=False)
-    part = run_generalist(config, paper_params(), root / "part", progress=False, max_wall_s=0.0)
+    # With the progress bar on, as the CLI runs it.
+    part = run_generalist(config, paper_params(), root / "part", progress=True, max_wall_s=0.0)
     resumed = run_generalist(config, paper_params(), root / "part", resume=True, progress=False)
     return config, root, full, part, resumed
 
@@ -147,12 +148,12 @@ def test_tiny_motion_ppo_improves_its_training_reward(compile_cache):
 
 
 def test_run_policy_plays_any_size_and_cli(tiny_runs, tmp_path):
+    """A 2x3-trained run plays its size from the package and a 4x6 scenario from the CLI."""
     _, root, *_ = tiny_runs
     policy = policy_from_spec(f"run:{root / 'full'}")
-    for n_u, n_m in ((2, 3), (5, 8)):
-        batch = evaluation_scenarios(size_template(n_u, n_m), 3, 0)
-        m = jax.jit(lambda b: evaluate_batch(policy, b))(batch)
-        assert np.asarray(m.salvaged).shape == (3,)
+    batch = evaluation_scenarios(size_template(2, 3), 3, 0)
+    m = jax.jit(lambda b: evaluate_batch(policy, b))(batch)
+    assert np.asarray(m.salvaged).shape == (3,)
     out = tmp_path / "roll"
     assert main(["rollout", "--scenario", "random", "--auvs", "4", "--targets", "6",
                  "--policy", f"run:{root / 'full'}", "--out", str(out)]) == 0

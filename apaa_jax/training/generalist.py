@@ -200,8 +200,13 @@ class GeneralistTrain:
                     done, m.task_reward / (template.num_auvs
                                            * jnp.sum(params.scenario.target_emergency, -1)), 0.0)),
             }
-            fresh = self._fresh(template, k_new)
-            envs = _select(done, fresh, Envs(params=params, state=nstate))
+            stepped = Envs(params=params, state=nstate)
+            # Fresh scenarios only on steps where some episode ended (most steps have none).
+            # The selection below keeps the same scenarios either way; only XLA's rounding
+            # inside the compiled generator may differ from an unconditional call.
+            fresh = jax.lax.cond(jnp.any(done), lambda: self._fresh(template, k_new),
+                                 lambda: stepped)
+            envs = _select(done, fresh, stepped)
             rec = Rollout(obs=obs, action=action, reward=reward, done=done, teacher=teacher,
                           next_obs=next_obs, aux=aux)
             return (envs, size_state), (rec, finished)

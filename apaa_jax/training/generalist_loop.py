@@ -174,8 +174,8 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
                "train_task_fraction": float(np.mean(logs["task_fraction"])),
                **{n: float(np.mean(logs[n])) for n in ("reward", *train.log_fields)}}
         for label, b in batches.items():
-            for k, v in _fractions(ev[label], b).items():
-                row[f"heldout_{label}_{k}"] = v
+            for metric, value in _fractions(ev[label], b).items():
+                row[f"heldout_{label}_{metric}"] = value
         metrics_log.append_rows(out / "curve.csv", columns,
                                 [[row[c] if c != "phase" else (0 if phase == "imitation" else 1)
                                   for c in columns]])
