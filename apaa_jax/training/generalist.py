@@ -161,12 +161,12 @@ class GeneralistTrain:
         return (c.reward_task * info["r_c"][..., None] + c.reward_energy * info["r_e"]
                 + c.reward_move * info["r_m"] + c.reward_collision * info["r_o"])
 
-    def _rollout(self, gs, net_params, envs: Envs, size_state, template, key, imitation: bool):
-        """``rollout_steps`` steps of one size; returns
-        ``(envs, size_state, Rollout, last_obs, log)``."""
+    def _rollout(self, shared, net_params, envs: Envs, size_state, template, key,
+                 imitation: bool):
+        """``rollout_steps`` steps of one size (``shared``: the learner's state common to all
+        sizes); returns ``(envs, size_state, Rollout, last_obs, log)``."""
         c = self.config
         learner = self.learner
-        shared = gs.learner.shared
 
         def one(carry, k):
             envs, size_state = carry
@@ -226,7 +226,7 @@ class GeneralistTrain:
                 gs.envs, gs.learner.sizes, self.templates,
                 jax.random.split(k_roll, len(self.templates))):
             envs, size_state, rec, last_obs, finished = self._rollout(
-                gs, gs.params, envs, size_state, template, k, imitation)
+                gs.learner.shared, gs.params, envs, size_state, template, k, imitation)
             new_envs.append(envs)
             new_sizes.append(size_state)
             rollouts.append(rec)
