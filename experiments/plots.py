@@ -9,22 +9,25 @@ import jax.numpy as jnp  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from apaa_jax.env.current import current_at  # noqa: E402
+from apaa_jax.env.current import current_at, is_time_varying  # noqa: E402
 
 _AUV_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
                "tab:pink", "tab:olive")
 
 
-def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: int = 21) -> None:
+def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: int = 21,
+                    current_time: float = 0.0) -> None:
     """Current field as arrows, AUV paths with start/end markers, target drift and fate.
 
-    ``traj`` is the trajectory JSON dict (:mod:`apaa_jax.env.trajectory`).
+    ``traj`` is the trajectory JSON dict (:mod:`apaa_jax.env.trajectory`). A time-varying
+    current is drawn at episode time ``current_time`` [s] (default: the start), as the legend
+    says.
     """
     L = float(params.region)
     xs = np.linspace(0.0, L, grid)
     gx, gy = np.meshgrid(xs, xs)
     pts = jnp.asarray(np.stack([gx.ravel(), gy.ravel()], axis=-1), jnp.float32)
-    cur = np.asarray(current_at(pts, params))
+    cur = np.asarray(current_at(pts, params, current_time))
     states = [traj["initial"]] + traj["steps"]
     auv = np.array([s["auv_pos"] for s in states])  # (T+1, N_u, 2)
     tgt = np.array([s["target_pos"] for s in states])
@@ -54,6 +57,8 @@ def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: in
     ax.plot([], [], "^", color="0.35", label="target start")
     ax.plot([], [], "*", color="gold", mec="k", ms=12, label="salvaged")
     ax.plot([], [], "x", color="k", label="dissolved")
+    if is_time_varying(params):
+        ax.plot([], [], " ", label=f"current at t = {current_time:g} s")
     ax.set_xlim(-0.2, L + 0.2)
     ax.set_ylim(-0.2, L + 0.2)
     ax.set_aspect("equal")

@@ -13,7 +13,7 @@ import numpy as np
 
 from apaa_jax.env import dynamics, rewards
 from apaa_jax.env.actions import NUM_ACTIONS
-from apaa_jax.env.current import current_at
+from apaa_jax.env.current import current_at, episode_time
 from apaa_jax.env.observation import obs_dim as _obs_dim
 from apaa_jax.env.observation import observe
 from apaa_jax.env.params import EnvParams, EnvState, EpisodeMetrics
@@ -102,7 +102,7 @@ def step(key, state: EnvState, actions, params: EnvParams):
 
     # One field evaluation for AUVs and targets together.
     points = jnp.concatenate([state.auv_pos, state.target_pos], axis=0)
-    cur = current_at(points, params)
+    cur = current_at(points, params, episode_time(state, params))
     cur_auv, cur_tgt = cur[:n_u], cur[n_u:]
 
     # 1. Commanded velocity, energy and refusal (Eq. 5).

@@ -89,10 +89,16 @@ class EnvParams:
     """Emergencies are divided by this in observations (largest ``e0`` of Sec. 6.1)."""
     obs_current_scale: float = 1.0
     """The current at the AUV is divided by this in observations [m/s]."""
+    current: object = None
+    """Array parameters of the unsteady and gridded current models: a
+    :class:`~apaa_jax.env.current.DoubleGyre`, :class:`~apaa_jax.env.current.MovingEddies` or
+    :class:`~apaa_jax.env.current.GridCurrent` matching ``current_model``; ``None`` for the
+    steady eddies (``vortex``, ``paper``), which read the scenario's ``eddies``."""
     max_steps: int = struct.field(pytree_node=False, default=100)
     """Episode length limit; truncation after this many steps (SPEC section 1)."""
     current_model: str = struct.field(pytree_node=False, default="vortex")
-    """``"vortex"`` (SPEC default) or ``"paper"`` (Eqs. 2-3 as printed)."""
+    """``"vortex"`` (the default steady eddies), ``"paper"`` (Eqs. 2-3 as printed),
+    ``"double_gyre"``, ``"moving_eddies"`` or ``"grid"`` (``docs/currents.md``)."""
 
     @property
     def num_auvs(self) -> int:

@@ -10,7 +10,9 @@ The format (missing top-level constants take the SPEC defaults)::
      "eddies": [{"center": [3, 3], "strength": 1.0}]}
 
 An eddy may also give ``"a": [a_x, a_y]`` for the ``paper`` current model (default ``(G, G)``);
-an AUV's ``energy`` defaults to ``MAXE = 600``. Every error names the offending field.
+an AUV's ``energy`` defaults to ``MAXE = 600``. An optional ``"current"`` object picks an
+unsteady or gridded current model (:mod:`apaa_jax.env.current_io`, ``docs/currents.md``);
+without it the eddies of ``current_model`` are the field. Every error names the offending field.
 """
 
 from __future__ import annotations
@@ -23,14 +25,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from apaa_jax.env.current import CURRENT_MODELS
+from apaa_jax.env.current import STEADY_MODELS
+from apaa_jax.env.current_io import current_to_dict, parse_current
+from apaa_jax.env.errors import ScenarioError
 from apaa_jax.env.params import EnvParams
 from apaa_jax.env.scenarios import RandomScenarioConfig, make_scenario, paper_params, random_params
-
-
-class ScenarioError(ValueError):
-    """A scenario file or dict is malformed; the message names the field and allowed range."""
-
 
 DEFAULT_ENERGY = 600.0
 """``MAXE`` (Table 6): an AUV's energy when its entry omits it."""
@@ -45,7 +44,8 @@ _CONSTANTS = {
     "drag": ("nonneg", ">= 0"),
     "decay": ("unit", "in [0, 1]"),
 }
-_TOP_KEYS = set(_CONSTANTS) | {"max_steps", "current_model", "auvs", "targets", "eddies"}
+_TOP_KEYS = set(_CONSTANTS) | {"max_steps", "current_model", "current", "auvs", "targets",
+                               "eddies"}
 _AUV_KEYS = {"pos": True, "speed": True, "power": True, "energy": False}
 _TARGET_KEYS = {"pos": True, "weight": True, "emergency": True}
 _EDDY_KEYS = {"center": True, "strength": True, "a": False}
@@ -102,8 +102,12 @@ def _entries(data: dict, key: str, allowed: dict, allow_empty: bool) -> list[dic
     return items
 
 
-def params_from_dict(data: dict) -> EnvParams:
-    """Validate a scenario dict and build its :class:`EnvParams`; raises :class:`ScenarioError`."""
+def params_from_dict(data: dict, base_dir=None) -> EnvParams:
+    """Validate a scenario dict and build its :class:`EnvParams`; raises :class:`ScenarioError`.
+
+    ``base_dir``: the folder a relative ``current.path`` is read from (the scenario file's
+    folder when read by :func:`load_scenario`; default the working directory).
+    """
     if not isinstance(data, dict):
         raise ScenarioError(f"a scenario must be a JSON object, got {type(data).__name__}")
     unknown = sorted(set(data) - _TOP_KEYS)
@@ -123,8 +127,9 @@ def params_from_dict(data: dict) -> EnvParams:
     if int(max_steps) < 1:
         raise ScenarioError(f"scenario field 'max_steps' must be an integer >= 1, got {max_steps!r}")
     model = data.get("current_model", defaults.current_model)
-    if model not in CURRENT_MODELS:
-        raise ScenarioError(f"scenario field 'current_model' must be one of {list(CURRENT_MODELS)}, got {model!r}")
+    if model not in STEADY_MODELS:
+        raise ScenarioError(f"scenario field 'current_model' must be one of {list(STEADY_MODELS)}, got {model!r} "
+                            "(the unsteady and gridded models go in a 'current' object)")
     region = consts["region"]
 
     auvs = _entries(data, "auvs", _AUV_KEYS, allow_empty=False)
@@ -158,7 +163,21 @@ def params_from_dict(data: dict) -> EnvParams:
         eddy_strength=np.array(e_g, np.float32).reshape(-1),
         eddy_coef=np.array(e_a, np.float32).reshape(-1, 2),
     )
-    return EnvParams(scenario=scenario, max_steps=int(max_steps), current_model=model, **consts)
+    current = None
+    if "current" in data:
+        cur_model, current = parse_current(data["current"], region=region,
+                                           num_eddies=len(eddies), base_dir=base_dir)
+        # Every model but "paper" reads eddies (if at all) as vortices, so a file's
+        # "current_model" may stay "vortex" beside a "current" object, but may not contradict it.
+        reading = "paper" if cur_model == "paper" else "vortex"
+        if "current_model" in data and model != reading:
+            raise ScenarioError(
+                f"scenario field 'current_model' is {model!r} but 'current.model' is "
+                f"{cur_model!r}, which reads eddies as {reading!r}; give the model in 'current' alone"
+            )
+        model = cur_model
+    return EnvParams(scenario=scenario, max_steps=int(max_steps), current_model=model,
+                     current=current, **consts)
 
 
 def params_to_dict(params: EnvParams) -> dict:
@@ -168,7 +187,11 @@ def params_to_dict(params: EnvParams) -> dict:
     fl = lambda x: float(str(np.float32(x)))  # noqa: E731
     out = {name: float(getattr(params, name)) for name in _CONSTANTS}
     out["max_steps"] = int(params.max_steps)
-    out["current_model"] = params.current_model
+    current = current_to_dict(params)
+    if current is None:
+        out["current_model"] = params.current_model
+    else:  # the unsteady and gridded models are named in "current" alone
+        out["current"] = current
     out["auvs"] = [
         {"pos": [fl(p[0]), fl(p[1])], "speed": fl(s), "power": fl(w), "energy": fl(e)}
         for p, s, w, e in zip(sc.auv_pos, sc.auv_speed, sc.auv_power, sc.auv_energy)
@@ -198,14 +221,22 @@ def load_scenario(path: str | os.PathLike) -> EnvParams:
     except json.JSONDecodeError as err:
         raise ScenarioError(f"scenario file '{path}' is not valid JSON: {err}") from err
     try:
-        return params_from_dict(data)
+        return params_from_dict(data, base_dir=path.parent)
     except ScenarioError as err:
         raise ScenarioError(f"{path}: {err}") from None
 
 
 def save_scenario(path: str | os.PathLike, params: EnvParams) -> None:
-    """Write ``params`` as a scenario JSON file (round-trips through :func:`load_scenario`)."""
-    Path(path).write_text(json.dumps(params_to_dict(params), indent=2) + "\n")
+    """Write ``params`` as a scenario JSON file (round-trips through :func:`load_scenario`).
+
+    A grid current's file is named relative to the scenario file's folder.
+    """
+    path = Path(path)
+    data = params_to_dict(params)
+    if "path" in data.get("current", {}):
+        data["current"]["path"] = os.path.relpath(data["current"]["path"],
+                                                  path.parent.resolve())
+    path.write_text(json.dumps(data, indent=2) + "\n")
 
 
 def resolve_scenario(spec: str, seed: int = 0,

@@ -56,7 +56,7 @@ import numpy as np
 from flax import struct
 
 from apaa_jax.env.actions import NUM_ACTIONS
-from apaa_jax.env.current import current_at
+from apaa_jax.env.current import current_at, episode_time, speed_bound
 from apaa_jax.env.dynamics import pairwise_distance
 from apaa_jax.env.environment import reset, step
 from apaa_jax.env.params import EnvParams, EnvState, EpisodeMetrics
@@ -98,8 +98,11 @@ def current_speed_bound(params: EnvParams, grid: int = 801) -> jnp.ndarray:
     is within ``h / sqrt(2)`` of a lattice point): each Lamb-Oseen eddy has a velocity gradient
     of norm at most ``3 |G| / delta^2``, a paper-model eddy at most ``4 (|a_x| + |a_y|) /
     delta^2``. The result is capped by the analytic bound, the sum of the eddies' peak speeds
-    (``0.6382 |G| / delta``, resp. ``sqrt(2) (|a_x| + |a_y|) / delta``).
+    (``0.6382 |G| / delta``, resp. ``sqrt(2) (|a_x| + |a_y|) / delta``). The unsteady and
+    gridded models use their bound over every time (:func:`apaa_jax.env.current.speed_bound`).
     """
+    if params.current_model not in ("vortex", "paper"):
+        return speed_bound(params) * 1.001 + 1e-6
     sc = params.scenario
     delta = jnp.asarray(params.core_radius, jnp.float32)
     if params.current_model == "vortex":
@@ -131,7 +134,8 @@ def _earliest_completion(state: EnvState, params: EnvParams, cmax):
     w0 = sc.target_weight
     slack = 1e-4  # float rounding of distances: err on the optimistic side
     points = jnp.concatenate([state.auv_pos, state.target_pos], axis=0)
-    drift = jnp.clip(points + dt * current_at(points, params), 0.0, params.region)
+    drift = jnp.clip(points + dt * current_at(points, params, episode_time(state, params)),
+                     0.0, params.region)
     p_next, m_next = drift[:n_u], drift[n_u:]
     y = pairwise_distance(p_next, m_next) - params.salvage_radius - slack  # (N_u, N_m)
     vmax = sc.auv_speed[:, None] * dt

@@ -14,7 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from apaa_jax.env.current import current_at
+from apaa_jax.env.current import current_at, episode_time
 from apaa_jax.policies.steering import eta, next_target_pos, steer
 
 
@@ -132,7 +132,7 @@ def assign_plan(state, params, current=None):
     ``current`` is the field at the AUVs, evaluated here when not given.
     """
     if current is None:
-        current = current_at(state.auv_pos, params)
+        current = current_at(state.auv_pos, params, episode_time(state, params))
     t = eta(state, params, current)
     is_open = state.open_targets()
     target = assign_targets(t, is_open)
@@ -151,7 +151,8 @@ def assign_policy(key, state, params):
     """
     del key
     n_u = state.auv_pos.shape[0]
-    cur = current_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params)
+    cur = current_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
+                     episode_time(state, params))
     cur_auv, cur_tgt = cur[:n_u], cur[n_u:]
     target = assign_plan(state, params, cur_auv)
     goal = next_target_pos(state, params, cur_tgt)[jnp.clip(target, 0, None)]
