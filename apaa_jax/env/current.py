@@ -169,6 +169,7 @@ def _bracket(q, nodes):
     search (``(Q, n - 2)`` comparisons), faster on XLA:CPU than a binary search for the few
     hundred nodes a grid around the region has.
     """
+    nodes = jnp.asarray(nodes)
     i = jnp.sum(q[:, None] >= nodes[None, 1:-1], axis=1).astype(jnp.int32)
     lo, hi = nodes[i], nodes[i + 1]
     return i, jnp.clip((q - lo) / (hi - lo), 0.0, 1.0)
@@ -176,11 +177,12 @@ def _bracket(q, nodes):
 
 def _bilinear(c, fx, fy):
     """Bilinear blend of corners ``c = (P, 4, 2)`` ordered ``(i, j), (i, j+1), (i+1, j),
-    (i+1, j+1)`` (row = y); written as lerps so a node's own value comes back exactly."""
+    (i+1, j+1)`` (row = y); as ``(1 - f) a + f b``, so every node's value comes back exactly."""
     fx, fy = fx[:, None], fy[:, None]
-    lo = c[:, 0] + fx * (c[:, 1] - c[:, 0])
-    hi = c[:, 2] + fx * (c[:, 3] - c[:, 2])
-    return lo + fy * (hi - lo)
+    gx, gy = 1.0 - fx, 1.0 - fy
+    lo = gx * c[:, 0] + fx * c[:, 1]
+    hi = gx * c[:, 2] + fx * c[:, 3]
+    return gy * lo + fy * hi
 
 
 def grid_current(points, t, grid: GridCurrent):
@@ -192,7 +194,7 @@ def grid_current(points, t, grid: GridCurrent):
     n_t, n_y, n_x = grid.uv.shape[-4:-1]
     ix, fx = _bracket(points[:, 0], grid.x)
     iy, fy = _bracket(points[:, 1], grid.y)
-    flat = grid.uv.reshape(n_t * n_y * n_x, 2)
+    flat = jnp.asarray(grid.uv).reshape(n_t * n_y * n_x, 2)
     corners = (iy * n_x + ix)[:, None] + jnp.asarray([0, 1, n_x, n_x + 1], jnp.int32)[None]
     if n_t == 1:
         return _bilinear(jnp.take(flat, corners, axis=0, mode="clip"), fx, fy)
@@ -201,7 +203,9 @@ def grid_current(points, t, grid: GridCurrent):
     idx = jnp.concatenate([corners + base, corners + base + n_y * n_x], axis=1)
     c = jnp.take(flat, idx, axis=0, mode="clip")  # (P, 8, 2)
     a, b = _bilinear(c[:, :4], fx, fy), _bilinear(c[:, 4:], fx, fy)
-    return a + ft[0] * (b - a)
+    # As a + f (b - a): identical frames give exactly the steady value; f = 1 (at or past the
+    # later frame) gives b exactly.
+    return jnp.where(ft[0] >= 1.0, b, a + ft[0] * (b - a))
 
 
 def is_time_varying(params) -> bool:

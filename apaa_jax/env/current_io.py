@@ -14,6 +14,7 @@ import warnings
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from apaa_jax.env.current import CURRENT_MODELS, DoubleGyre, GridCurrent, MovingEddies
@@ -107,7 +108,7 @@ def parse_current(obj, *, region: float, num_eddies: int, base_dir=None):
     if model in ("vortex", "paper"):
         return model, None
     if model == "double_gyre":
-        f32 = lambda x: np.float32(x)  # noqa: E731
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
         return model, DoubleGyre(
             amplitude=f32(_num(obj, "A", GYRE_AMPLITUDE, "any", "finite")),
             epsilon=f32(_num(obj, "epsilon", GYRE_EPSILON, "nonneg", ">= 0")),
@@ -117,7 +118,7 @@ def parse_current(obj, *, region: float, num_eddies: int, base_dir=None):
     if model == "moving_eddies":
         if "velocity" not in obj:
             _fail("velocity", "is missing (give [vx, vy] for every eddy, or one per eddy)")
-        return model, MovingEddies(velocity=_velocities(obj["velocity"], num_eddies))
+        return model, MovingEddies(velocity=jnp.asarray(_velocities(obj["velocity"], num_eddies)))
     return model, load_grid(obj, region=region, base_dir=base_dir)
 
 
@@ -352,13 +353,13 @@ def load_grid(obj: dict, *, region: float, base_dir=None) -> GridCurrent:
             f"around the region) are NaN (land); they count as zero current",
             GridLandWarning, stacklevel=3,
         )
-        data = np.where(np.isnan(data), 0.0, data)
+        data = np.where(land[..., None], 0.0, data)  # a cell missing u or v is land: both 0
     if not np.all(np.isfinite(data)):
         _fail("u", "holds infinite values")
     source = dict(obj, path=str(path))
+    f32 = lambda a: jnp.asarray(np.asarray(a, np.float32))  # noqa: E731
     return GridCurrent(
-        x=np.asarray(xs, np.float32), y=np.asarray(ys, np.float32),
-        t=np.asarray(ts, np.float32), uv=np.asarray(data, np.float32),
+        x=f32(xs), y=f32(ys), t=f32(ts), uv=f32(data),
         source=json.dumps(source, sort_keys=True),
     )
 
