@@ -18,6 +18,14 @@ Compile time is timed apart (first call); the best of ``--repeats`` runs is repo
 same run, the plain-Python single-environment loop :func:`benchmarks.numpy_env.step_single`
 (the MATLAB-style baseline) runs a fixed number of steps, resetting when an episode ends.
 Peak resident memory is ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` after each row.
+
+    python benchmarks/bench_env.py --models [vortex double_gyre moving_eddies grid grid_frames]
+                                   [--sizes 1024] [--out benchmarks/results/env_currents.json]
+
+times the two JAX rows under each current model instead (:func:`model_params`: the paper
+scenario with that field) and their ratio to ``vortex`` in the same run, per wall-clock second
+and per CPU second of this process (``time.process_time``: the fairer comparison when other
+work shares the cores).
 """
 
 from __future__ import annotations
@@ -46,6 +54,97 @@ DEFAULT_SIZES = [1, 64, 1024, 4096, 16384]
 QUICK_SIZES = [1, 8]
 NUMPY_SINGLE_STEPS = 2000
 NUMPY_BATCH_WORK = 200_000  # env-steps per vectorized NumPy timing at most
+
+
+CURRENT_MODELS = ["vortex", "double_gyre", "moving_eddies", "grid", "grid_frames"]
+"""``--models`` rows: the paper's eddies, the double gyre, drifting eddies, a steady grid and a
+grid with a time axis (:func:`model_params`)."""
+MODEL_SIZES = [1024]
+GRID_NODES = 101
+"""Nodes per side of the benchmark grids (0.1 m apart over the 10 m region)."""
+GRID_FRAMES = 21
+"""Frames of the ``grid_frames`` row (every 5 s over the 100 s episode)."""
+
+
+def model_params(name: str):
+    """The paper scenario under current model ``name`` (grids sampled in code from the double
+    gyre, so no NetCDF file or xarray is needed to time the step)."""
+    from apaa_jax.env.current import DoubleGyre, GridCurrent, MovingEddies, current_at
+
+    base = paper_params()
+    gyre = base.replace(current_model="double_gyre", current=DoubleGyre(
+        amplitude=jnp.float32(0.2), epsilon=jnp.float32(0.25),
+        omega=jnp.float32(2 * np.pi / 20), scale=jnp.float32(5.0)))
+    if name == "vortex":
+        return base
+    if name == "double_gyre":
+        return gyre
+    if name == "moving_eddies":
+        return base.replace(current_model="moving_eddies",
+                            current=MovingEddies(velocity=jnp.full((4, 2), 0.05, jnp.float32)))
+    if name in ("grid", "grid_frames"):
+        frames = 1 if name == "grid" else GRID_FRAMES
+        nodes = jnp.linspace(0.0, float(base.region), GRID_NODES)
+        gx, gy = jnp.meshgrid(nodes, nodes)
+        pts = jnp.stack([gx.ravel(), gy.ravel()], -1)
+        times = jnp.arange(frames, dtype=jnp.float32) * 5.0
+        uv = jnp.stack([current_at(pts, gyre, t) for t in times]).reshape(
+            frames, GRID_NODES, GRID_NODES, 2)
+        return base.replace(current_model="grid", current=GridCurrent(x=nodes, y=nodes, t=times, uv=uv))
+    raise ValueError(f"--models: unknown model {name!r} (choose from {CURRENT_MODELS})")
+
+
+def bench_models(models, sizes, steps, repeats, net_params) -> list[dict]:
+    """One row per (model, E): the JAX random and Q-net steps/s, and the ratio to vortex.
+
+    Every program is compiled first; then ``repeats`` rounds time each model once in turn and
+    the best round counts, so a model is never timed only while the machine is busier.
+    """
+    rows = []
+    for e in sizes:
+        runs, compile_s = {}, {}
+        for name in models:
+            params = model_params(name)
+            for policy in ("random", "qnet"):
+                run = make_jax_run(params, e, steps, policy)
+                t0 = time.perf_counter()
+                run(jax.random.PRNGKey(0), net_params).block_until_ready()
+                compile_s[name, policy] = time.perf_counter() - t0
+                runs[name, policy] = run
+        best = {k: float("inf") for k in runs}
+        cpu = {k: float("inf") for k in runs}
+        for r in range(repeats):
+            for k, run in runs.items():
+                t0, c0 = time.perf_counter(), time.process_time()
+                run(jax.random.PRNGKey(r + 1), net_params).block_until_ready()
+                best[k] = min(best[k], time.perf_counter() - t0)
+                cpu[k] = min(cpu[k], time.process_time() - c0)
+        ref = None
+        for name in models:
+            t_r, t_q = best[name, "random"], best[name, "qnet"]
+            c_r, c_q = cpu[name, "random"], cpu[name, "qnet"]
+            row = {"model": name, "envs": e, "steps": steps,
+                   "jax_random_compile_s": compile_s[name, "random"], "jax_random_run_s": t_r,
+                   "jax_random_steps_per_s": e * steps / t_r,
+                   "jax_random_steps_per_cpu_s": e * steps / c_r,
+                   "jax_qnet_compile_s": compile_s[name, "qnet"], "jax_qnet_run_s": t_q,
+                   "jax_qnet_steps_per_s": e * steps / t_q,
+                   "jax_qnet_steps_per_cpu_s": e * steps / c_q}
+            if name == "vortex":
+                ref = row
+            ratio = ""
+            if ref is not None:
+                for key in ("random_steps_per_s", "qnet_steps_per_s", "random_steps_per_cpu_s",
+                            "qnet_steps_per_cpu_s"):
+                    row[f"ratio_{key}_to_vortex"] = row[f"jax_{key}"] / ref[f"jax_{key}"]
+                ratio = "".join(f" {row[f'ratio_{k}_to_vortex']:>8.2f}" for k in (
+                    "random_steps_per_s", "qnet_steps_per_s", "random_steps_per_cpu_s",
+                    "qnet_steps_per_cpu_s"))
+            rows.append(row)
+            print(f"{name:>14} {e:>7} {row['jax_random_steps_per_s']:>12,.0f} "
+                  f"{row['jax_qnet_steps_per_s']:>12,.0f} {row['jax_random_steps_per_cpu_s']:>12,.0f}"
+                  f" {row['jax_qnet_steps_per_cpu_s']:>12,.0f}{ratio}", flush=True)
+    return rows
 
 
 def peak_rss_mb() -> float:
@@ -195,7 +294,11 @@ def main(argv=None) -> dict:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="benchmarks/results/env.json")
     ap.add_argument("--quick", action="store_true", help="tiny sizes and steps (smoke test)")
+    ap.add_argument("--models", nargs="*", default=None, choices=CURRENT_MODELS,
+                    help="time each current model instead (all when none named)")
     args = ap.parse_args(argv)
+    if args.models is not None:
+        return main_models(args)
     sizes = args.sizes or (QUICK_SIZES if args.quick else DEFAULT_SIZES)
     steps = args.steps or (10 if args.quick else 100)
     repeats = 1 if args.quick else args.repeats
@@ -243,6 +346,45 @@ def main(argv=None) -> dict:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
     print(f"total {result['total_s']:.1f} s, peak RSS {result['peak_rss_mb']:.0f} MiB; wrote {out}")
+    return result
+
+
+def main_models(args) -> dict:
+    """``--models``: the JAX rows under each current model, ratios to vortex, one JSON."""
+    models = args.models or CURRENT_MODELS
+    if "vortex" in models:  # the reference first, so every row has its ratio
+        models = ["vortex"] + [m for m in models if m != "vortex"]
+    sizes = args.sizes or (QUICK_SIZES if args.quick else MODEL_SIZES)
+    steps = args.steps or (10 if args.quick else 100)
+    repeats = 1 if args.quick else max(args.repeats, 5)
+    out = Path(args.out if args.out != "benchmarks/results/env.json"
+               else "benchmarks/results/env_currents.json")
+    params = paper_params()
+    net = MLP(outputs=NUM_ACTIONS, hidden=64, layers=2)
+    net_params = net.init(jax.random.PRNGKey(0),
+                          jnp.zeros((1, obs_dim(params.num_auvs, params.num_targets))))
+    t_start = time.perf_counter()
+    print(f"{'model':>14} {'E':>7} {'jax rand/s':>12} {'jax qnet/s':>12} {'rand/cpu-s':>12} "
+          f"{'qnet/cpu-s':>12} {'x vortex: rand, qnet, rand/cpu, qnet/cpu':>36}")
+    rows = bench_models(models, sizes, steps, repeats, net_params)
+    result = {
+        "benchmark": "env_steps_per_s_by_current_model",
+        "scenario": "paper",
+        "machine": machine_info(),
+        "settings": {"models": models, "sizes": sizes, "steps": steps, "repeats": repeats,
+                     "quick": args.quick, "timing": "compile all, then best of interleaved rounds",
+                     "grid_nodes": GRID_NODES, "grid_frames": GRID_FRAMES,
+                     "double_gyre": {"A": 0.2, "epsilon": 0.25, "omega": "2 pi / 20", "scale": 5.0},
+                     "moving_eddies_velocity": [0.05, 0.05],
+                     "grids": "sampled in code from the double gyre; grid: 1 frame, "
+                              "grid_frames: every 5 s"},
+        "rows": rows,
+        "peak_rss_mb": peak_rss_mb(),
+        "total_s": time.perf_counter() - t_start,
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    print(f"total {result['total_s']:.1f} s; wrote {out}")
     return result
 
 
