@@ -281,7 +281,7 @@ def _gyre_check(x, y, t):
 
 def test_double_gyre_stream_function_conserved_along_frozen_time_path():
     t0 = jnp.float32(3.0)  # the separatrix is displaced: a genuinely time-dependent snapshot
-    h, n = 0.02, 1500
+    h, n = 0.05, 800
 
     def vel(q):
         return current_at(q[None], paper_params(current_model="double_gyre", current=GYRE), t0)[0]
@@ -299,7 +299,7 @@ def test_double_gyre_stream_function_conserved_along_frozen_time_path():
     psi = np.asarray(double_gyre_stream(path, t0, GYRE))
     psi0 = float(double_gyre_stream(q0[None], t0, GYRE)[0])
     travelled = float(np.sum(np.linalg.norm(np.diff(np.asarray(path), axis=0), axis=1)))
-    assert travelled > 5.0  # the particle really goes round the gyre
+    assert travelled > 6.0  # the particle really goes round the gyre (about one lap)
     assert abs(psi0) > 0.2  # away from the separatrices and walls (|psi| <= A scale = 0.5)
     np.testing.assert_allclose(psi, psi0, rtol=2e-4)
 
@@ -309,8 +309,9 @@ def test_moving_eddies_are_the_vortex_field_of_drifted_centres():
     vel = np.asarray([[0.1, 0.0], [0.0, -0.05], [0.02, 0.02], [-0.1, 0.1]], np.float32)
     p = paper_params(current_model="moving_eddies", current=MovingEddies(velocity=vel))
     pts = jnp.asarray(np.random.default_rng(2).uniform(0, 10, (16, 2)), jnp.float32)
+    vortex = jax.jit(vortex_current)
     for t in (0.0, 12.5, 80.0):
-        want = vortex_current(pts, np.asarray(sc.eddy_center) + t * vel, sc.eddy_strength, 1.0)
+        want = vortex(pts, np.asarray(sc.eddy_center) + t * vel, sc.eddy_strength, 1.0)
         np.testing.assert_allclose(np.asarray(CURRENT(pts, p, t)), np.asarray(want), atol=1e-6)
     np.testing.assert_array_equal(np.asarray(CURRENT(pts, p, 0.0)),
                                   np.asarray(CURRENT(pts, paper_params())))
