@@ -11,21 +11,41 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from apaa_jax.env.trajectory import metrics_to_dict
+from apaa_jax.analysis.convergence import definition
+from apaa_jax.analysis.intervals import (
+    describe,
+    format_mean_sd,
+    format_stat,
+    method_for,
+    summarize,
+)
+from apaa_jax.analysis.intervals import note as interval_note
+from apaa_jax.analysis.ratios import format_share
+from apaa_jax.analysis.windows import (
+    evaluations_label,
+    final_label,
+    final_window,
+    plural,
+    smoothing_label,
+    smoothing_window,
+)
+from apaa_jax.env.trajectory import metrics_to_dict, trajectory_to_dict
 from apaa_jax.policies import ALLOCATORS
-from apaa_jax.training import metrics_log
+from apaa_jax.training import interrupt, metrics_log
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import ALGOS, TrainConfig
 from apaa_jax.training.rollout import rollout
 from apaa_jax.training.runs import policy_from_spec
-from experiments.analysis import ci95, episodes_to_fraction, final_level, seed_curves
+from experiments import options
+from experiments.analysis import episodes_to_fraction, final_level, seed_curves
 from experiments.common import UsageError, scenario_from_args, write_json
 from experiments.plan_cmd import gap_cells, yardstick
-from experiments.plots import plot_comparison
-from experiments.train_cmd import last_evals, run_eval, train_and_report
+from experiments.plots import plot_comparison, plot_trajectories
+from experiments.train_cmd import last_evals, metric_bounds, run_eval, train_and_report
 
 ORDER = ("ddqn", "per", "ppo", "apaa")
 """Algorithms in the paper's order (Tables 9-10)."""
+NAMES = {"ddqn": "DDQN", "per": "PER", "ppo": "PPO-Clip", "apaa": "APAA"}
 
 PAPER_TABLE9_HOURS = {"ddqn": 2.75, "per": 3.77, "ppo": 0.74, "apaa": 0.5}
 """Table 9: convergence time in hours (MATLAB 2018b, i7-10700)."""
@@ -41,6 +61,10 @@ PAPER_TABLE10 = {
 TABLE10_COLUMNS = (("task_reward", "task reward", True), ("collisions", "collisions", False),
                    ("energy_used", "energy [J]", False), ("time", "time [s]", False))
 """(metric, label, higher is better)."""
+
+
+PAPER_EPISODES = 5000
+"""Episodes per run behind the paper's Table 9 hours (Table 4)."""
 
 
 def _settings(args) -> dict:
@@ -69,9 +93,19 @@ def _prepare(out: Path, settings: dict, overwrite: bool) -> None:
     record.write_text(json.dumps(settings, indent=1))
 
 
-def _train_one(algo: str, args, params, out: Path) -> dict:
-    config = TrainConfig(algo=algo, episodes=args.episodes, num_envs=args.envs,
-                         num_seeds=args.seeds, seed=args.seed).with_overrides(args.set or [])
+OWNED = {"algo": "--algos"}
+"""Config fields ``compare`` sets itself (no ``--set`` may)."""
+
+
+def config_for(algo: str, args, random_scenarios: bool = False, owned=None) -> TrainConfig:
+    """The config ``compare`` (or ``generalize``) trains ``algo`` with."""
+    return options.train_config(args, algo=algo, owned=owned or OWNED,
+                                random_scenarios=random_scenarios)
+
+
+def _train_one(algo: str, args, params, out: Path, label: str | None = None,
+               random_scenarios: bool = False, owned=None) -> dict:
+    config = config_for(algo, args, random_scenarios, owned)
     run = out / algo
     resume = (run / "config.json").exists()
     if resume:
@@ -81,21 +115,33 @@ def _train_one(algo: str, args, params, out: Path) -> dict:
         if done is None:  # interrupted before the first checkpoint: start it again
             shutil.rmtree(run)
             resume = False
-    return train_and_report(config, params, run, args.scenario, resume=resume,
+    return train_and_report(config, params, run, label or args.scenario, resume=resume,
                             progress=not args.no_progress, quiet=True)
 
 
-def _mean_ci(x: np.ndarray) -> tuple[float, float]:
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        return float("nan"), float("nan")
-    return float(x.mean()), float(ci95(x[:, None])[0]) if x.size > 1 else 0.0
+def train_all(algos, args, params, out: Path, label: str | None = None,
+              random_scenarios: bool = False, owned=None, where: str = "") -> dict:
+    """Train (or resume) every algorithm into ``out/<algo>``; a Ctrl-C names the one it
+    stopped in."""
+    summaries = {}
+    for i, algo in enumerate(algos):
+        print(f"[{where}{algo}] training {plural(args.seeds, 'seed')} x {args.episodes} "
+              "episodes ...", flush=True)
+        try:
+            summaries[algo] = _train_one(algo, args, params, out, label, random_scenarios, owned)
+        except interrupt.Interrupted as err:
+            err.where = f"{where}{algo}, algorithm {i + 1} of {len(algos)}"
+            raise
+        print(f"[{where}{algo}] done in {summaries[algo]['wall_s']:.1f} s "
+              f"(compile {summaries[algo]['compile_s']:.1f} s)", flush=True)
+    return summaries
 
 
-def _fmt(m: float, h: float, digits: int = 1) -> str:
-    if not np.isfinite(m):
-        return "never"
-    return f"{m:.{digits}f} ± {h:.{digits}f}"
+def checkpoint_here(args, what: str) -> None:
+    """After training, between report steps: stop on Ctrl-C (the command's next run redoes
+    only the report, every learner is trained and checkpointed)."""
+    if interrupt.requested():
+        interrupt.stop_here(args.episodes, args.episodes, where=f"training done; {what}")
 
 
 def run_compare(args) -> dict:
@@ -106,73 +152,116 @@ def run_compare(args) -> dict:
     missing = [a for a in algos if a not in ALGOS]
     if missing:
         raise UsageError(f"algorithms {missing} are not available in this build (have {list(ALGOS)})")
+    for a in algos:  # every conflict is refused before anything is written
+        config_for(a, args)
     params = scenario_from_args(args)
     out = Path(args.out)
     _prepare(out, _settings(args), args.overwrite)
 
-    summaries, metrics, evals = {}, {}, {}
-    for algo in algos:
-        print(f"[{algo}] training {args.seeds} seed(s) x {args.episodes} episodes ...", flush=True)
-        summaries[algo] = _train_one(algo, args, params, out)
-        metrics[algo] = metrics_log.read_csv(out / algo / "metrics.csv")
-        evals[algo] = metrics_log.read_csv(out / algo / "eval.csv")
-        print(f"[{algo}] done in {summaries[algo]['wall_s']:.1f} s "
-              f"(compile {summaries[algo]['compile_s']:.1f} s)", flush=True)
+    summaries = train_all(algos, args, params, out)
+    metrics = {a: metrics_log.read_csv(out / a / "metrics.csv") for a in algos}
+    evals = {a: metrics_log.read_csv(out / a / "eval.csv") for a in algos}
+    bounds = metric_bounds(params)
+    S = args.seeds
+    n_episodes = len(seed_curves(metrics[algos[0]], "tcr")[0])
+    last = final_window(n_episodes)
+    window = smoothing_window(n_episodes)
 
     # Figs. 7-9.
+    checkpoint_here(args, "the figures are not drawn")
     curves = {c: {a: seed_curves(metrics[a], c) for a in algos}
               for c in ("tcr", "task_reward", "energy_used", "collisions")}
-    plot_comparison([("team cumulative reward", curves["tcr"])], out / "fig7_tcr.png",
-                    title="Fig. 7: team cumulative reward (mean, 95% CI over seeds)")
-    plot_comparison([("task reward", curves["task_reward"])], out / "fig8_task_reward.png",
-                    title="Fig. 8: task reward (mean, 95% CI over seeds)")
-    plot_comparison([("(a) energy used [J]", curves["energy_used"]),
-                     ("(b) collisions", curves["collisions"])], out / "fig9_energy_collisions.png",
-                    title="Fig. 9: energy and collisions (mean, 95% CI over seeds)")
-    # Fig. 10: APAA's (or the last algorithm's) trajectories after training.
-    traj_algo = "apaa" if "apaa" in algos else algos[-1]
-    run_eval(types.SimpleNamespace(run=str(out / traj_algo)))
-    shutil.copy(out / traj_algo / "eval_best.png", out / "fig10_trajectories.png")
+    band = describe(method_for(S), S)
+    caption = (f"on '{args.scenario}': mean over {plural(S, 'seed')} of the "
+               f"{smoothing_label(window)} of the training episodes; band: {band}, clipped to "
+               "the possible range")
+    plot_comparison([("team cumulative reward", curves["tcr"], bounds["tcr"])],
+                    out / "fig7_tcr.png", window=window,
+                    title=f"Fig. 7: team cumulative reward {caption}")
+    plot_comparison([("task reward", curves["task_reward"], bounds["task_reward"])],
+                    out / "fig8_task_reward.png", window=window,
+                    title=f"Fig. 8: task reward {caption}")
+    plot_comparison([("(a) energy used [J]", curves["energy_used"], bounds["energy_used"]),
+                     ("(b) collisions", curves["collisions"], bounds["collisions"])],
+                    out / "fig9_energy_collisions.png", window=window,
+                    title=f"Fig. 9: energy and collisions {caption}")
 
-    # Table 10 (greedy evaluation, mean of the last 4 per seed) and convergence.
-    last4 = {a: last_evals(evals[a]) for a in algos}
-    table10 = {a: {col: last4[a][col] for col, _, _ in TABLE10_COLUMNS} for a in algos}
+    # Table 10 (greedy evaluation, the last evaluations per seed) and convergence.
+    ge = {a: last_evals(evals[a], bounds=bounds) for a in algos}
+    table10 = {a: {col: ge[a]["metrics"][col] for col, _, _ in TABLE10_COLUMNS} for a in algos}
     ep_tcr = {a: curves["tcr"][a] for a in algos}
-    last = min(500, max(1, len(ep_tcr[algos[0]][0]) // 2))
     finals = {a: final_level(c, last) for a, (_, c) in ep_tcr.items()}
     best_algo = max(algos, key=lambda a: finals[a].mean())
     best_final = float(finals[best_algo].mean())
     conv = {}
+    span = (1.0, float(n_episodes))
     for a, (ep, c) in ep_tcr.items():
-        reach = episodes_to_fraction(ep, c, 0.9, last=last, window=min(50, last), target=best_final)
-        own = episodes_to_fraction(ep, c, 0.9, last=last, window=min(50, last))
-        conv[a] = {"final_tcr": _mean_ci(finals[a]), "to_90pct_best": _mean_ci(reach),
-                   "reached": int(np.isfinite(reach).sum()), "to_90pct_own": _mean_ci(own),
-                   "auc": _mean_ci(c.mean(axis=1))}
+        reach = episodes_to_fraction(ep, c, 0.9, last=last, window=window, target=best_final)
+        own = episodes_to_fraction(ep, c, 0.9, last=last, window=window)
+        conv[a] = {"final_tcr": summarize(finals[a], *bounds["tcr"]),
+                   "to_90pct_best": summarize(reach[np.isfinite(reach)], *span),
+                   "reached": int(np.isfinite(reach).sum()),
+                   "to_90pct_own": summarize(own[np.isfinite(own)], *span),
+                   "reached_own": int(np.isfinite(own).sum()),
+                   "auc": summarize(c.mean(axis=1), *bounds["tcr"])}
+    windows = {"final_episodes": last, "smoothing_episodes": window, "episodes": n_episodes,
+               "evaluations": {a: ge[a]["evaluations"] for a in algos},
+               "evaluation_episodes": {a: ge[a]["episodes"] for a in algos},
+               "convergence_definition": definition(0.9, window, last,
+                                                     "the target level")}
+
     # The classical allocators and the best plan found on the same scenario.
-    allocators = {}
+    checkpoint_here(args, "the allocators and the plan are not evaluated")
+    allocators, alloc_traj = {}, {}
     for name in (*ALLOCATORS, *(getattr(args, "policy", None) or [])):
-        final = jax.jit(lambda k, p, pol=policy_from_spec(name): rollout(k, p, pol)[1])(
+        s0, final, traj = jax.jit(lambda k, p, pol=policy_from_spec(name): rollout(k, p, pol))(
             jax.random.PRNGKey(0), params)
         allocators[name] = metrics_to_dict(final.metrics)
-    eval_tcr = {a: last4[a]["tcr"][0] for a in algos}
+        alloc_traj[name] = trajectory_to_dict(s0, traj, final)
+    eval_tcr = {a: ge[a]["metrics"]["tcr"]["mean"] for a in algos}
     plan = None
     if args.plan_width:
         print(f"[plan] beam search, width {args.plan_width}, both objectives ...", flush=True)
-        plan = yardstick(params, args.plan_width)
-        gaps = {a: gap_cells(eval_tcr[a], table10[a]["task_reward"][0], plan) for a in algos}
-        gaps.update({n: gap_cells(m["tcr"], m["task_reward"], plan) for n, m in allocators.items()})
-        plan["gaps"] = gaps
+        plan = yardstick(params, args.plan_width, progress=not args.no_progress)
+        cells = {a: gap_cells(eval_tcr[a], table10[a]["task_reward"]["mean"], plan) for a in algos}
+        cells.update({n: gap_cells(m["tcr"], m["task_reward"], plan) for n, m in allocators.items()})
+        plan["gaps"] = {n: [c["share"] for c in v] for n, v in cells.items()}
+        plan["share_notes"] = {n: [c["note"] for c in v] for n, v in cells.items()}
+
+    # Fig. 10: every learner's best greedy seed and the best allocator, side by side.
+    checkpoint_here(args, "Fig. 10 is not drawn")
+    panels = []
+    for a in algos:
+        res = run_eval(types.SimpleNamespace(run=str(out / a), overwrite=True, no_progress=True))
+        data = json.loads((out / a / "eval_best_trajectory.json").read_text())
+        panels.append((params, data, f"{a.upper()}: best of {plural(S, 'seed')} (seed "
+                       f"{res['best_seed']})\n{short_metrics(data['metrics'])}"))
+    best_alloc = max(ALLOCATORS, key=lambda n: allocators[n]["task_reward"])
+    panels.append((params, alloc_traj[best_alloc],
+                   f"{best_alloc} (best allocator by task reward)\n"
+                   f"{short_metrics(alloc_traj[best_alloc]['metrics'])}"))
+    plot_trajectories(panels, out / "fig10_trajectories.png",
+                      title="Fig. 10: greedy trajectories (eps = 0"
+                            + ("; APAA with the amendment" if "apaa" in algos else "")
+                            + f") on '{args.scenario}' after {args.episodes} training episodes, "
+                            "and the best allocator")
     result = {"algos": algos, "table9": {a: {"wall_s": summaries[a]["wall_s"],
                                              "compile_s": summaries[a]["compile_s"]} for a in algos},
               "table10": table10, "convergence": conv, "best_algo": best_algo,
               "best_final_tcr": best_final, "eval_tcr": eval_tcr, "allocators": allocators,
-              "plan": plan}
+              "best_allocator": best_alloc, "plan": plan, "windows": windows,
+              "episodes": args.episodes, "seeds": S}
     write_json(out / "compare_results.json", result)
     (out / "report.md").write_text(render_report(args, result))
     print(f"wrote {out}/report.md, fig7_tcr.png, fig8_task_reward.png, fig9_energy_collisions.png, "
           f"fig10_trajectories.png, compare_results.json")
     return result
+
+
+def short_metrics(m: dict) -> str:
+    """A panel subtitle: ``"task 115.3, TCR 94.1, 402 J, 0 coll., 17 s"``."""
+    return (f"task {m['task_reward']:.1f}, TCR {m['tcr']:.1f}, {m['energy_used']:.0f} J, "
+            f"{m['collisions']:g} coll., {m['time']:.0f} s")
 
 
 def _rank(values: dict, higher: bool) -> list[str]:
@@ -181,25 +270,32 @@ def _rank(values: dict, higher: bool) -> list[str]:
 
 def render_report(args, r: dict) -> str:
     algos, t9, t10, conv = r["algos"], r["table9"], r["table10"], r["convergence"]
+    w = r["windows"]
     S = args.seeds
+    extra = "".join(f" --set {x}" for x in (args.set or []))
+    if list(args.algos) != list(ORDER):
+        extra = " --algos " + " ".join(args.algos) + extra
+    ev_counts = sorted(set(w["evaluations"].values()))
+    ev_label = evaluations_label(ev_counts[0], w["evaluation_episodes"][algos[0]])
     lines = [
-        f"# DDQN vs PER vs PPO-Clip vs APAA on the '{args.scenario}' scenario",
+        f"# {' vs '.join(NAMES[a] for a in algos)} on the '{args.scenario}' scenario",
         "",
-        f"{S} seeds x {args.episodes} episodes per algorithm, E = {args.envs} episodes per "
-        f"iteration, base seed {args.seed}" + (f", overrides {args.set}" if args.set else "") + ".",
+        f"{plural(S, 'seed')} x {args.episodes} episodes per algorithm, E = {args.envs} "
+        f"episodes per iteration, base seed {args.seed}"
+        + (f", overrides {args.set}" if args.set else "") + ".",
         "Every number below was produced by this run; the paper's values stand beside them.",
         "",
         "Regenerate with:",
         "",
         "```bash",
         f"python experiments/run.py compare --scenario {args.scenario} --seeds {S} "
-        f"--episodes {args.episodes} --envs {args.envs} --seed {args.seed} --out DIR"
-        + "".join(f" --set {x}" for x in (args.set or [])),
+        f"--episodes {args.episodes} --envs {args.envs} --seed {args.seed} "
+        f"--plan-width {args.plan_width} --out DIR" + extra,
         "```",
         "",
         "## Table 10: greedy evaluation after training",
         "",
-        "Mean ± sd over seeds of each seed's mean over its last 4 greedy evaluations (SPEC 7).",
+        f"Mean ± sd over {plural(S, 'seed')} of each seed's mean over {ev_label}.",
         "",
         "| algorithm | " + " | ".join(f"{lab} (ours)" + " | " + f"{lab} (paper)" for _, lab, _ in TABLE10_COLUMNS) + " |",
         "|---|" + "---:|---:|" * len(TABLE10_COLUMNS),
@@ -207,58 +303,84 @@ def render_report(args, r: dict) -> str:
     for a in algos:
         cells = []
         for col, _, _ in TABLE10_COLUMNS:
-            m, sd = t10[a][col]
-            cells += [f"{m:.1f} ± {sd:.1f}", str(PAPER_TABLE10[a][col])]
+            cells += [format_mean_sd(t10[a][col]), str(PAPER_TABLE10[a][col])]
         lines.append(f"| {a.upper()} | " + " | ".join(cells) + " |")
+    equal = args.episodes == PAPER_EPISODES
     lines += ["", "## Table 9: wall time to train", "",
               "All seeds of an algorithm train together as one vmapped XLA program on this "
-              "machine's CPU; the paper trained one run at a time in MATLAB.", "",
-              "| algorithm | wall [s] | of which compile [s] | per seed [s] | paper [h] | paper / ours per seed |",
-              "|---|---:|---:|---:|---:|---:|"]
+              "machine's CPU; the paper trained one run at a time in MATLAB.", ""]
+    if equal:
+        lines += ["| algorithm | wall [s] | of which compile [s] | per seed [s] | paper [h] | "
+                  "paper / ours per seed |", "|---|---:|---:|---:|---:|---:|"]
+    else:
+        lines += ["The paper's hours are for runs of its full length (Table 4), this run "
+                  f"trained {args.episodes} episodes per seed: not the same work, so no speed "
+                  "ratio is shown.", "",
+                  "| algorithm | wall [s] | of which compile [s] | per seed [s] | paper [h] |",
+                  "|---|---:|---:|---:|---:|"]
     for a in algos:
-        w, c = t9[a]["wall_s"], t9[a]["compile_s"]
-        per_seed = w / S
-        lines.append(f"| {a.upper()} | {w:.1f} | {c:.1f} | {per_seed:.1f} | {PAPER_TABLE9_HOURS[a]} | "
-                     f"{PAPER_TABLE9_HOURS[a] * 3600 / per_seed:,.0f}x |")
+        wall, c = t9[a]["wall_s"], t9[a]["compile_s"]
+        per_seed = wall / S
+        row = f"| {a.upper()} | {wall:.1f} | {c:.1f} | {per_seed:.1f} | {PAPER_TABLE9_HOURS[a]} |"
+        if equal:
+            row += f" {PAPER_TABLE9_HOURS[a] * 3600 / per_seed:,.0f}x |"
+        lines.append(row)
+    conv_stats = [conv[a][k] for a in algos for k in ("final_tcr", "auc")]
     lines += ["", "## Convergence", "",
-              f"Final TCR = mean of the last 500 episodes. 'To 90 %' = first episode whose 50-episode "
-              f"average has covered 90 % of the way from the curve's start to the target: the best "
-              f"algorithm's final TCR ({r['best_algo'].upper()}, {r['best_final_tcr']:.1f}) or the "
-              f"algorithm's own. AUC = mean TCR over all episodes. Mean ± 95 % CI over seeds.", "",
-              "| algorithm | final TCR | to 90 % of best (seeds reaching) | to 90 % of own final | AUC |",
+              f"Final TCR = per seed, the mean TCR of {final_label(w['final_episodes'])} of "
+              f"{w['episodes']}. 'To 90 %' = {definition(0.9, w['smoothing_episodes'], w['final_episodes'], 'the target level')}. "
+              f"The target is the best algorithm's final TCR ({r['best_algo'].upper()}, "
+              f"{r['best_final_tcr']:.1f}) or the algorithm's own final TCR. AUC = mean TCR "
+              "over all episodes. Episode counts are over the seeds that reach the level. "
+              + interval_note(conv_stats), "",
+              "| algorithm | final TCR | to 90 % of best (seeds reaching) | to 90 % of own final "
+              "(seeds reaching) | AUC |",
               "|---|---:|---:|---:|---:|"]
     for a in algos:
         c = conv[a]
-        lines.append(f"| {a.upper()} | {_fmt(*c['final_tcr'])} | {_fmt(*c['to_90pct_best'], 0)} "
-                     f"({c['reached']}/{S}) | {_fmt(*c['to_90pct_own'], 0)} | {_fmt(*c['auc'])} |")
+        lines.append(f"| {a.upper()} | {format_stat(c['final_tcr'])} | "
+                     f"{format_stat(c['to_90pct_best'], 0, False)} ({c['reached']}/{S}) | "
+                     f"{format_stat(c['to_90pct_own'], 0, False)} ({c['reached_own']}/{S}) | "
+                     f"{format_stat(c['auc'])} |")
     lines += ["", "## Classical allocators and the best plan", "",
               "One episode of each allocator (deterministic) on the same scenario; learners as in "
-              "Table 10 (TCR likewise from the last 4 greedy evaluations)."]
+              f"Table 10 (TCR likewise from {ev_label})."]
     plan = r.get("plan")
     if plan:
         lines += [f"Optimality gap: the share of the best plan's TCR ({plan['tcr']:.1f}) and task "
                   f"reward ({plan['task_reward']:.1f}) each method reaches; beam search of width "
                   f"{plan['width']}, one search per objective ({plan['search_s']:.0f} s), so these "
-                  "are shares of the best plan found, not of a proven optimum."]
+                  "are shares of the best plan found, not of a proven optimum. A share is shown "
+                  "only where the plan's value is positive; '(above plan)' marks a method that "
+                  "beat the plan found, '(below 0)' a negative value."]
     lines += ["", "| method | TCR | task reward | energy [J] | collisions | time [s] |"
               + (" share of plan TCR | share of plan task reward |" if plan else ""),
               "|---|---:|---:|---:|---:|---:|" + ("---:|---:|" if plan else "")]
-    for a in algos:
-        row = (f"| {a.upper()} | {r['eval_tcr'][a]:.1f} | " + " | ".join(
-            f"{t10[a][c][0]:.1f}" for c in ("task_reward", "energy_used", "collisions", "time")) + " |")
+    notes = []
+    for name in [*algos, *r["allocators"]]:
+        if name in algos:
+            row = (f"| {name.upper()} | {r['eval_tcr'][name]:.1f} | " + " | ".join(
+                f"{t10[name][c]['mean']:.1f}" for c in ("task_reward", "energy_used", "collisions", "time")) + " |")
+        else:
+            m = r["allocators"][name]
+            row = (f"| {name} | {m['tcr']:.1f} | " + " | ".join(
+                f"{m[c]:.1f}" for c in ("task_reward", "energy_used", "collisions", "time")) + " |")
         if plan:
-            row += f" {plan['gaps'][a][0]:.2f} | {plan['gaps'][a][1]:.2f} |"
+            cells = [{"share": v, "note": n} for v, n in zip(plan["gaps"][name],
+                                                             plan["share_notes"][name])]
+            row += f" {format_share(cells[0])} | {format_share(cells[1])} |"
+            notes += [f"{name}: {c['note']}" for c in cells if c["note"] and c["share"] is None]
         lines.append(row)
-    for n, m in r["allocators"].items():
-        row = (f"| {n} | {m['tcr']:.1f} | " + " | ".join(
-            f"{m[c]:.1f}" for c in ("task_reward", "energy_used", "collisions", "time")) + " |")
-        if plan:
-            row += f" {plan['gaps'][n][0]:.2f} | {plan['gaps'][n][1]:.2f} |"
-        lines.append(row)
+    if notes:
+        lines += ["", "No share: " + "; ".join(sorted(set(notes))) + "."]
     lines += ["", "## Figures", "",
               "![Fig. 7](fig7_tcr.png)", "", "![Fig. 8](fig8_task_reward.png)", "",
               "![Fig. 9](fig9_energy_collisions.png)", "", "![Fig. 10](fig10_trajectories.png)", "",
               "## Where we agree with the paper and where we don't", ""]
+    if not equal:
+        lines += [f"These orderings come from {args.episodes} training episodes per seed, the "
+                  "paper's from runs of its full length (Table 4), so they say little about "
+                  "the paper's claims.", ""]
     lines += agreement(algos, t10, t9, conv)
     return "\n".join(lines) + "\n"
 
@@ -267,19 +389,19 @@ def agreement(algos, t10, t9, conv) -> list[str]:
     """Plain statements comparing our orderings with the paper's."""
     out = []
     for col, label, higher in TABLE10_COLUMNS:
-        ours = _rank({a: t10[a][col][0] for a in algos}, higher)
+        ours = _rank({a: t10[a][col]["mean"] for a in algos}, higher)
         paper = _rank({a: PAPER_TABLE10[a][col] for a in algos}, higher)
         verdict = "agrees" if ours[0] == paper[0] else "differs"
         out.append(f"- **{label}**: best here is {ours[0].upper()}, in the paper "
                    f"{paper[0].upper()} ({verdict}); our order {' > '.join(x.upper() for x in ours)} "
                    f"(best first), the paper's {' > '.join(x.upper() for x in paper)}.")
         for a in algos:
-            m, _ = t10[a][col]
+            m = t10[a][col]["mean"]
             p = PAPER_TABLE10[a][col]
             if p and abs(m - p) / abs(p) > 0.25:
                 out.append(f"  - {a.upper()}: {m:.1f} here vs {p} in the paper "
                            f"({'higher' if m > p else 'lower'} by {abs(m - p) / abs(p):.0%}).")
-    speed = _rank({a: conv[a]["to_90pct_best"][0] if np.isfinite(conv[a]["to_90pct_best"][0])
+    speed = _rank({a: conv[a]["to_90pct_best"]["mean"] if conv[a]["reached"]
                    else np.inf for a in algos}, higher=False)
     out.append(f"- **convergence**: fastest to 90 % of the best final TCR is {speed[0].upper()}; "
                f"the paper finds APAA fastest (Fig. 7) "

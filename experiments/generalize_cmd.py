@@ -14,16 +14,19 @@ uses), the same for every method. Writes ``generalize.json``, ``report.md`` and
 from __future__ import annotations
 
 import time
-import types
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from apaa_jax.analysis.intervals import describe, feasible_range, format_stat, summarize
+from apaa_jax.analysis.intervals import note as interval_note
+from apaa_jax.analysis.ratios import format_share
+from apaa_jax.analysis.windows import plural
 from apaa_jax.env.scenarios import RandomScenarioConfig, paper_params, random_params
 from apaa_jax.policies import ALLOCATORS
-from apaa_jax.training.config import TrainConfig
+from apaa_jax.training import interrupt
 from apaa_jax.training.evaluation import (
     agent_policy,
     evaluate_batch,
@@ -31,10 +34,10 @@ from apaa_jax.training.evaluation import (
     per_scenario,
     scenario_batch,
 )
+from apaa_jax.training.progress import Bar
 from apaa_jax.training.runs import policy_from_spec
-from experiments.analysis import ci95
 from experiments.common import UsageError, write_json
-from experiments.compare_cmd import ORDER, _prepare, _train_one
+from experiments.compare_cmd import ORDER, _prepare, config_for, train_all
 from experiments.plan_cmd import gap_cells, yardstick
 
 METRICS = (("salvage_rate", "salvage rate", True, 3), ("task_fraction", "task reward / max", True, 3),
@@ -69,30 +72,43 @@ def _per_episode(metrics, params_batch) -> dict:
     return per_scenario(metrics, params_batch)
 
 
-def _summarise(per_seed: list[dict], first: int = 0) -> dict:
-    """Mean and 95 % CI over scenarios of the seed-averaged value of each scenario; the sd
-    over seeds of each seed's mean; ``first_k``: TCR and task reward averaged over the first
-    ``first`` scenarios (those the planner also solved)."""
+def _bounds(batch) -> dict:
+    """``{metric: (low, high)}`` over a batch of scenarios (the loosest scenario's bound)."""
+    from apaa_jax.training.evaluation import max_task_reward
+
+    top = float(np.max(np.asarray(max_task_reward(batch))))
+    horizon = float(np.max(np.asarray(batch.max_steps * np.asarray(batch.dt))))
+    n_m = int(batch.scenario.target_pos.shape[-2])
+    return {k: feasible_range(k, max_task_reward=top, horizon=horizon, num_targets=n_m)
+            for k in ("salvage_rate", "task_fraction", "task_reward", "tcr", "energy_used",
+                      "collisions", "time")}
+
+
+def _summarise(per_seed: list[dict], first: int = 0, bounds: dict | None = None) -> dict:
+    """Per metric: the mean over scenarios of the seed-averaged value of each scenario, with
+    an interval over scenarios (over seeds where there is one scenario) inside what is
+    possible (:func:`apaa_jax.analysis.intervals.summarize`: ``mean``, ``sd``, ``n``, ``lo``,
+    ``hi``, ``method``); ``seed_sd``: the sd over seeds of each seed's mean; ``first_k``: TCR
+    and task reward averaged over the first ``first`` scenarios (those the planner solved)."""
     out = {}
+    bounds = bounds or {}
     if first:
         out["first_k"] = {k: float(np.mean([d[k][:first] for d in per_seed]))
                           for k in ("tcr", "task_reward")}
     for k in per_seed[0]:
         x = np.stack([d[k] for d in per_seed])  # (S, B)
         by_scenario = x.mean(axis=0)
-        half = float(ci95(by_scenario[:, None])[0]) if by_scenario.size > 1 else float(
-            ci95(x.mean(axis=1)[:, None])[0])
-        out[k] = {"mean": float(by_scenario.mean()), "ci95": half,
+        samples, over = (by_scenario, "scenarios") if by_scenario.size > 1 else (
+            x.mean(axis=1), "seeds")
+        stat = summarize(samples, *bounds.get(k, (-np.inf, np.inf)))
+        stat["mean"] = float(by_scenario.mean())
+        out[k] = {**stat, "over": over,
                   "seed_sd": float(x.mean(axis=1).std()) if x.shape[0] > 1 else 0.0}
     return out
 
 
-def _train(algo, args, template, out: Path) -> dict:
-    """Train (or resume) one learner on random scenarios of ``template``'s size."""
-    ns = types.SimpleNamespace(episodes=args.episodes, envs=args.envs, seeds=args.seeds,
-                               seed=args.seed, set=["random_scenarios=true", *(args.set or [])],
-                               scenario="random", no_progress=args.no_progress)
-    return _train_one(algo, ns, template, out)
+OWNED = {"algo": "--algos", "random_scenarios": "generalize (it trains on random scenarios)"}
+"""Config fields ``generalize`` sets itself (no ``--set`` may)."""
 
 
 def _evaluate_size(args, n_u: int, n_m: int, out: Path) -> dict:
@@ -119,7 +135,8 @@ def _evaluate_size(args, n_u: int, n_m: int, out: Path) -> dict:
     plans = {}
     if args.plan_width:
         for set_name, batch in sets.items():
-            refs = [yardstick(jax.tree.map(lambda x, i=i: x[i], batch), args.plan_width)
+            refs = [yardstick(jax.tree.map(lambda x, i=i: x[i], batch), args.plan_width,
+                              progress=not args.no_progress)
                     for i in range(plan_k[set_name])]
             plans[set_name] = {"width": args.plan_width, "scenarios": len(refs),
                                "tcr": float(np.mean([r["tcr"] for r in refs])),
@@ -128,10 +145,17 @@ def _evaluate_size(args, n_u: int, n_m: int, out: Path) -> dict:
             print(f"[{size}] best plans (W={args.plan_width}) on {len(refs)} {set_name} "
                   f"scenario(s): TCR {plans[set_name]['tcr']:.1f}, task reward "
                   f"{plans[set_name]['task_reward']:.1f}", flush=True)
+    summaries = train_all(args.algos, args, template, out, label=f"random {size}",
+                          random_scenarios=True, owned=OWNED, where=f"{size} ")
+    methods = list(args.algos) + _baselines(args)
+    bar = Bar(len(methods) * len(sets), unit="eval", desc=f"[{size}] held-out evaluation",
+              enabled=not args.no_progress)
+    bounds = {name: _bounds(batch) for name, batch in sets.items()}
     for algo in args.algos:
-        print(f"[{size} {algo}] training {args.seeds} seed(s) x {args.episodes} episodes on "
-              "random scenarios ...", flush=True)
-        summary = _train(algo, args, template, out)
+        if interrupt.requested():
+            interrupt.stop_here(args.episodes, args.episodes,
+                                where=f"{size}: training done, evaluating")
+        summary = summaries[algo]
         training[algo] = {"wall_s": summary["wall_s"], "compile_s": summary["compile_s"]}
         config, _, train, rs = load_run(out / algo)
         variants = {algo: None}
@@ -145,17 +169,25 @@ def _evaluate_size(args, n_u: int, n_m: int, out: Path) -> dict:
                 metrics = jax.jit(jax.vmap(one_seed))(rs.agent)
                 per_seed = [_per_episode(jax.tree.map(lambda x, s=s: x[s], metrics), batch)
                             for s in range(config.num_seeds)]
-                results[set_name][label] = _summarise(per_seed, plan_k[set_name])
+                results[set_name][label] = _summarise(per_seed, plan_k[set_name],
+                                                      bounds[set_name])
+        bar.advance(len(sets))
         print(f"[{size} {algo}] held-out salvage rate "
               f"{results['heldout'][algo]['salvage_rate']['mean']:.3f}", flush=True)
     # The floor (random, heading), the classical allocators, and any --policy (e.g. learned).
     for name in _baselines(args):
+        if interrupt.requested():
+            interrupt.stop_here(args.episodes, args.episodes,
+                                where=f"{size}: training done, evaluating")
         policy = policy_from_spec(name)
         for set_name, batch in sets.items():
             t0 = time.perf_counter()
             metrics = jax.jit(lambda b, pol=policy: evaluate_batch(pol, b))(batch)
-            results[set_name][name] = _summarise([_per_episode(metrics, batch)], plan_k[set_name])
+            results[set_name][name] = _summarise([_per_episode(metrics, batch)], plan_k[set_name],
+                                                 bounds[set_name])
             results[set_name][name]["eval_s"] = time.perf_counter() - t0
+            bar.advance(1)
+    bar.close()
     return {"size": size, "num_auvs": n_u, "num_targets": n_m, "results": results,
             "training": training, "plans": plans}
 
@@ -168,8 +200,8 @@ def run_generalize(args) -> dict:
     if args.heldout < 2:
         raise UsageError(f"--heldout must be >= 2 scenarios, got {args.heldout}")
     sizes = [parse_size(s) for s in args.sizes]
-    TrainConfig(episodes=args.episodes, num_envs=args.envs, num_seeds=args.seeds).with_overrides(
-        args.set or [])  # a bad --set fails here, before anything is written
+    for a in algos:  # a bad or conflicting option fails here, before anything is written
+        config_for(a, args, random_scenarios=True, owned=OWNED)
     out = Path(args.out)
     _prepare(out, _settings(args), args.overwrite)
     per_size = [_evaluate_size(args, n_u, n_m, out / f"{n_u}x{n_m}") for n_u, n_m in sizes]
@@ -196,9 +228,6 @@ def _methods(block: dict) -> list[str]:
 
 
 def plot_generalization(size_result: dict, path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     sets = list(size_result["results"])
@@ -212,45 +241,46 @@ def plot_generalization(size_result: dict, path) -> None:
             ms = [m for m in methods if m in block]
             xs = np.array([methods.index(m) for m in ms]) + (i - (len(sets) - 1) / 2) * width
             means = np.array([block[m][key]["mean"] for m in ms])
-            half = np.array([block[m][key]["ci95"] for m in ms])
-            # Both plotted metrics are fractions: the interval stays inside [0, 1].
-            err = [means - np.maximum(means - half, 0.0), np.minimum(means + half, 1.0) - means]
-            ax.bar(xs, means, width, yerr=err, capsize=3, label=s)
+            lo = np.array([block[m][key]["lo"] for m in ms])
+            hi = np.array([block[m][key]["hi"] for m in ms])
+            # Intervals were clipped to [0, 1] (both metrics are fractions) when summarised.
+            ax.bar(xs, means, width, yerr=[means - lo, hi - means], capsize=3, label=s)
         ax.set_xticks(range(len(methods)))
         ax.set_xticklabels(methods, rotation=30, ha="right", fontsize=8)
         ax.set_ylabel(label)
         ax.set_ylim(0, 1.05)
         ax.grid(alpha=0.3, axis="y")
         ax.legend(fontsize=8)
-    fig.suptitle(f"{size_result['size']} scenarios: mean and 95% CI (held-out: over scenarios)",
-                 fontsize=10)
+    kinds = sorted({describe(v["salvage_rate"]["method"], v["salvage_rate"]["n"],
+                             v["salvage_rate"]["over"])
+                    for block in size_result["results"].values() for v in block.values()})
+    fig.suptitle(f"{size_result['size']} scenarios, greedy policies: mean and "
+                 + "; ".join(kinds), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-FRACTIONS = ("salvage_rate", "task_fraction")
-"""Metrics in [0, 1], whose intervals are clipped to that range in the report."""
-
-
 def _cell(stat: dict, digits: int, key: str = "") -> str:
-    m, h = stat["mean"], stat["ci95"]
-    if key in FRACTIONS and (m - h < 0.0 or m + h > 1.0):
-        return f"{m:.{digits}f} [{max(m - h, 0.0):.{digits}f}, {min(m + h, 1.0):.{digits}f}]"
-    return f"{m:.{digits}f} ± {h:.{digits}f}"
+    """``"0.812 [0.790, 0.834]"``: the mean and its interval (already inside what is
+    possible); the table's note says which kind of interval."""
+    del key
+    return format_stat(stat, digits)
 
 
 def render_report(args, per_size: list[dict]) -> str:
     lines = [
         "# Generalization to held-out random scenarios",
         "",
-        f"Each learner trained {args.seeds} seed(s) x {args.episodes} episodes (E = {args.envs}) "
+        f"Each learner trained {plural(args.seeds, 'seed')} x {args.episodes} episodes (E = {args.envs}) "
         "on random scenarios (the ranges of Sec. 6.1), a new one at every episode reset; then every "
         f"learner (greedy, eps = 0) and every allocator played the same {args.heldout} held-out "
         "random scenarios (a key chain training never uses) and the paper scenario.",
-        "Learners: mean ± 95 % CI over scenarios of the seed-averaged value (the paper row: over "
-        "seeds). `-plain` = the APAA networks' plain Q argmax, without the amendment. `random` "
-        "and `heading` are the floor; `learned` is the shipped generalist.",
+        "Each cell: the mean and its interval [lo, hi], over scenarios of the seed-averaged "
+        "value (on the one paper scenario: over seeds), clipped to what is possible; each "
+        "table's note says which interval. `-plain` = the APAA networks' plain Q argmax, without "
+        "the amendment. `random` and `heading` are the floor; `learned` is the shipped "
+        "generalist.",
         "",
         "```bash",
         f"python experiments/run.py generalize --episodes {args.episodes} --seeds {args.seeds} "
@@ -275,8 +305,10 @@ def render_report(args, per_size: list[dict]) -> str:
                 row = f"| {m} | " + " | ".join(_cell(res[m][k], d, k) for k, _, _, d in METRICS) + " |"
                 if ref:
                     g_tcr, g_task = gap_cells(res[m]["first_k"]["tcr"], res[m]["first_k"]["task_reward"], ref)
-                    row += f" {g_tcr:.2f} | {g_task:.2f} |"
+                    row += f" {format_share(g_tcr)} | {format_share(g_task)} |"
                 lines.append(row)
+            lines += ["", interval_note([res[m][k] for m in res for k, _, _, _ in METRICS],
+                                        of=next(iter(res.values()))["salvage_rate"]["over"])]
             if ref:
                 lines += ["", f"Optimality gap: shares of the best plans found by beam search "
                           f"(`plan`, width {ref['width']}, one search per objective) on the first "
@@ -286,7 +318,7 @@ def render_report(args, per_size: list[dict]) -> str:
         if block["training"]:
             lines += ["", f"Training cost ({block['size']}): " + ", ".join(
                 f"{a.upper()} {t['wall_s']:.0f} s (compile {t['compile_s']:.0f} s)"
-                for a, t in block["training"].items()) + f" for {args.seeds} seed(s) together."]
+                for a, t in block["training"].items()) + f" for {plural(args.seeds, 'seed')} together."]
     if len(per_size) > 1:
         methods = _methods(per_size[0]["results"]["heldout"])
         lines += ["", "## Salvage rate by scenario size (held-out)", "",

@@ -1,23 +1,47 @@
-"""Pictures: the rollout figure in the style of the paper's Fig. 10."""
+"""Pictures: trajectories in the style of the paper's Fig. 10, learning curves, comparisons.
+
+No backend is chosen here (a notebook keeps its inline plots); the CLI entry point
+(``experiments/run.py``) picks Agg.
+"""
 
 from __future__ import annotations
 
-import matplotlib
+import textwrap
 
-matplotlib.use("Agg")
-import jax.numpy as jnp  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import jax.numpy as jnp
+import matplotlib.pyplot as plt
+import numpy as np
 
-from apaa_jax.env.current import current_at, is_time_varying  # noqa: E402
+from apaa_jax.analysis.intervals import band as interval_band
+from apaa_jax.analysis.intervals import describe
+from apaa_jax.analysis.salvages import salvage_events
+from apaa_jax.env.current import current_at, is_time_varying
 
 _AUV_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
                "tab:pink", "tab:olive")
 
 
-def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: int = 21,
-                    current_time: float = 0.0) -> None:
-    """Current field as arrows, AUV paths with start/end markers, target drift and fate.
+def _auv_color(i: int) -> str:
+    return _AUV_COLORS[i % len(_AUV_COLORS)]
+
+
+def _nice(x: float) -> float:
+    """The largest of 1, 2, 5 x 10^k not above ``x`` (a quiver key's reference speed)."""
+    if x <= 0:
+        return 0.0
+    k = np.floor(np.log10(x))
+    for m in (5.0, 2.0, 1.0):
+        if m * 10**k <= x:
+            return float(m * 10**k)
+    return float(10**k)
+
+
+def draw_trajectory(ax, params, traj: dict, title: str | None = None, grid: int = 21,
+                    current_time: float = 0.0, legend: bool = True) -> None:
+    """Draw one trajectory on ``ax``: the current as arrows with a scale (quiver key), AUV
+    paths with start/end markers, target drift, each salvage as a star in the colour of the
+    AUV that made it (rings for further AUVs of a joint salvage), dissolved targets as x.
 
     ``traj`` is the trajectory JSON dict (:mod:`apaa_jax.env.trajectory`). A time-varying
     current is drawn at episode time ``current_time`` [s] (default: the start), as the legend
@@ -27,48 +51,80 @@ def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: in
     xs = np.linspace(0.0, L, grid)
     gx, gy = np.meshgrid(xs, xs)
     pts = jnp.asarray(np.stack([gx.ravel(), gy.ravel()], axis=-1), jnp.float32)
-    cur = np.asarray(current_at(pts, params, current_time))
+    # One compiled call (eager, the field's many small ops would each compile on its own).
+    cur = np.asarray(jax.jit(lambda p, x, t: current_at(x, p, t))(params, pts, current_time))
     states = [traj["initial"]] + traj["steps"]
     auv = np.array([s["auv_pos"] for s in states])  # (T+1, N_u, 2)
     tgt = np.array([s["target_pos"] for s in states])
-    done = np.array(states[-1]["completed"])
     weight = np.array(states[-1]["target_weight"])
+    done = np.array(states[-1]["completed"])
 
-    fig, ax = plt.subplots(figsize=(6.4, 6.0))
     speed = np.hypot(cur[:, 0], cur[:, 1])
     if speed.max() > 0:  # still water: no arrows to draw
-        ax.quiver(pts[:, 0], pts[:, 1], cur[:, 0], cur[:, 1], speed, cmap="Blues", alpha=0.55,
-                  angles="xy", width=0.003)
+        q = ax.quiver(pts[:, 0], pts[:, 1], cur[:, 0], cur[:, 1], speed, cmap="Blues",
+                      alpha=0.55, angles="xy", width=0.003)
+        ref = _nice(float(speed.max()))
+        ax.quiverkey(q, 0.70, -0.16, ref, f"current {ref:g} m/s", labelpos="E",
+                     coordinates="axes", fontproperties={"size": 7})
     for i in range(auv.shape[1]):
-        c = _AUV_COLORS[i % len(_AUV_COLORS)]
+        c = _auv_color(i)
         ax.plot(auv[:, i, 0], auv[:, i, 1], "-", color=c, lw=1.6, label=f"U{i + 1}")
         ax.plot(*auv[0, i], "o", color=c, ms=7, mec="k")
         ax.plot(*auv[-1, i], "s", color=c, ms=7, mec="k")
     for j in range(tgt.shape[1]):
         ax.plot(tgt[:, j, 0], tgt[:, j, 1], ":", color="0.35", lw=1.0)
         ax.plot(*tgt[0, j], "^", color="0.35", ms=6)
-        if done[j]:
-            ax.plot(*tgt[-1, j], "*", color="gold", ms=15, mec="k", zorder=5)
-        elif weight[j] <= 0:
+        if not done[j] and weight[j] <= 0:
             ax.plot(*tgt[-1, j], "x", color="k", ms=9)
         ax.annotate(f"T{j + 1}", tgt[0, j], textcoords="offset points", xytext=(4, 4), fontsize=8)
-    ax.plot([], [], "o", color="0.5", mec="k", label="AUV start")
-    ax.plot([], [], "s", color="0.5", mec="k", label="AUV end")
-    ax.plot([], [], "^", color="0.35", label="target start")
-    ax.plot([], [], "*", color="gold", mec="k", ms=12, label="salvaged")
-    ax.plot([], [], "x", color="k", label="dissolved")
-    if is_time_varying(params):
-        ax.plot([], [], " ", label=f"current at t = {current_time:g} s")
+    for ev in salvage_events(traj, float(params.salvage_radius)):
+        x, y = ev["pos"]
+        who = ev["auvs"] or [0]
+        for r, i in enumerate(who[1:], start=1):  # further AUVs of a joint salvage: rings
+            ax.plot(x, y, "o", ms=15 + 5 * r, mfc="none", mec=_auv_color(i), mew=2, zorder=4)
+        ax.plot(x, y, "*", color=_auv_color(who[0]), ms=15, mec="k", zorder=5)
+        ax.annotate("+".join(f"U{i + 1}" for i in who), (x, y), textcoords="offset points",
+                    xytext=(6, -10), fontsize=7)
+    if legend:
+        ax.plot([], [], "o", color="0.5", mec="k", label="AUV start")
+        ax.plot([], [], "s", color="0.5", mec="k", label="AUV end")
+        ax.plot([], [], "^", color="0.35", label="target start")
+        ax.plot([], [], "*", color="0.8", mec="k", ms=12, label="salvaged (colour: by which AUV)")
+        ax.plot([], [], "x", color="k", label="dissolved")
+        if is_time_varying(params):
+            ax.plot([], [], " ", label=f"current at t = {current_time:g} s")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     ax.set_xlim(-0.2, L + 0.2)
     ax.set_ylim(-0.2, L + 0.2)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m] (east)")
     ax.set_ylabel("y [m] (north)")
     m = traj["metrics"]
-    ax.set_title(title or (f"salvaged {m['salvaged']}/{tgt.shape[1]}, task reward "
-                           f"{m['task_reward']:.1f}, TCR {m['tcr']:.1f}, t = {m['time']:.0f} s"),
-                 fontsize=9)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    title = title or (f"salvaged {m['salvaged']}/{tgt.shape[1]}, task reward "
+                      f"{m['task_reward']:.1f}, TCR {m['tcr']:.1f}, t = {m['time']:.0f} s")
+    ax.set_title("\n".join(textwrap.fill(line, 64) for line in title.split("\n")), fontsize=8)
+
+
+def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: int = 21,
+                    current_time: float = 0.0) -> None:
+    """One trajectory (:func:`draw_trajectory`) as an image file."""
+    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    draw_trajectory(ax, params, traj, title, grid, current_time)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_trajectories(panels, path, title: str = "", grid: int = 21) -> None:
+    """Several trajectories side by side, one panel each (the paper's Fig. 10 per method).
+
+    ``panels``: ``[(params, traj, panel title), ...]``; the legend sits beside the last."""
+    n = len(panels)
+    fig, axes = plt.subplots(1, n, figsize=(4.3 * n + 2.2, 4.9), squeeze=False)
+    for k, (ax, (params, traj, sub)) in enumerate(zip(axes[0], panels)):
+        draw_trajectory(ax, params, traj, sub, grid, legend=k == n - 1)
+    if title:
+        fig.suptitle(textwrap.fill(title, 40 * n + 20), fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -85,14 +141,19 @@ def _smooth(y: np.ndarray, window: int) -> np.ndarray:
 
 
 def plot_learning_curves(metrics: dict, path, title: str = "", window: int = 50,
-                         evals: dict | None = None) -> None:
+                         evals: dict | None = None, bounds: dict | None = None) -> None:
     """TCR, task reward, energy and collisions vs episode: mean over seeds and a band.
 
-    ``metrics`` holds the columns of ``metrics.csv``; the band spans the seeds' min and max of
-    the smoothed curves. Greedy evaluations (``eval.csv``) are drawn as dots when given.
+    ``metrics`` holds the columns of ``metrics.csv``; curves are ``window``-episode trailing
+    moving averages and the band spans the seeds' min and max of them. Greedy evaluations
+    (``eval.csv``) are drawn as points (mean over seeds) with error bars where there is more
+    than one seed (:func:`apaa_jax.analysis.intervals.band`: the min-max range below 5
+    seeds, a 95 % t interval from 5 on), inside ``bounds`` (``{metric: (low, high)}``).
     """
     panels = (("tcr", "team cumulative reward"), ("task_reward", "task reward"),
               ("energy_used", "energy used [J]"), ("collisions", "collisions"))
+    bounds = bounds or {"energy_used": (0.0, np.inf), "collisions": (0.0, np.inf),
+                        "task_reward": (0.0, np.inf)}
     seeds = np.unique(metrics["seed"])
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
     for ax, (col, label) in zip(axes.ravel(), panels):
@@ -106,20 +167,30 @@ def plot_learning_curves(metrics: dict, path, title: str = "", window: int = 50,
         arr = np.stack([c[:n] for c in curves])
         ep = ep[:n]
         mean = arr.mean(axis=0)
-        ax.plot(ep, mean, color="tab:blue", lw=1.4, label=f"training (mean of {len(seeds)} seeds)")
+        ax.plot(ep, mean, color="tab:blue", lw=1.4,
+                label=f"training (mean of {len(seeds)} seed{'s' if len(seeds) != 1 else ''})")
         if len(seeds) > 1:
             ax.fill_between(ep, arr.min(axis=0), arr.max(axis=0), color="tab:blue", alpha=0.2,
-                            lw=0, label="seed range")
+                            lw=0, label="seed min-max")
         if evals and col in evals:
             e_ep = np.unique(evals["episode"])
-            e_mean = [np.mean(evals[col][evals["episode"] == x]) for x in e_ep]
-            ax.plot(e_ep, e_mean, "o-", color="tab:red", ms=3, lw=0.8, label="greedy eval")
+            stats = [interval_band(evals[col][evals["episode"] == x][None, :].T,
+                                   *bounds.get(col, (-np.inf, np.inf))) for x in e_ep]
+            mid = np.array([float(b["mean"][0]) for b in stats])
+            lo = np.array([float(b["lo"][0]) for b in stats])
+            hi = np.array([float(b["hi"][0]) for b in stats])
+            k = stats[0]["n"] if stats else 0
+            bar = f"; bars: {describe(stats[0]['method'], k, short=True)}" if k > 1 else ""
+            ax.errorbar(e_ep, mid, yerr=[mid - lo, hi - mid] if k > 1 else None, fmt="o",
+                        color="tab:red", ms=4, capsize=3, lw=1.0,
+                        label=f"greedy evaluation (mean{bar})")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     for ax in axes[1]:
         ax.set_xlabel("episode")
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(title or f"learning curves ({window}-episode moving average)", fontsize=10)
+    axes[0, 0].legend(fontsize=7, loc="best")
+    fig.suptitle(textwrap.fill(title or f"learning curves ({window}-episode moving average)",
+                               120), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -128,31 +199,37 @@ def plot_learning_curves(metrics: dict, path, title: str = "", window: int = 50,
 _ALGO_COLORS = {"ddqn": "tab:blue", "per": "tab:green", "ppo": "tab:purple", "apaa": "tab:red"}
 
 
-def plot_comparison(panels, path, title: str = "", window: int = 50) -> None:
-    """Curves of several algorithms: mean over seeds (moving average) with a 95 % CI band.
+def plot_comparison(panels, path, title: str = "", window: int = 50) -> list[str]:
+    """Curves of several algorithms: mean over seeds of the ``window``-episode moving
+    average, with a band (:func:`apaa_jax.analysis.intervals.band`: the seeds' min-max
+    range below 5 seeds, a 95 % t interval of the mean from 5 on) inside the metric's range.
 
-    ``panels``: list of ``(ylabel, {algo: (episodes, curves (S, T))})``, one axis each.
+    ``panels``: ``[(ylabel, {algo: (episodes, curves (S, T))}, (low, high)), ...]``, one
+    axis each. Returns the band descriptions used (for the caller's caption).
     """
-    from experiments.analysis import ci95, moving_average
+    from experiments.analysis import moving_average
 
-    fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 4.2), squeeze=False)
-    for ax, (label, by_algo) in zip(axes[0], panels):
+    used = []
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 4.4), squeeze=False)
+    for ax, (label, by_algo, (low, high)) in zip(axes[0], panels):
         for algo, (ep, curves) in by_algo.items():
             smooth = moving_average(curves.astype(float), window)
-            mean, half = smooth.mean(axis=0), ci95(smooth)
+            b = interval_band(smooth, low, high)
             c = _ALGO_COLORS.get(algo)
-            ax.plot(ep, mean, color=c, lw=1.3, label=f"{algo.upper()} (n={curves.shape[0]})")
-            if curves.shape[0] > 1:
-                ax.fill_between(ep, mean - half, mean + half, color=c, alpha=0.2, lw=0)
+            ax.plot(ep, b["mean"], color=c, lw=1.3, label=f"{algo.upper()} (n={b['n']})")
+            if b["n"] > 1:
+                ax.fill_between(ep, b["lo"], b["hi"], color=c, alpha=0.2, lw=0)
+                used.append(describe(b["method"], b["n"]))
         ax.set_xlabel("episode")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(title or f"mean over seeds, {window}-episode moving average, 95% CI band",
-                 fontsize=10)
+    fig.suptitle(textwrap.fill(title or f"mean over seeds, {window}-episode moving average",
+                               70 * len(panels)), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return sorted(set(used))
 
 
 def plot_generalist_curve(curve: dict, references: dict, path, title: str | None = None,

@@ -19,6 +19,7 @@ from experiments.common import (
     scenario_from_args,
     write_json,
 )
+from experiments.plan_cmd import metrics_title
 from experiments.plots import plot_trajectory
 
 
@@ -45,7 +46,9 @@ def run_rollout(args) -> dict:
     save_scenario(out / "scenario.json", params)
     write_json(out / "actions.json", {"actions": np.asarray(traj.actions[:n]).tolist()})
     write_json(out / "trajectory.json", data)
-    plot_trajectory(params, data, out / "rollout.png")
+    plot_trajectory(params, data, out / "rollout.png",
+                    title=f"policy '{args.policy}' on '{args.scenario}' (seed {args.seed}):\n"
+                          f"{metrics_title(data['metrics'], params.num_targets)}")
     print(f"{args.policy} policy on scenario '{args.scenario}' (seed {args.seed}):")
     _print_metrics(data["metrics"])
     print(f"wrote {out}/trajectory.json, actions.json, scenario.json and rollout.png")

@@ -17,12 +17,16 @@ from __future__ import annotations
 import csv
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from apaa_jax.training import interrupt
+from apaa_jax.training.progress import Bar
+from experiments import options
 from experiments.common import UsageError, prepare_out_dir, scenario_from_args, write_json
 
 _SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
@@ -31,14 +35,49 @@ _SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_thread
 def _start_pinned(cmd, env, log, core):
     """Start ``cmd`` and pin it to ``core`` from here: a ``preexec_fn`` would run Python in a
     child forked from this multithreaded (JAX) process, which can deadlock. The worker spends
-    its first moments importing, so pinning just after the start costs nothing."""
-    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+    its first moments importing, so pinning just after the start costs nothing.
+
+    The child gets its own session, so a terminal's Ctrl-C reaches only this launcher, which
+    forwards exactly one SIGINT (:func:`wait_all`)."""
+    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
     if core:
         try:
             os.sched_setaffinity(proc.pid, core)
         except OSError:  # the process already exited; its exit code tells the rest
             pass
     return proc
+
+
+def _episodes_done(path: Path) -> int:
+    """Episodes per seed a run directory has checkpointed (its ``timing.json``)."""
+    try:
+        return int(json.loads((path / "timing.json").read_text()).get("episodes", 0))
+    except (OSError, ValueError):
+        return 0
+
+
+def wait_all(procs, runs, total: int, progress: bool, desc: str) -> list[int]:
+    """Wait for every process, showing seed-episodes done (``runs``: ``[(dir, seeds)]``,
+    polled from each ``timing.json``); on Ctrl-C send each live process one SIGINT (it stops
+    at its next checkpoint). Returns the exit codes."""
+    bar = Bar(total, unit="ep", desc=desc, enabled=progress)
+    shown, t0, forwarded = 0, time.perf_counter(), False
+    while True:
+        if interrupt.requested() and not forwarded:
+            forwarded = True
+            for p in procs:
+                if p.poll() is None:
+                    p.send_signal(signal.SIGINT)
+        now = sum(_episodes_done(d) * n for d, n in runs)
+        if now > shown:
+            bar.advance(now - shown, {"ep/s": f"{now / max(time.perf_counter() - t0, 1e-9):.0f}"})
+            shown = now
+        if all(p.poll() is not None for p in procs):
+            break
+        time.sleep(0.25)
+    bar.close()
+    return [p.returncode for p in procs]
 
 
 def split_seeds(num_seeds: int, workers: int) -> list[tuple[int, int]]:
@@ -85,7 +124,7 @@ def _member_argv(args) -> list[str]:
     """The sweep's own options, for the processes a launcher starts."""
     argv = ["--algo", args.algo, "--scenario", args.scenario, "--seed", str(args.seed),
             "--episodes", str(args.episodes), "--envs", str(args.envs), "--seeds", str(args.seeds),
-            "--out", str(args.out)]
+            "--auvs", str(args.auvs), "--targets", str(args.targets), "--out", str(args.out)]
     for x in args.set or []:
         argv += ["--set", x]
     return argv
@@ -98,6 +137,7 @@ def run_member(args) -> dict:
     from apaa_jax.training.placement import SeedSharded, initialize_distributed
     from experiments.train_cmd import config_from_args, train_and_report
 
+    config = config_from_args(args)  # conflicts are refused before joining the runtime
     initialize_distributed(args.coordinator, args.num_processes, args.process_id)
     import jax
 
@@ -106,7 +146,6 @@ def run_member(args) -> dict:
         placement.check_seeds(args.seeds)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    config = config_from_args(args)
     params = scenario_from_args(args)
     t0 = time.perf_counter()
     summary = train_and_report(config, params, Path(args.out), scenario_label=args.scenario,
@@ -126,6 +165,13 @@ def run_member(args) -> dict:
     return summary
 
 
+def _interrupted(codes, runs, episodes: int, what: str) -> None:
+    """Raise :class:`Interrupted` at the fewest episodes any run checkpointed, if a process
+    stopped on SIGINT (exit 130)."""
+    if 130 in codes:
+        interrupt.stop_here(min(_episodes_done(d) for d, _ in runs), episodes, where=what)
+
+
 def launch_distributed(args) -> dict:
     """Start ``--workers`` local processes of a ``jax.distributed`` sweep (coordinator on
     localhost), each pinned to its own core, and wait for them."""
@@ -138,7 +184,7 @@ def launch_distributed(args) -> dict:
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     run_py = Path(__file__).resolve().parent / "run.py"
     t0 = time.perf_counter()
-    procs = []
+    procs, logs = [], []
     for w in range(workers):
         cmd = [sys.executable, str(run_py), "sweep", "--runtime", "distributed",
                "--coordinator", f"localhost:{port}", "--num-processes", str(workers),
@@ -149,14 +195,16 @@ def launch_distributed(args) -> dict:
             env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + _SINGLE_THREAD).strip()
         core = {cores[w % len(cores)]} if cores and workers > 1 else None
         log = (out / f"process-{w}.log").open("w")
-        procs.append((_start_pinned(cmd, env, log, core), log))
+        procs.append(_start_pinned(cmd, env, log, core))
+        logs.append(log)
         print(f"process {w} of {workers}" + (f" on core {next(iter(core))}" if core else ""),
               flush=True)
-    codes = []
-    for p, log in procs:
-        codes.append(p.wait())
+    codes = wait_all(procs, [(out, args.seeds)], args.seeds * args.episodes,
+                     not args.no_progress, f"{args.algo} x{args.seeds} seeds, distributed")
+    for log in logs:
         log.close()
     wall = time.perf_counter() - t0
+    _interrupted(codes, [(out, args.seeds)], args.episodes, f"{workers} processes")
     failed = [w for w, c in enumerate(codes) if c != 0]
     if failed:
         raise UsageError(f"sweep processes {failed} failed; see {out}/process-<w>.log")
@@ -169,7 +217,53 @@ def launch_distributed(args) -> dict:
     return info
 
 
+OWNED = {"num_seeds": "--seeds", "seed_offset": "the sweep (it splits --seeds over --workers)"}
+"""Config fields the sweep sets itself (no ``--set`` may)."""
+
+
+def _stored_sweep(out: Path, config, params, args) -> dict:
+    """The sweep record of ``out/config.json`` for ``--resume``, after checking that the
+    options given now match it (every difference listed)."""
+    from apaa_jax.env.scenario_io import params_to_dict
+    from apaa_jax.training.resume import RESUMABLE, ResumeConflict, config_differences
+
+    path = out / "config.json"
+    if not path.exists():
+        raise UsageError(f"--resume: '{out}' holds no config.json, so there is no sweep to resume")
+    stored = json.loads(path.read_text())
+    sweep = stored.get("meta", {}).get("sweep")
+    if not sweep or sweep.get("runtime") != "processes":
+        raise UsageError(f"--resume: '{out}' is not a 'processes' sweep (resume a distributed "
+                         "one with --runtime distributed)")
+    problems = config_differences(stored["config"], config.to_dict(), RESUMABLE)
+    if stored["scenario"] != params_to_dict(params):
+        problems.append("the scenario differs from the one the sweep used")
+    if sweep["workers"] != len(split_seeds(args.seeds, min(args.workers, args.seeds))):
+        problems.append(f"--workers {args.workers} differs from the sweep's {sweep['workers']}")
+    if problems:
+        raise ResumeConflict(str(out), problems)
+    return stored
+
+
+def merge_checkpoints(parts: list[Path], out: Path, config) -> None:
+    """One checkpoint in ``out/checkpoints`` holding every worker's final state, seeds in
+    order: the sweep directory then restores like one ``train`` run of all the seeds."""
+    import jax
+    import numpy as np
+
+    from apaa_jax.training.checkpoint import Checkpointer
+    from apaa_jax.training.runs import load_train_run
+
+    states = [load_train_run(p)[3] for p in parts]
+    merged = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *states)
+    ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
+    ck.save(config.iterations, merged)
+    ck.close()
+
+
 def run_sweep(args) -> dict:
+    from experiments.train_cmd import config_from_args
+
     if args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
     if args.seeds < 1:
@@ -177,46 +271,86 @@ def run_sweep(args) -> dict:
     if args.runtime == "distributed":
         member = (args.process_id is not None or args.coordinator is not None
                   or args.num_processes is not None or args.cluster)
+        if not member:
+            options.check_conflicts(args, OWNED)
+            config_from_args(args)
         return run_member(args) if member else launch_distributed(args)
-    if args.resume:
-        raise UsageError("--resume needs --runtime distributed (a 'processes' sweep restarts its "
-                         "workers; resume each worker directory with 'train --resume')")
-    out = prepare_out_dir(args.out, args.overwrite)
+    from apaa_jax.env.scenario_io import params_to_dict
+
+    options.check_conflicts(args, OWNED)
+    config = config_from_args(args)
+    params = scenario_from_args(args)
     blocks = split_seeds(args.seeds, min(args.workers, args.seeds))
+    out = Path(args.out)
+    if args.resume:
+        _stored_sweep(out, config, params, args)
+    else:
+        out = prepare_out_dir(args.out, args.overwrite)
+        write_json(out / "config.json", {
+            "config": config.to_dict(), "scenario": params_to_dict(params),
+            "meta": {"scenario": args.scenario,
+                     "sweep": {"runtime": "processes", "workers": len(blocks),
+                               "blocks": [list(b) for b in blocks]}}})
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     run_py = Path(__file__).resolve().parent / "run.py"
-    procs = []
+    procs, logs = [], []
     t0 = time.perf_counter()
     for w, (offset, count) in enumerate(blocks):
-        cmd = [sys.executable, str(run_py), "train", "--algo", args.algo, "--scenario", args.scenario,
-               "--seed", str(args.seed), "--episodes", str(args.episodes), "--envs", str(args.envs),
-               "--seeds", str(count), "--set", f"seed_offset={offset}", "--out", str(out / f"worker-{w}"),
-               "--no-progress", *sum((["--set", x] for x in (args.set or [])), [])]
+        wdir = out / f"worker-{w}"
+        if args.resume and any((wdir / "checkpoints").glob("[0-9]*")):
+            cmd = [sys.executable, str(run_py), "train", "--out", str(wdir), "--resume",
+                   "--no-progress"]
+        else:
+            cmd = [sys.executable, str(run_py), "train", "--algo", args.algo, "--scenario",
+                   args.scenario, "--seed", str(args.seed), "--episodes", str(args.episodes),
+                   "--envs", str(args.envs), "--seeds", str(count), "--set",
+                   f"seed_offset={offset}", "--out", str(wdir), "--no-progress", "--overwrite",
+                   "--auvs", str(args.auvs), "--targets", str(args.targets),
+                   *sum((["--set", x] for x in (args.set or [])), [])]
         env = dict(os.environ)
         if len(blocks) > 1:
             env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + _SINGLE_THREAD).strip()
         core = {cores[w % len(cores)]} if cores and len(blocks) > 1 else None
-        log = (out / f"worker-{w}.log").open("w")
-        procs.append((_start_pinned(cmd, env, log, core), log, offset))
+        log = (out / f"worker-{w}.log").open("a" if args.resume else "w")
+        procs.append(_start_pinned(cmd, env, log, core))
+        logs.append(log)
         print(f"worker {w}: seeds {offset}..{offset + count - 1}"
               + (f" on core {next(iter(core))}" if core else ""), flush=True)
-    failed = []
-    for w, (p, log, _) in enumerate(procs):
-        if p.wait() != 0:
-            failed.append(w)
+    runs = [(out / f"worker-{w}", count) for w, (_, count) in enumerate(blocks)]
+    codes = wait_all(procs, runs, args.seeds * config.iterations * config.num_envs,
+                     not args.no_progress, f"{args.algo} x{args.seeds} seeds, {len(blocks)} workers")
+    for log in logs:
         log.close()
     wall = time.perf_counter() - t0
+    _interrupted(codes, runs, config.iterations * config.num_envs, f"{len(blocks)} workers")
+    failed = [w for w, c in enumerate(codes) if c != 0]
     if failed:
         raise UsageError(f"sweep workers {failed} failed; see {out}/worker-<w>.log")
-    parts = [(out / f"worker-{w}", off) for w, (_, _, off) in enumerate(procs)]
+    return _merge(args, config, params, out, blocks, wall)
+
+
+def _merge(args, config, params, out: Path, blocks, wall: float) -> dict:
+    """Merge the workers' logs and final states into ``out`` and write the run's reports,
+    so that the folder reads like one ``train`` run (``eval`` and ``plot`` take it)."""
+    from experiments.train_cmd import report_run
+
+    parts = [(out / f"worker-{w}", off) for w, (off, _) in enumerate(blocks)]
     n = merge_csv([(p / "metrics.csv", off) for p, off in parts], out / "metrics.csv")
     merge_csv([(p / "eval.csv", off) for p, off in parts], out / "eval.csv")
-    summary = {"algo": args.algo, "seeds": args.seeds, "workers": len(blocks), "episodes": args.episodes,
-               "wall_s": wall, "rows": n,
-               "seed_episodes_per_s": args.seeds * args.episodes / wall,
-               "workers_detail": [json.loads((p / "summary.json").read_text()) for p, _ in parts]}
-    write_json(out / "sweep.json", summary)
-    print(f"{args.seeds} seeds x {args.episodes} episodes on {len(blocks)} worker(s) in {wall:.1f} s "
-          f"({summary['seed_episodes_per_s']:.0f} seed-episodes/s); merged {n} rows into "
-          f"{out}/metrics.csv and eval.csv")
-    return summary
+    merge_checkpoints([p for p, _ in parts], out, config)
+    details = [json.loads((p / "summary.json").read_text()) for p, _ in parts]
+    episodes = config.iterations * config.num_envs
+    compile_s = max(d["compile_s"] for d in details)
+    summary = {"episodes": episodes, "seeds": args.seeds, "wall_s": wall, "compile_s": compile_s,
+               "episodes_per_s": episodes * args.seeds / max(wall - compile_s, 1e-9)}
+    write_json(out / "summary.json", summary)
+    report_run(config, params, out, args.scenario, summary, quiet=True)
+    info = {"algo": args.algo, "seeds": args.seeds, "workers": len(blocks), "episodes": episodes,
+            "runtime": "processes", "wall_s": wall, "rows": n,
+            "seed_episodes_per_s": args.seeds * episodes / wall, "workers_detail": details}
+    write_json(out / "sweep.json", info)
+    print(f"{args.seeds} seeds x {episodes} episodes on {len(blocks)} worker(s) in {wall:.1f} s "
+          f"({info['seed_episodes_per_s']:.0f} seed-episodes/s); merged {n} rows into "
+          f"{out}/metrics.csv and eval.csv; wrote config.json, checkpoints/, summary.json and "
+          "learning_curves.png (eval and plot take this folder)")
+    return info

@@ -122,7 +122,7 @@ def test_generalize_writes_every_file_and_resumes(tmp_path, compile_cache):
         stat = first["results"]["heldout"][m]
         assert 0.0 <= stat["salvage_rate"]["mean"] <= 1.0
         assert 0.0 <= stat["task_fraction"]["mean"] <= 1.0 + 1e-6
-        assert stat["salvage_rate"]["ci95"] >= 0.0
+        assert 0.0 <= stat["salvage_rate"]["lo"] <= stat["salvage_rate"]["hi"] <= 1.0
     assert first["plans"]["heldout"]["scenarios"] == 1 and first["plans"]["paper"]["scenarios"] == 1
     report = (out / "report.md").read_text()
     for needle in ("held-out 3x5", "the paper scenario", "share of plan TCR", "by scenario size",

@@ -218,12 +218,15 @@ def test_cli_train_writes_curves_and_summary(fresh_run):
     assert (out / "learning_curves.png").stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["episodes"] == 400 and summary["seeds"] == 3
-    assert set(summary["greedy_eval_last4"]) == set(METRICS)
+    greedy = summary["greedy_eval"]
+    assert set(greedy["metrics"]) == set(METRICS)
+    assert greedy["evaluations"] == 2 and greedy["episodes"] == [300, 400]
     ev = read_rows(out / "eval.csv")[1:]
     for name in METRICS:  # mean over seeds of the last evaluations (here the ones at 300, 400)
         col = EVAL_HEADER.index(name)
         want = np.mean([float(r[col]) for r in ev])
-        assert summary["greedy_eval_last4"][name][0] == pytest.approx(want, rel=1e-5, abs=1e-5)
+        assert greedy["metrics"][name]["mean"] == pytest.approx(want, rel=1e-5, abs=1e-5)
+        assert greedy["metrics"][name]["n"] == 3
 
 
 def test_run_training_writes_its_files(fresh_run):

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import sys
 import time
 from pathlib import Path
 
@@ -22,7 +21,7 @@ from flax import serialization
 from apaa_jax.env.entities import entity_observation
 from apaa_jax.env.environment import reset
 from apaa_jax.env.scenario_io import params_to_dict
-from apaa_jax.training import metrics_log
+from apaa_jax.training import interrupt, metrics_log
 from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.evaluation import (
@@ -38,6 +37,8 @@ from apaa_jax.training.generalist import (
     size_template,
 )
 from apaa_jax.training.loop import RunDirError
+from apaa_jax.training.progress import Bar
+from apaa_jax.training.resume import RESUMABLE_GENERALIST, config_differences
 
 CURVE_COLUMNS_BASE = ("iteration", "phase", "env_steps", "episodes", "wall_s", "train_salvage_rate",
                       "train_task_fraction", "reward")
@@ -101,20 +102,26 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
     run. ``max_wall_s`` stops after the first chunk that ends past that much wall time (this
     segment's, compile included) and keeps what was trained: ``summary.json`` then says
     ``"stopped": "time limit"``, and ``--resume`` with the same config continues the run.
+    SIGINT stops after the chunk in flight and its checkpoint, raising
+    :class:`~apaa_jax.training.interrupt.Interrupted` at that iteration.
     """
-    from tqdm.auto import tqdm
+    with interrupt.deferred():
+        return _run_generalist(config, env_params, Path(out_dir), resume, overwrite, progress,
+                               log, max_wall_s)
 
-    out = Path(out_dir)
+
+def _run_generalist(config, env_params, out, resume, overwrite, progress, log,
+                    max_wall_s) -> dict:
     record = {"config": config.to_dict(), "scenario": params_to_dict(env_params),
               "trainer": "generalist"}
     if resume:
         if not (out / "config.json").exists():
             raise RunDirError(f"--resume: '{out}' holds no config.json, so there is no run to resume")
         stored = json.loads((out / "config.json").read_text())
-        for name, value in record["config"].items():
-            if name not in ("ppo_iterations", "keep_checkpoints") and stored["config"].get(name) != value:
-                raise CheckpointError(f"--resume: config field '{name}' is {value!r} but the run in "
-                                      f"'{out}' used {stored['config'].get(name)!r}")
+        problems = config_differences(stored["config"], record["config"], RESUMABLE_GENERALIST)
+        if problems:
+            raise CheckpointError(f"--resume: the run in '{out}' was made with other settings: "
+                                  + "; ".join(problems))
     elif out.exists() and any(out.iterdir()) and not overwrite:
         raise RunDirError(f"'{out}' already holds results; pass --resume to continue that run or "
                           "--overwrite to replace it")
@@ -150,8 +157,13 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
                                                                   config.interface), b)
                                  for k, b in batches.items()})
     total_it = sum(k for _, k in chunks)
-    bar = tqdm(total=total_it, initial=int(gs.iteration), unit="it", disable=not progress,
-               file=sys.stderr, dynamic_ncols=True, desc="generalist")
+    if interrupt.requested():  # Ctrl-C before the first chunk
+        if ck.latest_step() is None:
+            ck.save(int(gs.iteration), gs)
+        ck.close()
+        interrupt.stop_here(int(gs.iteration), total_it, "iteration")
+    bar = Bar(total_it, initial=int(gs.iteration), unit="it", enabled=progress,
+              desc=f"generalist {config.algo}")
     t_start = time.perf_counter()
     compile_s = 0.0
     last = {}
@@ -182,9 +194,9 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
         ck.save(int(gs.iteration), gs)
         last = row
         first = next(iter(batches))
-        bar.set_postfix(phase=phase, heldout_task=f"{row[f'heldout_{first}_task_fraction']:.3f}",
-                        steps=f"{row['env_steps']:.2e}", refresh=False)
-        bar.update(k)
+        bar.advance(k, {"phase": phase,
+                        f"held-out {first} task": f"{row[f'heldout_{first}_task_fraction']:.3f}",
+                        "env steps": f"{row['env_steps']:.2e}"})
         (out / "summary.json").write_text(json.dumps(
             {"wall_s": wall, "compile_s": compile_s, "env_steps": row["env_steps"],
              "iterations": row["iteration"], "finished": False}, indent=1))
@@ -194,6 +206,11 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
             log(f"stopping at iteration {int(gs.iteration)}: past the time limit of "
                 f"{max_wall_s:.0f} s (--resume continues)")
             break
+        interrupt.note(int(gs.iteration), total_it, "iteration")
+        if interrupt.requested() and index + 1 < len(todo):
+            bar.close()
+            ck.close()
+            interrupt.stop_here(int(gs.iteration), total_it, "iteration")
     bar.close()
     ck.close()
     (out / PARAMS_FILE).write_bytes(serialization.to_bytes(jax.device_get(gs.params)))

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import sys
 import time
 from pathlib import Path
 
@@ -16,14 +15,15 @@ import jax
 import numpy as np
 
 from apaa_jax.env.scenario_io import params_to_dict
-from apaa_jax.training import metrics_log
+from apaa_jax.training import interrupt, metrics_log
 from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.placement import LocalPlacement
+from apaa_jax.training.progress import Bar, train_fields
+from apaa_jax.training.resume import RESUMABLE as _RESUMABLE
+from apaa_jax.training.resume import config_differences
 
-# Fields that may change when a run is resumed (they do not alter what was computed).
-_RESUMABLE = {"episodes", "keep_checkpoints"}
 _OWN_FILES = ("config.json", "metrics.csv", "eval.csv", "summary.json", "timing.json")
 
 
@@ -32,23 +32,23 @@ class RunDirError(RuntimeError):
 
 
 def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite: bool,
-             placement) -> dict:
+             placement, meta: dict | None = None) -> dict:
     """Check ``out`` on every process, then (after a barrier) let the writer change it."""
     record = {"config": config.to_dict(), "scenario": params_to_dict(env_params)}
+    if meta:
+        record["meta"] = meta
     cfg_path = out / "config.json"
     if resume:
         if not cfg_path.exists():
             raise RunDirError(f"--resume: '{out}' holds no config.json, so there is no run to resume")
         stored = json.loads(cfg_path.read_text())
-        for name, value in record["config"].items():
-            old = stored.get("config", {}).get(name)
-            if name not in _RESUMABLE and old != value:
-                raise CheckpointError(
-                    f"--resume: config field '{name}' is {value!r} but the run in '{out}' used "
-                    f"{old!r}; resume with the same settings or start a new run"
-                )
+        problems = config_differences(stored.get("config", {}), record["config"], _RESUMABLE)
         if stored.get("scenario") != record["scenario"]:
-            raise CheckpointError(f"--resume: the scenario differs from the one the run in '{out}' used")
+            problems.append("the scenario differs from the one the run used")
+        if problems:
+            raise CheckpointError(f"--resume: the run in '{out}' was made with other settings: "
+                                  + "; ".join(problems)
+                                  + "; resume with the same settings or start a new run")
         # config.json is brought up to date only once the checkpoint has been restored.
         stored["config"]["episodes"] = config.episodes
         stored["config"]["keep_checkpoints"] = config.keep_checkpoints
@@ -77,7 +77,7 @@ def _scheduled_eval(prev_episodes: int, episodes: int, eval_every: int) -> bool:
 
 def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = False,
                  overwrite: bool = False, progress: bool = True, log=print,
-                 placement=None) -> dict:
+                 placement=None, meta: dict | None = None) -> dict:
     """Train ``config.num_seeds`` seeds on ``env_params`` into ``out_dir``.
 
     Writes ``config.json``, ``metrics.csv`` (one row per seed and episode), ``eval.csv``
@@ -89,16 +89,34 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
     the seeds run; with :class:`~apaa_jax.training.placement.SeedSharded` every process of a
     ``jax.distributed`` job calls this, the seeds are split over all devices, and process 0
     writes the logs.
-    """
-    from tqdm.auto import tqdm
 
+    ``meta`` (JSON) is stored in ``config.json`` beside the config for readers of the run
+    (e.g. the scenario's name); resume does not compare it.
+
+    SIGINT (Ctrl-C) lets the compiled call in flight finish, saves its checkpoint and raises
+    :class:`~apaa_jax.training.interrupt.Interrupted` (a ``KeyboardInterrupt``) naming the
+    episode reached; ``resume`` from there gives the numbers of an uninterrupted run.
+    """
+    with interrupt.deferred():
+        return _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
+                             placement, meta)
+
+
+def _agreed(pl, flag: bool) -> bool:
+    """``flag`` on any process: every process of a distributed run stops at the same chunk."""
+    agree = getattr(pl, "any_process", None)
+    return bool(agree(flag)) if agree is not None else bool(flag)
+
+
+def _run_training(config, env_params, out_dir, resume, overwrite, progress, log, placement,
+                  meta) -> dict:
     pl = LocalPlacement() if placement is None else placement
     pl.check_seeds(config.num_seeds)
     writer = pl.is_writer
     if not writer:
         progress, log = False, (lambda *_: None)
     out = Path(out_dir)
-    record = _prepare(out, config, env_params, resume, overwrite, pl)
+    record = _prepare(out, config, env_params, resume, overwrite, pl, meta)
     pl.sync("apaa_jax:prepared")
     train = make_train(config, env_params)
     E, S, K = config.num_envs, config.num_seeds, config.chunk_iterations
@@ -141,8 +159,14 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
 
     eval_fn = pl.vmap_jit(train.evaluate)
     last_eval = None
-    bar = tqdm(total=total * E, initial=done * E, unit="ep", disable=not progress, file=sys.stderr,
-               dynamic_ncols=True, desc=f"{config.algo} x{S} seeds")
+    if _agreed(pl, interrupt.requested()):  # Ctrl-C before the first chunk
+        if ck.latest_step() is None:
+            ck.save(done, rs)
+        ck.close()
+        interrupt.stop_here(done * E, total * E)
+    bar = Bar(total * E, initial=done * E, unit="ep", enabled=progress,
+              desc=f"{config.algo} x{S} seed{'' if S == 1 else 's'}")
+    explores = config.algo != "ppo"  # PPO samples its policy: no epsilon to show
     t_start = time.perf_counter()
     compile_s = 0.0
     # Wall and compile time of earlier segments of this run (before an interruption).
@@ -179,10 +203,13 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
                 "wall_s": prev_wall + time.perf_counter() - t_start,
                 "compile_s": prev_compile + compile_s, "episodes": done * E}))
         tcr = float(np.mean(np.asarray(outs["metrics"].tcr)))
-        eps = float(np.mean(np.asarray(outs["epsilon"])[:, -1]))
-        bar.set_postfix(tcr=f"{tcr:.1f}", eps=f"{eps:.3f}", eps_per_s=f"{k * E * S / max(dt, 1e-9):.0f}",
-                        refresh=False)
-        bar.update(k * E)
+        eps = float(np.mean(np.asarray(outs["epsilon"])[:, -1])) if explores else None
+        bar.advance(k * E, train_fields(tcr, k * E * S / max(dt, 1e-9), eps))
+        interrupt.note(done * E, total * E)
+        if done < total and _agreed(pl, interrupt.requested()):
+            bar.close()
+            ck.close()
+            interrupt.stop_here(done * E, total * E)  # after this chunk's checkpoint
     bar.close()
     ck.close()
     # Every run ends with an evaluation of its final state (also a resumed, finished one).

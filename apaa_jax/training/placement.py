@@ -106,6 +106,11 @@ class SeedSharded:
         """Barrier: every process reaches ``name`` before any goes on."""
         multihost_utils.sync_global_devices(name)
 
+    def any_process(self, flag: bool) -> bool:
+        """``flag`` on any process (a collective: every process calls it at the same point),
+        so that an interrupt seen by one process stops all of them after the same chunk."""
+        return bool(np.asarray(multihost_utils.process_allgather(np.asarray([flag]))).any())
+
 
 class _LocalProgram:
     """A local program behind a global-array interface (see :class:`SeedSharded`)."""

@@ -35,7 +35,9 @@ def load_train_run(run_dir):
     config = TrainConfig.from_dict(stored["config"])
     params = params_from_dict(stored["scenario"])
     train = make_train(config, params)
-    template = jax.vmap(train.init)(seed_keys(config))
+    # Shapes only: the restore fills them (running init eagerly would compile each of its
+    # small ops on its own, seconds of work for arrays that are overwritten).
+    template = jax.eval_shape(jax.vmap(train.init), seed_keys(config))
     ck = Checkpointer(run / "checkpoints", keep=config.keep_checkpoints)
     try:
         state = ck.restore(template)

@@ -1,0 +1,64 @@
+"""What a resumed run may change: the stored config against the one asked for.
+
+A run directory's ``config.json`` holds every setting, so ``--resume`` needs nothing else.
+Settings given again must match it; only the fields in :data:`RESUMABLE` (those that do not
+alter what was already computed) may change. Every difference is listed at once.
+"""
+
+from __future__ import annotations
+
+RESUMABLE = frozenset({"episodes", "keep_checkpoints"})
+"""Fields of the paper-network trainer that a resume may change (``episodes`` extends or
+shortens the run; ``keep_checkpoints`` only prunes old checkpoints)."""
+RESUMABLE_GENERALIST = frozenset({"ppo_iterations", "keep_checkpoints"})
+"""The same for the generalist trainer (its length is ``ppo_iterations``)."""
+
+
+class ResumeConflict(ValueError):
+    """Asked-for settings differ from the run's stored ones; ``problems`` lists them all."""
+
+    def __init__(self, where: str, problems: list[str]):
+        self.problems = list(problems)
+        super().__init__(f"--resume: {len(problems)} setting(s) differ from the run in "
+                         f"'{where}': " + "; ".join(problems))
+
+
+def config_differences(stored: dict, requested: dict, allowed=RESUMABLE) -> list[str]:
+    """One line per field outside ``allowed`` whose requested value differs from the stored
+    one: ``"config field 'lr' is 0.002 but the run used 0.001"``."""
+    out = []
+    for name, value in requested.items():
+        old = stored.get(name)
+        if name not in allowed and old != value:
+            out.append(f"config field '{name}' is {value!r} but the run used {old!r}")
+    return out
+
+
+def reconcile(stored: dict, given: dict, allowed=RESUMABLE, where: str = "the run") -> dict:
+    """The config to resume with: ``stored`` updated by the allowed changes in ``given``.
+
+    ``given`` maps a field to ``(value, source, changeable)``: ``source`` is how the user
+    gave it (``"--episodes 10"``, ``"--set lr=0.1"``) and ``changeable`` whether that source
+    may change a field (a ``--set``). A field whose value differs from ``stored`` is
+    accepted only if it is in ``allowed`` and ``changeable``; otherwise it is one of the
+    problems a :class:`ResumeConflict` lists, all of them at once.
+    """
+    merged = dict(stored)
+    problems = []
+    for name, (value, source, changeable) in given.items():
+        if name not in stored:
+            problems.append(f"{source}: the run's config has no field '{name}'")
+            continue
+        if stored[name] == value:
+            continue
+        if name in allowed and changeable:
+            merged[name] = value
+        elif name in allowed:
+            problems.append(f"{source} differs from the run's {name}={stored[name]!r} (to "
+                            f"change it on resume, pass --set {name}={value})")
+        else:
+            problems.append(f"{source} differs from the run's {name}={stored[name]!r} (only "
+                            f"{', '.join(sorted(allowed))} may change on resume)")
+    if problems:
+        raise ResumeConflict(where, problems)
+    return merged

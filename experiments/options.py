@@ -1,0 +1,172 @@
+"""Where each setting of a command came from, and the conflicts between sources.
+
+A config field can be set by a flag (``--episodes``), a ``--preset`` and ``--set NAME=VALUE``.
+:func:`train_config` builds the :class:`~apaa_jax.training.config.TrainConfig` of a command
+and refuses (exit 2, naming both sources) a flag and a ``--set`` or preset of the same field,
+a ``--set`` of a field the command itself decides, and episodes that ``--envs`` does not
+divide. ``run.py`` records which options were typed (:func:`explicit_options`), so that a
+default never counts as a choice.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import shlex
+import sys
+from pathlib import Path
+
+from experiments.common import UsageError
+
+FLAG_FIELDS = {"algo": "algo", "episodes": "episodes", "envs": "num_envs", "seeds": "num_seeds",
+               "seed": "seed"}
+"""Option dest -> the :class:`TrainConfig` field it sets."""
+
+
+def explicit_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[str]:
+    """The dests of the options ``argv`` actually gives (defaults left out)."""
+    quiet = copy.deepcopy(parser)
+    for action in _all_actions(quiet):
+        if action.dest != "command":
+            action.default = argparse.SUPPRESS
+    return set(vars(quiet.parse_args(argv))) - {"command"}
+
+
+def _all_actions(parser):
+    for action in parser._actions:  # noqa: SLF001
+        yield action
+        if isinstance(action, argparse._SubParsersAction):  # noqa: SLF001
+            for sub in action.choices.values():
+                yield from _all_actions(sub)
+
+
+def given(args, dest: str) -> bool:
+    """Was ``--dest`` typed (not just its default)?"""
+    return dest in getattr(args, "_explicit", set())
+
+
+def flag_text(args, dest: str) -> str:
+    """``"--episodes 10"`` as the user gave it."""
+    value = getattr(args, dest)
+    return f"--{dest.replace('_', '-')} {value}"
+
+
+def parse_sets(items) -> list[tuple[str, str, str]]:
+    """``[(field, raw value, "--set field=value"), ...]`` of ``--set`` items (the config
+    checks names and values)."""
+    out = []
+    for item in items or []:
+        name, _, raw = item.partition("=")
+        out.append((name.strip(), raw, f"--set {item}"))
+    return out
+
+
+def check_conflicts(args, owned: dict | None = None) -> dict:
+    """Refuse a flag and a ``--set`` (or ``--preset``) of the same field, a ``--set`` of a
+    field the command decides (``owned``: field -> the option that decides it), and one
+    field set twice; every conflict is listed. Returns ``{field: "--set ..."}``."""
+
+    owned = dict(owned or {})
+    sources = {field: flag_text(args, dest) for dest, field in FLAG_FIELDS.items()
+               if hasattr(args, dest) and given(args, dest)}
+    problems = []
+    preset = getattr(args, "preset", None)
+    if preset:
+        for name, _, _ in parse_sets(preset_items(preset)):
+            if name in sources:
+                problems.append(f"{sources[name]} and --preset {preset} (which sets {name}) "
+                                f"both set '{name}'; drop one, or override the preset with "
+                                f"--set {name}=...")
+    seen = {}
+    for name, _, text in parse_sets(getattr(args, "set", None)):
+        if name in owned:
+            problems.append(f"{text} conflicts with {owned[name]}, which sets '{name}' for "
+                            "this command")
+        elif name in sources:
+            problems.append(f"{sources[name]} and {text} both set '{name}'; give one of them")
+        elif name in seen:
+            problems.append(f"{seen[name]} and {text} both set '{name}'; give one of them")
+        seen[name] = text
+    if problems:
+        raise UsageError("conflicting options: " + "; ".join(problems))
+    return seen
+
+
+def preset_items(name: str) -> list[str]:
+    """The ``--set`` strings of ``--preset name``; an unknown name is a usage error."""
+    from apaa_jax.training.presets import preset_overrides
+
+    try:
+        return preset_overrides(name)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
+def train_config(args, *, algo: str | None = None, owned: dict | None = None,
+                 extra_sets=(), check_multiple: bool = True,
+                 random_scenarios: bool | None = None):
+    """The :class:`TrainConfig` of a command's options, after :func:`check_conflicts`.
+
+    ``algo`` overrides ``--algo`` (``compare`` trains each algorithm of ``--algos``);
+    ``owned`` lists the fields the command decides itself; ``extra_sets`` are ``--set``
+    strings the command adds first; ``random_scenarios`` (default: ``--scenario random``)
+    trains on a new random scenario every episode. Episodes that ``num_envs`` does not
+    divide are refused (``check_multiple``).
+    """
+    from apaa_jax.training.config import TrainConfig
+
+    sets = check_conflicts(args, owned)
+    values = {field: getattr(args, dest) for dest, field in FLAG_FIELDS.items()
+              if hasattr(args, dest)}
+    if algo is not None:
+        values["algo"] = algo
+    values["random_scenarios"] = (getattr(args, "scenario", None) == "random"
+                                  if random_scenarios is None else random_scenarios)
+    preset = getattr(args, "preset", None)
+    try:
+        config = TrainConfig(**values).with_overrides(
+            [*extra_sets, *(preset_items(preset) if preset else []),
+             *(getattr(args, "set", None) or [])])
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    if check_multiple and config.network == "mlp":
+        check_episodes_multiple(config, field_source(args, "episodes", sets),
+                                field_source(args, "num_envs", sets))
+    return config
+
+
+def field_source(args, field: str, sets: dict | None = None) -> str:
+    """How ``field`` got its value: the ``--set``, the flag, or the flag's default."""
+    if sets and field in sets:
+        return sets[field]
+    for dest, f in FLAG_FIELDS.items():
+        if f == field and hasattr(args, dest):
+            text = flag_text(args, dest)
+            return text if given(args, dest) else f"{text} (the default)"
+    return f"{field} (the default)"
+
+
+def check_episodes_multiple(config, episodes_source: str, envs_source: str) -> None:
+    """Refuse episodes that ``num_envs`` does not divide (the last iteration would play more
+    episodes than asked); the message names both sources and the nearest multiples."""
+    n, e = config.episodes, config.num_envs
+    if n % e:
+        lo, hi = (n // e) * e, (n // e + 1) * e
+        near = f"{lo} or {hi}" if lo else f"{hi}"
+        raise UsageError(f"{episodes_source} is not a multiple of {envs_source}: every "
+                         f"iteration plays {e} episodes side by side, so {n} episodes would "
+                         f"train {hi}; ask for {near} episodes, or another --envs")
+
+
+def run_py() -> str:
+    """How to call ``run.py`` from the current directory."""
+    path = Path(__file__).resolve().parent / "run.py"
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def command_line(argv: list[str]) -> str:
+    """A shell command that runs ``run.py argv`` with this interpreter."""
+    return shlex.join([sys.executable, run_py(), *argv])
