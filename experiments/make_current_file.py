@@ -30,6 +30,8 @@ if __package__ in (None, ""):
 
 import numpy as np  # noqa: E402
 
+from apaa_jax.env.current_io import GYRE_AMPLITUDE, GYRE_EPSILON, GYRE_OMEGA  # noqa: E402
+
 NAMES = {"copernicus": ("uo", "vo"), "hycom": ("water_u", "water_v"), "plain": ("u", "v")}
 """``--names``: the variable names of each product's surface currents."""
 
@@ -166,9 +168,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="paper", help="paper, random (from --seed) or a JSON file")
     p.add_argument("--seed", type=int, default=0, help="random scenario and noise seed")
     p.add_argument("--region", type=float, default=None, help="override the scenario's region [m]")
-    p.add_argument("--A", type=float, default=0.1, help="double gyre A [m/s]")
-    p.add_argument("--epsilon", type=float, default=0.25, help="double gyre epsilon")
-    p.add_argument("--omega", type=float, default=2 * math.pi / 10, help="double gyre omega [rad/s]")
+    p.add_argument("--A", type=float, default=GYRE_AMPLITUDE, help="double gyre A [m/s]")
+    p.add_argument("--epsilon", type=float, default=GYRE_EPSILON, help="double gyre epsilon")
+    p.add_argument("--omega", type=float, default=GYRE_OMEGA, help="double gyre omega [rad/s]")
     p.add_argument("--scale", type=float, default=None, help="double gyre scale [m] (region / 2)")
     p.add_argument("--resolution", type=float, default=0.1, help="node spacing [m]")
     p.add_argument("--margin", type=int, default=1, help="extra nodes beyond each region edge")

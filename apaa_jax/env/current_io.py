@@ -210,7 +210,7 @@ def _classify(dims, uname: str) -> dict:
 
 def _coordinate(ds, dim, what: str) -> np.ndarray:
     if dim not in ds.variables:
-        _fail("path", f"file has no coordinate values for dimension '{dim}' ({what})")
+        _fail("path", f"names a file without coordinate values for dimension '{dim}' ({what})")
     return np.asarray(ds[dim].values)
 
 
@@ -235,7 +235,7 @@ def _seconds(times: np.ndarray, obj) -> np.ndarray:
         return times / np.timedelta64(1, "s")
     if np.issubdtype(times.dtype, np.number):
         return times.astype(np.float64)
-    _fail("path", f"file's time axis has values of type {times.dtype} (a non-standard "
+    _fail("path", f"names a file whose time axis has values of type {times.dtype} (a non-standard "
                   "calendar?); give seconds from the episode start or standard dates")
     raise AssertionError  # unreachable
 
@@ -243,14 +243,14 @@ def _seconds(times: np.ndarray, obj) -> np.ndarray:
 def _increasing(values: np.ndarray, name: str, data_axis: int, data: np.ndarray):
     """Strictly increasing ``values`` (a decreasing axis is flipped with its data)."""
     if values.ndim != 1 or values.size < 2:
-        _fail("path", f"file's coordinate '{name}' must hold at least 2 values, got {values.size}")
+        _fail("path", f"names a file whose coordinate '{name}' holds {values.size} value(s); at least 2 are needed")
     if not np.all(np.isfinite(values)):
-        _fail("path", f"file's coordinate '{name}' holds NaN or infinite values")
+        _fail("path", f"names a file whose coordinate '{name}' holds NaN or infinite values")
     step = np.diff(values)
     if np.all(step < 0):
         return values[::-1], np.flip(data, axis=data_axis)
     if not np.all(step > 0):
-        _fail("path", f"file's coordinate '{name}' is not monotonic (it must strictly increase "
+        _fail("path", f"names a file whose coordinate '{name}' is not monotonic (it must strictly increase "
                       "or strictly decrease)")
     return values, data
 
@@ -258,7 +258,7 @@ def _increasing(values: np.ndarray, name: str, data_axis: int, data: np.ndarray)
 def _crop(nodes: np.ndarray, region: float, axis_name: str, coord: str):
     """Check that ``nodes`` cover ``[0, region]``; the index range of the nodes that matter."""
     if nodes[0] > COVER_TOLERANCE or nodes[-1] < region - COVER_TOLERANCE:
-        _fail("path", f"grid does not cover the region: '{coord}' spans {axis_name} in "
+        _fail("path", f"names a grid that does not cover the region: '{coord}' spans {axis_name} in "
                       f"[{nodes[0]:.6g}, {nodes[-1]:.6g}] m, the region is [0, {region:g}] m")
     lo = int(np.searchsorted(nodes, 0.0, side="right")) - 1
     hi = int(np.searchsorted(nodes, region, side="left"))
@@ -284,7 +284,7 @@ def load_grid(obj: dict, *, region: float, base_dir=None) -> GridCurrent:
     try:
         ds = xr.open_dataset(path)
     except Exception as err:  # noqa: BLE001 - every engine has its own error types
-        _fail("path", f"cannot be read as NetCDF: '{path}': {err}")
+        _fail("path", f"names a file that cannot be read as NetCDF: '{path}': {err}")
     with ds:
         uname, vname = _pick_variables(ds, obj)
         u, v = ds[uname], ds[vname]
@@ -324,7 +324,7 @@ def load_grid(obj: dict, *, region: float, base_dir=None) -> GridCurrent:
         ts = _seconds(times, obj)
         if ts.size >= 2:
             if not (np.all(np.isfinite(ts)) and np.all(np.diff(ts) > 0)):
-                _fail("path", f"file's time axis '{kinds['time']}' must strictly increase")
+                _fail("path", f"names a file whose time axis '{kinds['time']}' does not strictly increase")
             if not ts[0] <= 0.0 <= ts[-1]:
                 what = "'start'" if "start" in obj else "time 0"
                 _fail("start" if "start" in obj else "path",
