@@ -43,15 +43,29 @@ from apaa_jax.training.progress import train_fields
 from apaa_jax.training.resume import ResumeConflict, config_differences, reconcile
 from experiments.run import build_parser, main
 
+pytestmark = pytest.mark.xdist_group("cli_honesty")  # one worker builds the shared runs
+
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ["--seeds", "2", "--episodes", "100", "--envs", "4", "--set", "hidden=16",
         "--set", "layers=1", "--set", "batch_size=32", "--set", "buffer_size=2000",
         "--set", "iters_per_call=5"]
 """2 seeds x 100 episodes in 5 compiled chunks of 20 episodes (one greedy evaluation)."""
-MAX_TASK = 124.47  # the paper scenario's task-reward bound (3 AUVs x sum of e0)
-BOUNDS = {"task_reward": (0.0, MAX_TASK + 0.01), "energy_used": (0.0, math.inf),
-          "collisions": (0.0, math.inf), "salvaged": (0.0, 5.0), "time": (0.0, 100.0),
+MAX_TASK = 32.0  # the tiny scenario's task-reward bound: 2 AUVs x (8 + 8)
+BOUNDS = {"task_reward": (0.0, MAX_TASK + 1e-4), "energy_used": (0.0, math.inf),
+          "collisions": (0.0, math.inf), "salvaged": (0.0, 2.0), "time": (0.0, 20.0),
           "salvage_rate": (0.0, 1.0), "task_fraction": (0.0, 1.0)}
+
+
+def tiny_scenario(path: Path) -> Path:
+    """Two AUVs, two targets, one eddy, 20 steps: small programs, quick episodes."""
+    from apaa_jax.env import EnvParams, make_scenario, save_scenario
+
+    sc = make_scenario(auv_pos=[[3, 3], [7, 7]], auv_speed=[1, 1], auv_power=[3, 3],
+                       auv_energy=[600, 600], target_pos=[[3, 5], [7, 5]],
+                       target_weight=[2, 2], target_emergency=[8, 8], eddy_center=[[5, 5]],
+                       eddy_strength=[1.0])
+    save_scenario(path, EnvParams(scenario=sc, max_steps=20))
+    return path
 FORBIDDEN = (re.compile(r"(?<![\d.])500(?![\d.])"), re.compile(r"last 4"),
              re.compile(r"(?<![\d.])5000(?![\d.])"))
 
@@ -293,13 +307,15 @@ def runs(tmp_path_factory):
     the run ``train`` writes with the same options (``train_and_report``)."""
     matplotlib.use("Agg")
     base = tmp_path_factory.mktemp("honest")
+    scenario = tiny_scenario(base / "tiny.json")
     rec = _Recorder()
     with pytest.MonkeyPatch.context() as mp:
         rec.install(mp)
-        assert main(["compare", "--algos", "ddqn", *TINY, "--plan-width", "0",
-                     "--out", str(base / "compare"), "--no-progress"]) == 0
+        mp.chdir(base)  # labels name the scenario as given: 'tiny.json'
+        assert main(["compare", "--scenario", "tiny.json", "--algos", "ddqn", *TINY,
+                     "--plan-width", "0", "--out", "compare", "--no-progress"]) == 0
     return {"base": base, "train": base / "compare" / "ddqn", "compare": base / "compare",
-            "rec": rec}
+            "rec": rec, "scenario": str(scenario)}
 
 
 def _summary_labels(summary: dict) -> list[str]:
@@ -418,7 +434,8 @@ def test_eval_and_plot_never_replace_files(runs, tmp_path, capsys):
 
 def test_sigint_stops_at_a_checkpoint_and_the_printed_command_resumes(runs, tmp_path):
     out = tmp_path / "sig"
-    cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "train", *TINY, "--out", str(out)]
+    cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "train", "--scenario",
+           runs["scenario"], *TINY, "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     metrics = out / "metrics.csv"
@@ -450,7 +467,8 @@ def test_sigint_stops_at_a_checkpoint_and_the_printed_command_resumes(runs, tmp_
 
 def test_eval_and_plot_take_a_processes_sweep_folder(runs, tmp_path):
     out = tmp_path / "sweep"
-    assert main(["sweep", "--workers", "1", *TINY, "--out", str(out), "--no-progress"]) == 0
+    assert main(["sweep", "--scenario", runs["scenario"], "--workers", "1", *TINY, "--out",
+                 str(out), "--no-progress"]) == 0
     for name in ("config.json", "learning_curves.png", "summary.json", "metrics.csv"):
         assert (out / name).exists(), name
     assert main(["eval", "--run", str(out)]) == 0

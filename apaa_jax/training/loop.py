@@ -126,7 +126,9 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
     if pl.distributed:
         rs = pl.vmap_jit(train.init)(pl.put_keys(seed_keys(config)))
     else:
-        rs = jax.vmap(train.init)(seed_keys(config))
+        # One compiled program (eager, each of init's many small ops compiles on its own);
+        # the distributed branch above already runs it this way, with the same numbers.
+        rs = jax.jit(jax.vmap(train.init))(seed_keys(config))
     done = 0
     if resume:
         try:
