@@ -99,7 +99,7 @@ def _summarise(per_seed: list[dict], first: int = 0, bounds: dict | None = None)
         x = np.stack([d[k] for d in per_seed])  # (S, B)
         by_scenario = x.mean(axis=0)
         samples, over = (by_scenario, "scenarios") if by_scenario.size > 1 else (
-            x.mean(axis=1), "seeds")
+            x.mean(axis=1), "seeds" if x.shape[0] > 1 else "runs")
         stat = summarize(samples, *bounds.get(k, (-np.inf, np.inf)))
         stat["mean"] = float(by_scenario.mean())
         out[k] = {**stat, "over": over,
@@ -251,11 +251,13 @@ def plot_generalization(size_result: dict, path) -> None:
         ax.set_ylim(0, 1.05)
         ax.grid(alpha=0.3, axis="y")
         ax.legend(fontsize=8)
-    kinds = sorted({describe(v["salvage_rate"]["method"], v["salvage_rate"]["n"],
-                             v["salvage_rate"]["over"])
-                    for block in size_result["results"].values() for v in block.values()})
-    fig.suptitle(f"{size_result['size']} scenarios, greedy policies: mean and "
-                 + "; ".join(kinds), fontsize=9)
+    kinds = []
+    for set_name, block in size_result["results"].items():
+        used = sorted({describe(v["salvage_rate"]["method"], v["salvage_rate"]["n"],
+                                v["salvage_rate"]["over"], short=True) for v in block.values()})
+        kinds.append(f"{set_name}: " + ", ".join(used))
+    fig.suptitle(f"{size_result['size']} scenarios, greedy policies: mean and interval, "
+                 "clipped to [0, 1] (" + "; ".join(kinds) + ")", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -307,12 +309,15 @@ def render_report(args, per_size: list[dict]) -> str:
                     g_tcr, g_task = gap_cells(res[m]["first_k"]["tcr"], res[m]["first_k"]["task_reward"], ref)
                     row += f" {format_share(g_tcr)} | {format_share(g_task)} |"
                 lines.append(row)
-            lines += ["", interval_note([res[m][k] for m in res for k, _, _, _ in METRICS],
-                                        of=next(iter(res.values()))["salvage_rate"]["over"])]
+            for over in sorted({res[m]["salvage_rate"]["over"] for m in res}):
+                lines += ["", interval_note([res[m][k] for m in res for k, _, _, _ in METRICS
+                                             if res[m][k]["over"] == over], of=over)]
             if ref:
+                first = ("the one scenario" if ref["scenarios"] == 1
+                         else f"the first {ref['scenarios']} scenarios")
                 lines += ["", f"Optimality gap: shares of the best plans found by beam search "
-                          f"(`plan`, width {ref['width']}, one search per objective) on the first "
-                          f"{ref['scenarios']} scenario(s) of this set: mean plan TCR "
+                          f"(`plan`, width {ref['width']}, one search per objective) on "
+                          f"{first} of this set: mean plan TCR "
                           f"{ref['tcr']:.1f}, task reward {ref['task_reward']:.1f} "
                           f"({ref['search_s']:.0f} s of search). Ratios of means over those scenarios."]
         if block["training"]:

@@ -33,9 +33,10 @@ from experiments.plots import plot_trajectory
 
 def metrics_title(m: dict, num_targets: int) -> str:
     """``"task reward 112.3, TCR 80.1, energy 402 J, collisions 0, t = 17 s, salvaged 5/5"``."""
+    nb = "\u00a0"  # no line break inside a value and its unit
     return (f"task reward {m['task_reward']:.1f}, TCR {m['tcr']:.1f}, energy "
-            f"{m['energy_used']:.0f} J, collisions {m['collisions']:g}, t = {m['time']:.0f} s, "
-            f"salvaged {m['salvaged']}/{num_targets}")
+            f"{m['energy_used']:.0f}{nb}J, collisions {m['collisions']:g}, "
+            f"t{nb}={nb}{m['time']:.0f}{nb}s, salvaged {m['salvaged']}/{num_targets}")
 
 
 def check_plan_args(width: int, objective: str) -> None:

@@ -102,7 +102,7 @@ def draw_trajectory(ax, params, traj: dict, title: str | None = None, grid: int 
     m = traj["metrics"]
     title = title or (f"salvaged {m['salvaged']}/{tgt.shape[1]}, task reward "
                       f"{m['task_reward']:.1f}, TCR {m['tcr']:.1f}, t = {m['time']:.0f} s")
-    ax.set_title("\n".join(textwrap.fill(line, 64) for line in title.split("\n")), fontsize=8)
+    ax.set_title("\n".join(textwrap.fill(line, 72) for line in title.split("\n")), fontsize=8)
 
 
 def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: int = 21,

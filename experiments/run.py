@@ -281,10 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
-    from apaa_jax.env.scenario_io import ScenarioError
-    from apaa_jax.training import interrupt
-    from apaa_jax.training.checkpoint import CheckpointError
-    from apaa_jax.training.loop import RunDirError
+    from apaa_jax.training import interrupt  # light: the heavy imports come under the guard
     from experiments.options import explicit_options
 
     if args.command is None:
@@ -293,17 +290,27 @@ def main(argv: list[str] | None = None) -> int:
         print("main job: " + " ".join(MAIN_JOB))
     args._explicit = explicit_options(parser, argv)
     args._argv = argv
-    module, function = COMMANDS[args.command]
     guard = interrupt.deferred() if args.command in LONG_COMMANDS else contextlib.nullcontext()
     try:
         with guard:
-            getattr(importlib.import_module(module), function)(args)
-    except (UsageError, ScenarioError, CheckpointError, RunDirError, ValueError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+            return _dispatch(args)
     except KeyboardInterrupt as err:  # Interrupted (at a checkpoint) or a second Ctrl-C
         print(interrupted_line(args, err), file=sys.stderr, flush=True)
         return 130
+
+
+def _dispatch(args) -> int:
+    """Run the command; a usage or input error is one line on stderr and exit status 2."""
+    from apaa_jax.env.scenario_io import ScenarioError
+    from apaa_jax.training.checkpoint import CheckpointError
+    from apaa_jax.training.loop import RunDirError
+
+    module, function = COMMANDS[args.command]
+    try:
+        getattr(importlib.import_module(module), function)(args)
+    except (UsageError, ScenarioError, CheckpointError, RunDirError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -331,7 +338,12 @@ def interrupted_line(args, err: BaseException) -> str:
 
 
 if __name__ == "__main__":
-    import matplotlib
+    try:
+        import matplotlib
 
-    matplotlib.use("Agg")  # the CLI writes image files; only the entry point picks a backend
-    sys.exit(main())
+        matplotlib.use("Agg")  # the CLI writes image files; only the entry point picks a backend
+        status = main()
+    except KeyboardInterrupt:  # before the command started: nothing to resume
+        print("interrupted before the command started; nothing was written", file=sys.stderr)
+        status = 130
+    sys.exit(status)

@@ -140,10 +140,12 @@ def note(stats_list, of: str = "seeds") -> str:
     for s in stats_list:
         seen.setdefault((s["method"], s["n"]), s.get("level", 0.95))
     parts = [describe(m, n, of, lvl) for (m, n), lvl in sorted(seen.items(), key=str)
-             if m != "none"]
+             if m not in ("none", "single")]
+    single = any(m == "single" for m, _ in seen)
     if not parts:
-        return "No samples."
+        return (describe("single", 1, of) + ".") if single else "No samples."
     return ("Intervals: " + "; ".join(parts)
+            + (f"; {describe('single', 1, of)}" if single else "")
             + "; every interval is clipped to the metric's possible range.")
 
 

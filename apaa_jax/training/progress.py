@@ -69,6 +69,14 @@ def ticker(desc: str, enabled: bool = True, every: float = 0.5):
 
     bar = tqdm(total=None, desc=desc, file=sys.stderr, dynamic_ncols=True,
                bar_format="{desc}: {elapsed}")
+    shown = {"text": None}
+    draw = bar.display
+
+    def display(*args, **kwargs):
+        shown["text"] = str(bar)
+        return draw(*args, **kwargs)
+
+    bar.display = display
     stop = threading.Event()
 
     def tick():
@@ -82,4 +90,6 @@ def ticker(desc: str, enabled: bool = True, every: float = 0.5):
     finally:
         stop.set()
         thread.join()
+        if shown["text"] == str(bar):  # the final line is on screen already
+            bar.display = lambda *args, **kwargs: None
         bar.close()
