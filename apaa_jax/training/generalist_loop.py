@@ -65,18 +65,54 @@ def _fractions(metrics, batch) -> dict:
     return {k: float(np.mean(per[k])) for k in ("salvage_rate", "task_fraction")}
 
 
+_REFERENCE_FNS: dict = {}
+
+
+def _reference_fn(name: str):
+    """One jitted evaluation per reference policy for the whole process, so a second run
+    (a resume, a test) reuses the programs traced and compiled for the first."""
+    if name not in _REFERENCE_FNS:
+        from apaa_jax.policies import POLICIES
+
+        _REFERENCE_FNS[name] = jax.jit(lambda b, p=POLICIES[name]: evaluate_batch(p, b))
+    return _REFERENCE_FNS[name]
+
+
 def reference_metrics(batches: dict) -> dict:
     """``{size: {policy: {"salvage_rate", "task_fraction"}}}`` of :data:`REFERENCE_POLICIES`
     on the learning curve's held-out scenarios."""
-    from apaa_jax.policies import POLICIES
-
     out = {}
     for label, batch in batches.items():
-        out[label] = {}
-        for name in REFERENCE_POLICIES:
-            m = jax.jit(lambda b, p=POLICIES[name]: evaluate_batch(p, b))(batch)
-            out[label][name] = _fractions(m, batch)
+        out[label] = {name: _fractions(_reference_fn(name)(batch), batch)
+                      for name in REFERENCE_POLICIES}
     return out
+
+
+PROGRAM_CACHE_SIZE = 4
+"""How many configurations' compiled programs :func:`run_generalist` keeps in memory."""
+_PROGRAMS: dict = {}
+
+
+def _programs(config: TrainConfig, env_params, scenario_record: dict) -> dict:
+    """The trainer, held-out batches and jitted programs of one configuration, built once per
+    process: resuming or re-running the same configuration in one process (the CLI's
+    ``--max-minutes`` then ``--resume`` from Python, the tests) skips tracing and compiling.
+    The programs are pure functions of the configuration and scenario, so reuse cannot change
+    a result."""
+    key = (config, json.dumps(scenario_record, sort_keys=True))
+    progs = _PROGRAMS.pop(key, None)
+    if progs is None:
+        train = make_generalist_train(config, env_params)
+        batches = heldout_batches(train, config.eval_scenarios)
+        eval_fn = jax.jit(lambda p: {k: evaluate_batch(network_policy(train.network, p,
+                                                                      config.interface), b)
+                                     for k, b in batches.items()})
+        progs = {"train": train, "batches": batches, "eval": eval_fn,
+                 "init": jax.jit(train.init), "chunks": {}}
+    _PROGRAMS[key] = progs  # most recently used last
+    while len(_PROGRAMS) > PROGRAM_CACHE_SIZE:
+        _PROGRAMS.pop(next(iter(_PROGRAMS)))
+    return progs
 
 
 def _chunks(config: TrainConfig):
@@ -132,13 +168,13 @@ def _run_generalist(config, env_params, out, resume, overwrite, progress, log,
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(record, indent=1))
 
-    train = make_generalist_train(config, env_params)
-    batches = heldout_batches(train, config.eval_scenarios)
+    progs = _programs(config, env_params, record["scenario"])
+    train, batches = progs["train"], progs["batches"]
     if not (out / "references.json").exists():
         (out / "references.json").write_text(json.dumps(reference_metrics(batches), indent=1))
     columns = CURVE_COLUMNS_BASE + train.log_fields + tuple(f"heldout_{s}_{k}" for s in batches
                                          for k in ("salvage_rate", "task_fraction"))
-    gs = jax.jit(train.init)(jax.random.PRNGKey(config.seed))
+    gs = progs["init"](jax.random.PRNGKey(config.seed))
     ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
     chunks = _chunks(config)
     done_chunks, prev_wall = 0, 0.0
@@ -152,10 +188,7 @@ def _run_generalist(config, env_params, out, resume, overwrite, progress, log,
         prev_wall = json.loads(timing.read_text()).get("wall_s", 0.0) if timing.exists() else 0.0
         log(f"resuming '{out}' at iteration {it}")
 
-    fns = {}
-    eval_fn = jax.jit(lambda p: {k: evaluate_batch(network_policy(train.network, p,
-                                                                  config.interface), b)
-                                 for k, b in batches.items()})
+    fns, eval_fn = progs["chunks"], progs["eval"]
     total_it = sum(k for _, k in chunks)
     if interrupt.requested():  # Ctrl-C before the first chunk
         if ck.latest_step() is None:
