@@ -78,9 +78,11 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--out", default="benchmarks/results/train.json")
     args = ap.parse_args(argv)
     if args.quick:
-        args.envs, args.seeds = [1, 4], [1]
+        # One E and a sweep as long as the protocol run: the sweep's S = 1 run is then the
+        # protocol's program, compiled once (the smoke test pays for compiles, not runs).
+        args.envs, args.seeds = [1], [1]
         args.episodes_per_cell, args.protocol_episodes = 8, 20
-        args.sweep_seeds, args.sweep_episodes = [1, 2], 10
+        args.sweep_seeds, args.sweep_episodes = [1, 2], 20
         args.protocol_algos = [a for a in args.protocol_algos if a in args.algos] or args.algos[:1]
 
     grid = []

@@ -123,9 +123,11 @@ def test_bench_train_quick_writes_every_field(tmp_path):
     bench_train.main(["--quick", "--algos", "ddqn", "ppo", "--out", str(out)])
     data = json.loads(out.read_text())
     assert {"machine", "jax", "cpus", "grid", "protocol", "sweep"} <= set(data)
-    # --quick times E = 1 and E = 4 with one seed for every algorithm, in the order given.
-    assert [(r["algo"], r["envs"]) for r in data["grid"]] == [
-        (a, e) for a in ("ddqn", "ppo") for e in (1, 4)]
+    # --quick times E = 1 with one seed for every algorithm, in the order given.
+    assert [(r["algo"], r["envs"], r["seeds"]) for r in data["grid"]] == [
+        ("ddqn", 1, 1), ("ppo", 1, 1)]
+    assert data["grid"][1]["cost_vs_ddqn"] == pytest.approx(
+        data["grid"][0]["episodes_per_s"] / data["grid"][1]["episodes_per_s"])
     for r in data["grid"]:
         for field in ("envs", "seeds", "iterations", "compile_s", "run_s", "episodes_per_s",
                       "env_steps_per_s", "updates_per_s", "ratio_to_first_E1_S1", "cost_vs_ddqn"):
