@@ -1,4 +1,4 @@
-"""NumPy baselines of one environment step (SPEC section 4) for the benchmark comparison.
+"""NumPy baselines of one environment step (docs/model.md) for the benchmark comparison.
 
 Two forms of the same step on the paper scenario (vortex current, energy refusal, clipping,
 drift and decay with the ``1e-6`` threshold, salvage, the four rewards):
@@ -109,7 +109,7 @@ def reset_single(p: NumpyParams) -> dict:
 
 
 def _current_point(x: float, y: float, p: NumpyParams) -> tuple[float, float]:
-    """Vortex current (sum of Lamb-Oseen eddies, SPEC section 2) at one point."""
+    """Vortex current (sum of Lamb-Oseen eddies, docs/model.md) at one point."""
     cx = cy = 0.0
     d2 = p.core_radius * p.core_radius
     for e in range(p.eddy_center.shape[0]):
@@ -128,7 +128,7 @@ def _clip(v: float, hi: float) -> float:
 
 
 def step_single(state: dict, actions, p: NumpyParams):
-    """One joint step of one environment, with Python loops (SPEC section 4, in order).
+    """One joint step of one environment, with Python loops (docs/model.md).
 
     Returns ``(new_state, rewards (N_u,), done)``; ``state`` is not modified.
     """

@@ -1,7 +1,7 @@
 """Classical allocators: current-compensated steering, optimal assignment, greedy coalitions.
 
 The hand-made cases put the AUVs where the right choice is known; every expected number is
-worked out in the test from the SPEC formulas (Eqs. 5, 6, 10 and the vortex of section 2).
+worked out in the test from the model's formulas (docs/model.md) (Eqs. 5, 6, 10 and the vortex of section 2).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""APAA (Sec. 5, SPEC sections 8-9): the TSM (Eq. 19), the APAM (Eqs. 20-30), its momentum
+"""APAA (Sec. 5, docs/apaa.md): the TSM (Eq. 19), the APAM (Eqs. 20-30), its momentum
 (Eqs. 31-32), the amended action choice (Eq. 33), the batched update, and the APAA agent in
 the training loop, the checkpoints and the CLI.
 
@@ -660,7 +660,7 @@ def test_amended_distributions_skip_completed_and_dissolved_targets():
     np.testing.assert_allclose(off, np.stack([softmax(x.astype(float)) for x in q]), rtol=1e-6)
 
 
-# --------------------------------------------------------- batched update, SPEC section 9
+# --------------------------------------------------------- batched update, docs/training.md
 
 
 def test_observe_episodes_equals_sequential_updates():

@@ -1,4 +1,4 @@
-"""The DDQN learner's pieces on tiny arrays (SPEC section 7), rlax-style.
+"""The DDQN learner's pieces on tiny arrays (docs/training.md), rlax-style.
 
 Expected values are worked out by hand in the test or recomputed independently in numpy from
 the network's own outputs; nothing is read back from the function under test.

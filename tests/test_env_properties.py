@@ -1,9 +1,9 @@
 """Batch equivalence and property tests of the environment over random scenarios.
 
 (a) ``jax.vmap`` of ``step`` over 1024 random scenarios equals stepping them one at a time.
-(b) Hypothesis draws a random scenario (SPEC section 6) and a random action sequence; the
+(b) Hypothesis draws a random scenario (docs/model.md) and a random action sequence; the
     whole episode is one jitted ``lax.scan``, and every step is checked against the rules of
-    SPEC section 4, re-derived here in NumPy (float64) from the stacked states.
+    docs/model.md, re-derived here in NumPy (float64) from the stacked states.
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ B = 1024
 
 @functools.cache
 def _random_batch():
-    """``B`` random scenarios (SPEC section 6), one ``random_params`` draw per key."""
+    """``B`` random scenarios (docs/model.md), one ``random_params`` draw per key."""
     return jax.jit(jax.vmap(lambda k: random_params(k)))(jax.random.split(KEY, B))
 
 
@@ -217,7 +217,7 @@ def _check_episode(params, s0, obs0, states, obs, rew, done, info):
         row = seq[i][seq[i] >= 0]
         assert len(set(row.tolist())) == len(row) == S.task_count[-1, i]
 
-    # Each valid step against SPEC section 4, recomputed in float64.
+    # Each valid step against docs/model.md, recomputed in float64.
     current = _vortex_np if params.current_model == "vortex" else _paper_np
     eddy_arg = sc.eddy_strength if params.current_model == "vortex" else sc.eddy_coef
     for t in range(T):

@@ -1,6 +1,6 @@
-"""Hand-computed one-step cases of the environment (SPEC sections 2-6).
+"""Hand-computed one-step cases of the environment (docs/model.md).
 
-Every expected value below is worked out from the SPEC formulas in the test itself (the
+Every expected value below is worked out from the model's formulas (docs/model.md) in the test itself (the
 arithmetic is written out), never read back from the code under test.
 """
 
@@ -34,7 +34,7 @@ paper_current = jax.jit(_paper_current)
 K_DRAG = 3.425  # k of Eq. 5 (Table 8)
 S2 = math.sqrt(0.5)
 
-# Action indices (SPEC section 3): 0 stay, 1..8 N NE E SE S SW W NW at vmax, 9..16 at 0.7 vmax.
+# Action indices (docs/model.md): 0 stay, 1..8 N NE E SE S SW W NW at vmax, 9..16 at 0.7 vmax.
 STAY, N, NE, E, SE, S, SW, W, NW = range(9)
 SLOW = 8  # slow version of direction a is a + SLOW
 
@@ -72,7 +72,7 @@ def run(params, action_seq, state=None):
 
 
 def vortex_ref(p, centres, strengths, delta):
-    """SPEC section 2 written out in plain Python (independent of apaa_jax.env.current)."""
+    """docs/model.md written out in plain Python (independent of apaa_jax.env.current)."""
     cx = cy = 0.0
     for (px, py), g in zip(centres, strengths, strict=True):
         dx, dy = p[0] - px, p[1] - py
@@ -366,7 +366,7 @@ def test_weight_decays_to_exactly_zero_after_one_over_alpha_steps():
 
 @pytest.mark.parametrize("w0", [3.7, 2.3, 4.9, 2.0])
 def test_every_weight_dissolves_by_step_100(w0):
-    # SPEC 4.3: with alpha = 0.01 every target has dissolved by step 100; 100 float32
+    # docs/model.md: with alpha = 0.01 every target has dissolved by step 100; 100 float32
     # subtractions of 0.01 w0 alone leave ~1e-6 w0 for w0 = 3.7, the exact schedule does not.
     sc = scenario([[9, 9]], [[1, 1]], weight=[w0])
     out = run(EnvParams(scenario=sc), [[STAY]] * 100)
@@ -424,7 +424,7 @@ def test_emergency_scales_with_weight_at_salvage_step():
 
 
 def test_paper_task_reward_of_salvaging_everything_at_once():
-    # Tables 6-7 (SPEC section 6) typed in by hand.
+    # Tables 6-7 (docs/model.md) typed in by hand.
     powers, speeds = [5.0, 2.0, 2.0], [1.0, 3.0, 3.0]
     weights = [4.0, 2.0, 2.0, 3.0, 2.0]
     e0 = [9.7894, 7.3135, 8.66, 7.3227, 8.405]
@@ -786,7 +786,7 @@ def test_observation_at_reset_paper():
         close(obs[i, 14:19], [0.0, 0.4, 0.8, 0.97894, 0.0], atol=1e-6)
         close(obs[i, 29:34], [0.6, 1.0, 0.6, 0.73227, 0.0], atol=1e-6)  # target 3 at (8, 10)
         close(obs[i, 34:39], [-0.6, -0.8, 0.4, 0.8405, 0.0], atol=1e-6)  # target 4 at (2, 1)
-    # Current at own position (SPEC's four paper eddies), scale 1.
+    # Current at own position (the project's four eddies), scale 1.
     centres, g = [[3, 3], [7, 7], [2, 8], [8, 2]], [1.0, -1.0, 0.8, -0.8]
     for i, pos in enumerate([(5, 1), (10, 3), (3, 6)]):
         close(obs[i, 39:41], vortex_ref(pos, centres, g, 1.0), atol=1e-5)

@@ -1,4 +1,4 @@
-"""Proportional prioritized replay (Schaul et al. 2016; SPEC section 10) on tiny buffers.
+"""Proportional prioritized replay (Schaul et al. 2016; docs/training.md) on tiny buffers.
 
 Expected values are worked out by hand or recomputed in numpy from the stored priorities; the
 sampling test checks frequencies with a chi-square statistic and checks the statistic's power.
@@ -188,7 +188,7 @@ def test_update_priorities_formula_and_running_max():
     buf = update(buf, jnp.array([1]), jnp.array([0.1]), alpha, eps)
     assert float(buf.priorities[1]) == pytest.approx((0.1 + eps) ** alpha, rel=1e-5)
     assert float(buf.max_priority) == pytest.approx((2.0 + eps) ** alpha, rel=1e-6)
-    # Larger ones raise it; the SPEC defaults are alpha 0.6, eps 1e-6.
+    # Larger ones raise it; the documented defaults are alpha 0.6, eps 1e-6.
     buf = update(buf, jnp.array([0]), jnp.array([9.0]))
     assert float(buf.max_priority) == pytest.approx((9.0 + 1e-6) ** 0.6, rel=1e-6)
     assert per.ALPHA == 0.6 and per.PRIORITY_EPS == 1e-6

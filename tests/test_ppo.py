@@ -1,4 +1,4 @@
-"""PPO-Clip pieces (SPEC section 10) on hand-computed tiny arrays."""
+"""PPO-Clip pieces (docs/training.md) on hand-computed tiny arrays."""
 
 from __future__ import annotations
 

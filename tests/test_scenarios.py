@@ -1,4 +1,4 @@
-"""Scenario presets (Tables 6-8), the random generator (Sec. 6.1) and the JSON format (SPEC 6)."""
+"""Scenario presets (Tables 6-8), the random generator (Sec. 6.1) and the JSON format (docs/model.md)."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ from apaa_jax.env.scenarios import (
 )
 
 # ---------------------------------------------------------------------------------------------
-# Paper scenario: Tables 6-8 and SPEC section 6, written out from the tables.
+# Paper scenario: Tables 6-8 and docs/model.md, written out from the tables.
 
 PAPER_SCENARIO = {
     "auv_pos": [[5, 1], [10, 3], [3, 6]],
@@ -72,7 +72,7 @@ def test_paper_constants_table_8(field):
 def test_paper_sizes_max_task_reward_and_overrides():
     p = paper_params()
     assert (p.num_auvs, p.num_targets, p.scenario.num_eddies) == (3, 5, 4)
-    # SPEC section 3: 3 AUVs x sum(e0) of Table 7 is the paper's "maximum task reward 125".
+    # docs/model.md: 3 AUVs x sum(e0) of Table 7 is the paper's "maximum task reward 125".
     assert 3 * float(np.sum(p.scenario.target_emergency)) == pytest.approx(124.5, abs=0.05)
     q = paper_params(decay=0.02, current_model="paper")
     assert (q.decay, q.current_model, q.drag) == (0.02, "paper", 3.425)
@@ -80,10 +80,10 @@ def test_paper_sizes_max_task_reward_and_overrides():
 
 
 # ---------------------------------------------------------------------------------------------
-# Random scenarios (Sec. 6.1, SPEC section 6).
+# Random scenarios (Sec. 6.1, docs/model.md).
 
 N_DRAWS = 256
-RANGES = [  # field, low, high (SPEC section 6 / RandomScenarioConfig defaults)
+RANGES = [  # field, low, high (docs/model.md / RandomScenarioConfig defaults)
     ("auv_pos", 0.0, 10.0),
     ("target_pos", 0.0, 10.0),
     ("eddy_center", 0.0, 10.0),

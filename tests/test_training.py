@@ -1,4 +1,4 @@
-"""The training loop (SPEC sections 7 and 9): one compiled iteration, seeds, learning, the host
+"""The training loop (docs/training.md): one compiled iteration, seeds, learning, the host
 loop's files, resume and its errors, and the train/eval/plot CLI. Tiny sizes throughout."""
 
 from __future__ import annotations

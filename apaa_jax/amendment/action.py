@@ -1,4 +1,4 @@
-"""Action choice amended by the APAM (Sec. 5.3, Eq. 33; SPEC section 8)."""
+"""Action choice amended by the APAM (Sec. 5.3, Eq. 33; docs/apaa.md)."""
 
 from __future__ import annotations
 

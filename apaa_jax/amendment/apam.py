@@ -1,4 +1,4 @@
-"""The automatic policy amendment matrix (Sec. 5.2, Eqs. 20-32; SPEC section 8).
+"""The automatic policy amendment matrix (Sec. 5.2, Eqs. 20-32; docs/apaa.md).
 
 For AUV ``m`` every matrix is ``N_m x N_m`` with entry ``[i, j]`` = "picks target ``i`` as its
 ``j``-th target". Each function works on one AUV's slice of the TSM; :func:`compute_apam`
@@ -40,7 +40,7 @@ def column_normalize(m):
 def range_weights(values, min_r, max_r, clip: bool):
     """Eq. 20 (``clip=False``) and Eq. 27 (``clip=True``): ``(v - MIN_R) / (MAX_R - MIN_R)``.
 
-    Both are 1 where ``MAX_R == MIN_R`` (SPEC section 8).
+    Both are 1 where ``MAX_R == MIN_R`` (docs/apaa.md).
     """
     span = max_r - min_r
     w = (values - min_r) / jnp.where(span > 0, span, 1.0)

@@ -30,7 +30,7 @@ class AmendmentState:
 
 @dataclasses.dataclass(frozen=True)
 class AmendmentConfig:
-    """APAA's constants (Table 5, SPEC section 8)."""
+    """APAA's constants (Table 5, docs/apaa.md)."""
 
     tsm_size: int = 15
     eta: float = 0.1
@@ -72,7 +72,7 @@ def observe_episode(cfg: AmendmentConfig, state: AmendmentState, seq, tcr, sr) -
 
 
 def observe_episodes(cfg: AmendmentConfig, state: AmendmentState, seqs, tcrs, srs):
-    """:func:`observe_episode` for ``E`` episodes in env-index order (SPEC section 9)."""
+    """:func:`observe_episode` for ``E`` episodes in env-index order (docs/training.md)."""
 
     def body(s, ep):
         return observe_episode(cfg, s, *ep), None

@@ -1,4 +1,4 @@
-"""The team-level task sequence matrix (Sec. 5.1, Eq. 19; SPEC section 8).
+"""The team-level task sequence matrix (Sec. 5.1, Eq. 19; docs/apaa.md).
 
 Row ``k`` holds one episode: every AUV's task sequence (targets in salvage order, padded with
 -1), that episode's team cumulative reward ``V_R[k]``, the subtask rewards ``V_SR[k, m, :]``

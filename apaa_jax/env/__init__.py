@@ -1,4 +1,4 @@
-"""The multi-AUV salvage environment (Secs. 2 and 4 of the paper, SPEC sections 1-6)."""
+"""The multi-AUV salvage environment (Secs. 2 and 4 of the paper, docs/model.md)."""
 
 from apaa_jax.env.actions import NUM_ACTIONS, check_actions
 from apaa_jax.env.environment import AUVSalvageEnv, reset, step

@@ -1,4 +1,4 @@
-"""The 17 discrete actions of Sec. 4.2 (SPEC section 3).
+"""The 17 discrete actions of Sec. 4.2 (docs/model.md).
 
 ``0`` = stay (no propulsion, drift only); ``1..8`` = N, NE, E, SE, S, SW, W, NW at the AUV's
 maximum speed; ``9..16`` = the same eight directions at ``slow_fraction * vmax``.

@@ -1,4 +1,4 @@
-"""Kinematics, energy, target drift and decay, salvage (Eqs. 5-11, SPEC section 4 steps 1-4).
+"""Kinematics, energy, target drift and decay, salvage (Eqs. 5-11, docs/model.md).
 
 Each rule is its own pure function on arrays, so each can be tested on hand-computed values.
 """
@@ -21,7 +21,7 @@ def commanded_velocity(actions, vmax, slow_fraction):
 
 
 def apply_energy(velocity, energy, drag, dt):
-    """Energy cost ``LE_i = k |v_i|^3 dt`` (Eq. 5) and the refusal rule (SPEC 4.1).
+    """Energy cost ``LE_i = k |v_i|^3 dt`` (Eq. 5) and the refusal rule (docs/model.md).
 
     An AUV whose cost would exceed its remaining energy does not propel this step.
 
@@ -47,7 +47,7 @@ def drift_and_decay(pos, weight, weight0, is_open, current, region, dt, decay, t
     """Open targets drift with the current (Eq. 11) and dissolve (Eq. 7); others stay frozen.
 
     ``w(t+1) = max(0, w(t) - alpha w0 dt)``, and a weight below ``threshold * w0`` becomes 0
-    so float rounding cannot keep a target alive (SPEC 4.3).
+    so float rounding cannot keep a target alive (docs/model.md).
 
     The threshold alone does not achieve that in float32: 100 rounded subtractions of
     ``0.01 w0`` can leave up to ~1.5e-6 w0. So with ``steps_done = t + 1`` given, a target
@@ -74,7 +74,7 @@ def pairwise_distance(a, b):
 
 
 def salvage(dist, power, weight, candidates, salvage_radius):
-    """Which candidate targets complete this step, and by whom (Eq. 10, SPEC 4.4).
+    """Which candidate targets complete this step, and by whom (Eq. 10, docs/model.md).
 
     Args:
       dist: ``(N_u, N_m)`` distances at ``t+1``.

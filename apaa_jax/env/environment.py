@@ -1,8 +1,8 @@
 """The gymnax-style facade: ``reset(key, params)`` and ``step(key, state, actions, params)``.
 
-One step follows SPEC section 4 in order. A step taken on a finished episode returns the state
-unchanged with zero rewards, so episodes of a batch can run side by side to ``max_steps``
-with done masks (SPEC section 9) and no per-step reset.
+One step follows the order of operations in docs/model.md. A step taken on a finished
+episode returns the state unchanged with zero rewards, so episodes of a batch can run side
+by side to ``max_steps`` with done masks (docs/training.md) and no per-step reset.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def reset(key, params: EnvParams):
 
 
 def _append_salvages(state: EnvState, salvagers, rew):
-    """Append this step's salvages to each AUV's task sequence (SPEC section 8, first bullet).
+    """Append this step's salvages to each AUV's task sequence (docs/apaa.md).
 
     Targets completed in the same step enter in index order. The subtask reward of the first
     one is the AUV's reward since its previous salvage, this step included; a second salvage
@@ -80,7 +80,7 @@ def _append_salvages(state: EnvState, salvagers, rew):
 
 
 def step(key, state: EnvState, actions, params: EnvParams):
-    """One joint step ``t -> t+1`` (SPEC section 4, in its order).
+    """One joint step ``t -> t+1`` (docs/model.md).
 
     Args:
       key: unused (the dynamics are deterministic), kept for the gymnax API.
@@ -179,7 +179,7 @@ def step(key, state: EnvState, actions, params: EnvParams):
         subtask_reward=sr,
         reward_since_salvage=since,
     )
-    # A finished episode stays as it was (episode-synchronous batches, SPEC section 9).
+    # A finished episode stays as it was (episode-synchronous batches, docs/training.md).
     valid = ~state.done
     new_state = jax.tree.map(lambda new, old: jnp.where(valid, new, old), new_state, state)
     zero = jnp.zeros_like(rew)

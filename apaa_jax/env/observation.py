@@ -1,4 +1,4 @@
-"""Each AUV's observation (Sec. 4.1, SPEC section 5)."""
+"""Each AUV's observation (Sec. 4.1, docs/model.md)."""
 
 from __future__ import annotations
 

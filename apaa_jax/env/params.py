@@ -28,7 +28,7 @@ class Scenario:
     target_weight: jnp.ndarray
     """``(N_m,)`` initial weights ``w0_j`` [kg] (Eq. 7)."""
     target_emergency: jnp.ndarray
-    """``(N_m,)`` initial emergencies ``e0_j`` (Eq. 8 scaled by ``e0_j``, SPEC section 3)."""
+    """``(N_m,)`` initial emergencies ``e0_j`` (Eq. 8 scaled by ``e0_j``, docs/model.md)."""
     eddy_center: jnp.ndarray
     """``(m, 2)`` eddy centres ``p_e`` (Eq. 1)."""
     eddy_strength: jnp.ndarray
@@ -51,14 +51,14 @@ class Scenario:
 
 @struct.dataclass
 class EnvParams:
-    """A scenario plus every constant of the model (SPEC sections 1-5, Table 8)."""
+    """A scenario plus every constant of the model (docs/model.md, Table 8)."""
 
     scenario: Scenario
     """The AUVs, targets and eddies."""
     region: float = 10.0
     """Side ``L`` of the square region ``[0, L]^2`` [m] (Sec. 6.1)."""
     dt: float = 1.0
-    """Step length [s] (SPEC section 1)."""
+    """Step length [s] (docs/model.md)."""
     salvage_radius: float = 0.5
     """``R_c``: an AUV closer than this to a target helps salvage it (Eq. 10, Table 8) [m]."""
     collision_radius: float = 0.1
@@ -78,7 +78,7 @@ class EnvParams:
     collision_penalty: float = 2.0
     """``r_o = -collision_penalty`` when another AUV is within ``tau`` (Eq. 16)."""
     dissolve_threshold: float = 1e-6
-    """A weight below ``dissolve_threshold * w0`` is set to 0 (SPEC section 4, step 3)."""
+    """A weight below ``dissolve_threshold * w0`` is set to 0 (docs/model.md)."""
     obs_speed_scale: float = 3.0
     """Velocities are divided by this in observations (largest speed of Sec. 6.1) [m/s]."""
     obs_weight_scale: float = 5.0
@@ -95,7 +95,7 @@ class EnvParams:
     :class:`~apaa_jax.env.current.GridCurrent` matching ``current_model``; ``None`` for the
     steady eddies (``vortex``, ``paper``), which read the scenario's ``eddies``."""
     max_steps: int = struct.field(pytree_node=False, default=100)
-    """Episode length limit; truncation after this many steps (SPEC section 1)."""
+    """Episode length limit; truncation after this many steps (docs/model.md)."""
     current_model: str = struct.field(pytree_node=False, default="vortex")
     """``"vortex"`` (the default steady eddies), ``"paper"`` (Eqs. 2-3 as printed),
     ``"double_gyre"``, ``"moving_eddies"`` or ``"grid"`` (``docs/currents.md``)."""
@@ -111,7 +111,7 @@ class EnvParams:
 
 @struct.dataclass
 class EpisodeMetrics:
-    """Running per-episode metrics (SPEC section 4, last paragraph)."""
+    """Running per-episode metrics (docs/model.md)."""
 
     tcr: jnp.ndarray
     """Team cumulative reward: sum of ``r_i`` over AUVs and steps."""
@@ -162,7 +162,7 @@ class EnvState:
     task_count: jnp.ndarray
     """``(N_u,)`` int32: salvages so far (the index ``j`` of the AUV's current subtask)."""
     subtask_reward: jnp.ndarray
-    """``(N_u, N_m)`` SR of each entry of ``task_seq`` (SPEC section 8); 0 where padded."""
+    """``(N_u, N_m)`` SR of each entry of ``task_seq`` (docs/apaa.md); 0 where padded."""
     reward_since_salvage: jnp.ndarray
     """``(N_u,)`` reward summed since the AUV's previous salvage (or the episode start)."""
 

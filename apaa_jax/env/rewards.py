@@ -1,4 +1,4 @@
-"""The four reward terms of Sec. 4.3 (Eqs. 14-18, SPEC section 4 step 5)."""
+"""The four reward terms of Sec. 4.3 (Eqs. 14-18, docs/model.md)."""
 
 from __future__ import annotations
 
@@ -46,7 +46,7 @@ def collision_reward(auv_dist, tau, penalty):
 
 
 def emergency(weight, weight0, emergency0):
-    """``emerg_j = e0_j * w_j / w0_j`` (Eq. 8 scaled by ``e0_j``, SPEC section 3)."""
+    """``emerg_j = e0_j * w_j / w0_j`` (Eq. 8 scaled by ``e0_j``, docs/model.md)."""
     return emergency0 * weight / weight0
 
 

@@ -1,6 +1,6 @@
 """Scenario JSON files: reading with validation, writing, and ``paper|random|FILE`` specs.
 
-The format (missing top-level constants take the SPEC defaults)::
+The format (missing top-level constants take the documented defaults)::
 
     {"region": 10.0, "dt": 1.0, "max_steps": 100, "salvage_radius": 0.5,
      "collision_radius": 0.1, "drag": 3.425, "decay": 0.01, "core_radius": 1.0,

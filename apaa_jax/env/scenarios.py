@@ -1,4 +1,4 @@
-"""Scenario presets (Tables 6-8) and the random generator of Sec. 6.1 (SPEC section 6)."""
+"""Scenario presets (Tables 6-8) and the random generator of Sec. 6.1 (docs/model.md)."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ def make_scenario(auv_pos, auv_speed, auv_power, auv_energy, target_pos, target_
 
 
 def paper_scenario() -> Scenario:
-    """Tables 6-7 with SPEC's four eddies (the paper gives none)."""
+    """Tables 6-7 with the project's four eddies (the paper gives none)."""
     return make_scenario(
         auv_pos=[[5, 1], [10, 3], [3, 6]],
         auv_speed=[1, 3, 3],
@@ -58,14 +58,14 @@ def paper_params(**overrides) -> EnvParams:
 
 @dataclasses.dataclass(frozen=True)
 class RandomScenarioConfig:
-    """Ranges of the random generator (Sec. 6.1, SPEC section 6)."""
+    """Ranges of the random generator (Sec. 6.1, docs/model.md)."""
 
     num_auvs: int = 3
     """``N_u`` (Sec. 6.1: three AUVs)."""
     num_targets: int = 5
     """``N_m`` (Sec. 6.1: five targets)."""
     num_eddies: int = 4
-    """Eddies in the field (SPEC section 6: four)."""
+    """Eddies in the field (four, as in the paper scenario)."""
     region: float = 10.0
     """Positions and eddy centres are uniform in ``[0, region]^2`` [m]."""
     weight: tuple[float, float] = (2.0, 5.0)
@@ -79,7 +79,7 @@ class RandomScenarioConfig:
     energy: float = 600.0
     """AUV energy ``MAXE`` (Table 6) [J]."""
     strength: tuple[float, float] = (0.5, 1.5)
-    """Eddy ``|G| ~ U[0.5, 1.5]`` with a uniform sign (SPEC section 2)."""
+    """Eddy ``|G| ~ U[0.5, 1.5]`` with a uniform sign (docs/model.md)."""
 
 
 def random_scenario(key, config: RandomScenarioConfig = RandomScenarioConfig()) -> Scenario:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 METRIC_NAMES = ("tcr", "task_reward", "energy_used", "collisions", "time", "salvaged")
-"""Episode metrics in the order every table and CSV uses (SPEC section 4)."""
+"""Episode metrics in the order every table and CSV uses (docs/model.md)."""
 
 
 def _f(x) -> float:

@@ -52,7 +52,7 @@ class DDQN:
     updates_per_round: int
     sample: Callable = rb.sample_uniform
     prioritized: bool = False
-    """Proportional prioritized replay (SPEC section 10) instead of uniform sampling."""
+    """Proportional prioritized replay (docs/training.md) instead of uniform sampling."""
     per_alpha: float = per.ALPHA
     per_beta0: float = per.BETA0
     per_beta1: float = per.BETA1
@@ -142,7 +142,7 @@ class DDQN:
 
 
 def make_optimizer(lr: float, l2: float) -> optax.GradientTransformation:
-    """Adam with ``l2 * w`` added to the gradient of every kernel (SPEC section 7)."""
+    """Adam with ``l2 * w`` added to the gradient of every kernel (docs/training.md)."""
     return optax.chain(
         optax.masked(optax.add_decayed_weights(l2), l2_regularization_mask), optax.adam(lr)
     )

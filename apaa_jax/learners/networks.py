@@ -1,4 +1,4 @@
-"""The MLP shared by every AUV (Table 3: two hidden layers, tanh; SPEC section 7)."""
+"""The MLP shared by every AUV (Table 3: two hidden layers, tanh; docs/training.md)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""PPO-Clip (SPEC section 10) with a shared actor and critic for every AUV.
+"""PPO-Clip (docs/training.md) with a shared actor and critic for every AUV.
 
 On-policy: the behaviour policy is the current policy (params are fixed while the ``E``
 episodes are collected), so :meth:`PPO.update` recomputes the old log-probabilities and values
@@ -250,7 +250,7 @@ def make_optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformat
 
 
 def make_ppo(config, obs_dim: int, num_actions: int) -> PPO:
-    """Build the learner from a config (missing fields take the SPEC section 10 defaults)."""
+    """Build the learner from a config (missing fields take the documented defaults)."""
     get = lambda name, default: getattr(config, name, default)  # noqa: E731
     return PPO(
         network=ActorCritic(

@@ -1,6 +1,6 @@
-"""Proportional prioritized experience replay (Schaul et al., 2016) for DDQN (SPEC section 10).
+"""Proportional prioritized experience replay (Schaul et al., 2016) for DDQN (docs/training.md).
 
-SPEC section 10: proportional priorities on DDQN, ``alpha = 0.6``, ``beta`` annealed linearly
+docs/training.md: proportional priorities on DDQN, ``alpha = 0.6``, ``beta`` annealed linearly
 ``0.4 -> 1`` and priority ``eps = 1e-6``.
 
 Proportional variant (Schaul et al. 2016, Sec. 3.3): slot ``i`` stores the priority
@@ -34,13 +34,13 @@ from flax import struct
 from apaa_jax.learners import replay_buffer as rb
 
 ALPHA = 0.6
-"""Priority exponent (SPEC section 10)."""
+"""Priority exponent (docs/training.md)."""
 BETA0 = 0.4
-"""Initial importance-sampling exponent (SPEC section 10)."""
+"""Initial importance-sampling exponent (docs/training.md)."""
 BETA1 = 1.0
-"""Final importance-sampling exponent (SPEC section 10)."""
+"""Final importance-sampling exponent (docs/training.md)."""
 PRIORITY_EPS = 1e-6
-"""Added to ``|td|`` so that no stored transition has zero priority (SPEC section 10)."""
+"""Added to ``|td|`` so that no stored transition has zero priority (docs/training.md)."""
 
 
 @struct.dataclass
@@ -144,7 +144,7 @@ def update_priorities(buf: PrioritizedBuffer, indices, td, alpha=ALPHA,
 def beta_schedule(progress, beta0=BETA0, beta1=BETA1):
     """Linear anneal of the importance exponent, ``beta0 -> beta1`` as ``progress`` goes 0 -> 1.
 
-    ``progress`` (e.g. updates done / total updates) is clipped to ``[0, 1]`` (SPEC section 10;
+    ``progress`` (e.g. updates done / total updates) is clipped to ``[0, 1]`` (docs/training.md;
     Schaul et al. 2016, Sec. 3.4).
     """
     t = jnp.clip(jnp.asarray(progress, jnp.float32), 0.0, 1.0)

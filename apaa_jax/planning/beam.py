@@ -1,6 +1,6 @@
 """Beam search over joint actions: a feasible, near-optimal plan to measure optimality gaps.
 
-The environment is deterministic (SPEC section 4), so a plan is a fixed ``(T, N_u)`` action
+The environment is deterministic (docs/model.md), so a plan is a fixed ``(T, N_u)`` action
 sequence from reset. :func:`beam_search` keeps ``width`` states and, at every step, expands
 each of them by all ``17 ** N_u`` joint actions and keeps the ``width`` best distinct children.
 The objective is the team reward ``metrics.tcr`` (``"tcr"``) or the completion reward

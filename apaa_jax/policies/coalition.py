@@ -55,8 +55,8 @@ def coalition_plan(state, params, current=None, *, leftover="coalition"):
 
     Up to ``N_m`` rounds (a ``lax.fori_loop``; a round with nothing left to allocate changes
     nothing). In each, every open, unallocated target that the free AUVs can cover gets the
-    score ``emerg_j / max(T_j, dt)``: ``emerg_j = e0_j w_j / w0_j`` (Eq. 8 as scaled in SPEC
-    section 3) is the reward its completion pays now (Eq. 17), and it is earned no earlier
+    score ``emerg_j / max(T_j, dt)``: ``emerg_j = e0_j w_j / w0_j`` (Eq. 8 as scaled in
+    docs/model.md) is the reward its completion pays now (Eq. 17), and it is earned no earlier
     than the coalition's arrival ``T_j``, so this is reward per unit of time committed.
     The ``dt`` floor makes targets reachable within one step equally urgent by time, and
     ranks them by emergency alone. The best target takes its coalition; ties go to the lower

@@ -29,7 +29,7 @@ def _action_velocities(state, params):
     """``(N_u, 17, 2)`` velocity each action would really command, refusal included.
 
     An action whose energy ``k |v|^3 dt`` (Eq. 5) exceeds the AUV's remaining energy is
-    refused by the environment (SPEC 4.1) and drifts like stay, so it is scored as drift:
+    refused by the environment (docs/model.md) and drifts like stay, so it is scored as drift:
     otherwise a nearly empty AUV would keep "choosing" a full-speed move it cannot make.
     Returns ``(velocity, cost)``, cost ``(N_u, 17)`` the energy each action would spend.
     """
@@ -48,9 +48,9 @@ def _action_velocities(state, params):
 def next_target_pos(state, params, current=None):
     """``(N_m, 2)`` where each target will be at ``t+1``: ``clip(mp + dt C(mp), 0, L)`` (Eq. 11).
 
-    Salvage is checked against the targets' *new* positions (SPEC 4.4), so steering at this
+    Salvage is checked against the targets' *new* positions (docs/model.md), so steering at this
     point instead of the present one removes the one-step lag an AUV would otherwise chase.
-    Completed targets are frozen (SPEC 4.3) and keep their position. ``current`` is the field
+    Completed targets are frozen (docs/model.md) and keep their position. ``current`` is the field
     at the targets, evaluated here when not given.
     """
     if current is None:
@@ -156,7 +156,7 @@ def steer(state, params, goal_pos, has_goal=None, current=None, *, stay_fraction
 
 
 def affordable_speed(state, params):
-    """``(N_u,)`` fastest speed each AUV can still pay for this step (Eq. 5, SPEC 4.1).
+    """``(N_u,)`` fastest speed each AUV can still pay for this step (Eq. 5, docs/model.md).
 
     ``vmax`` if a full-speed step is affordable, else ``slow_fraction * vmax`` if a slow one
     is, else 0: an AUV that has spent its energy only drifts, and time estimates that ignored

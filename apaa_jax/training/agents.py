@@ -65,7 +65,7 @@ def flatten_valid(batch: EpisodeBatch):
 @dataclasses.dataclass(frozen=True)
 class DQNAgent:
     """DDQN (Eq. 13) in the loop: epsilon-greedy on Q, every valid step into the pool, then
-    ``E / L`` training rounds (SPEC sections 7 and 9)."""
+    ``E / L`` training rounds (docs/training.md)."""
 
     learner: DDQN
     rounds_per_iteration: int

@@ -1,4 +1,4 @@
-"""Training configuration: every default of SPEC sections 7-10 as a documented field."""
+"""Training configuration: every default of the learners (docs/training.md, docs/apaa.md) as a documented field."""
 
 from __future__ import annotations
 
@@ -25,27 +25,27 @@ class TrainConfig:
     episodes: int = 5000
     """Training episodes per seed (Table 4: EPISODE = 5000)."""
     num_envs: int = 1
-    """``E``: episodes played side by side per iteration (SPEC section 9; 1 = Algorithm 1)."""
+    """``E``: episodes played side by side per iteration (docs/training.md; 1 = Algorithm 1)."""
     num_seeds: int = 1
     """``S``: independent runs, vmapped into one program."""
     seed: int = 0
     """Base random seed; seed ``s`` of a sweep uses ``fold_in(PRNGKey(seed), s)``."""
     hidden: int = 64
-    """Width of each hidden layer (SPEC section 7)."""
+    """Width of each hidden layer (docs/training.md)."""
     layers: int = 2
     """Hidden layers (Table 3: 2, tanh)."""
     lr: float = 1e-3
     """Adam learning rate (Table 3)."""
     l2: float = 1e-4
-    """L2 coefficient added to the gradient of kernels (MATLAB's L2Regularization, SPEC 7)."""
+    """L2 coefficient added to the gradient of kernels (MATLAB's L2Regularization, docs/training.md)."""
     batch_size: int = 300
     """Transitions per update (Table 3: batch 300)."""
     gamma: float = 0.99
-    """Discount factor (SPEC section 7)."""
+    """Discount factor (docs/training.md)."""
     buffer_size: int = 100_000
-    """Replay capacity in transitions (SPEC section 7)."""
+    """Replay capacity in transitions (docs/training.md)."""
     target_period: int = 100
-    """Copy the online network to the target network every this many updates (SPEC 7)."""
+    """Copy the online network to the target network every this many updates (docs/training.md)."""
     eps0: float = 0.8
     """Initial exploration rate ``eps(0)`` (Table 4)."""
     eps_decay: float = 0.995
@@ -53,9 +53,9 @@ class TrainConfig:
     train_every: int = 1
     """``L``: a training round follows every ``L`` episodes (Algorithm 1 line 22)."""
     updates_per_round: int = 3
-    """``G``: double-Q updates per round, each on its own batch (SPEC 7; 1 = paper-literal)."""
+    """``G``: double-Q updates per round, each on its own batch (docs/training.md; 1 = paper-literal)."""
     eval_every: int = 250
-    """Greedy evaluation period in episodes (SPEC section 7)."""
+    """Greedy evaluation period in episodes (docs/training.md)."""
     iters_per_call: int = 0
     """``K``: iterations per compiled call; 0 picks ``eval_every / num_envs`` (at least 1)."""
     keep_checkpoints: int = 3
@@ -64,7 +64,7 @@ class TrainConfig:
     """Index of this run's first seed: a sweep worker training seeds ``o..o+S-1`` of a larger
     sweep sets it to ``o``, so each seed is the same run wherever it trains."""
     random_scenarios: bool = False
-    """Draw a fresh random scenario (Sec. 6.1, SPEC section 6) at every episode reset, of the
+    """Draw a fresh random scenario (Sec. 6.1, docs/model.md) at every episode reset, of the
     run scenario's size and region, instead of replaying the run scenario; greedy evaluation
     during training stays on the run scenario. ``train --scenario random`` sets it."""
     tsm_size: int = 15
@@ -84,33 +84,33 @@ class TrainConfig:
     apam_renormalize: bool = True
     """APAA: renormalise Eq. 30's weights over defined indicators (see docs/apaa.md)."""
     entropy_clip: float = 10.0
-    """APAA: clip of the exponent of ``w_e`` (Eq. 25, SPEC section 8)."""
+    """APAA: clip of the exponent of ``w_e`` (Eq. 25, docs/apaa.md)."""
     apaa_key: str = "index"
     """APAA: what the TSM and APAM rows are keyed by: ``index`` (the paper's target index,
     Sec. 5.1), or the target's rank by initial ``emergency`` or by initial ``weight`` (largest
     first), which means the same thing in every scenario (docs/apaa.md)."""
     per_alpha: float = 0.6
-    """PER: priority exponent ``alpha`` (SPEC section 10)."""
+    """PER: priority exponent ``alpha`` (docs/training.md)."""
     per_beta0: float = 0.4
-    """PER: importance-sampling exponent at the start, annealed linearly (SPEC section 10)."""
+    """PER: importance-sampling exponent at the start, annealed linearly (docs/training.md)."""
     per_beta1: float = 1.0
-    """PER: importance-sampling exponent at the end of the run (SPEC section 10)."""
+    """PER: importance-sampling exponent at the end of the run (docs/training.md)."""
     per_eps: float = 1e-6
-    """PER: priority = ``|td| + per_eps`` (SPEC section 10)."""
+    """PER: priority = ``|td| + per_eps`` (docs/training.md)."""
     ppo_lambda: float = 0.95
-    """PPO: GAE ``lambda`` (SPEC section 10)."""
+    """PPO: GAE ``lambda`` (docs/training.md)."""
     ppo_clip: float = 0.2
-    """PPO: clip range of the probability ratio (SPEC section 10)."""
+    """PPO: clip range of the probability ratio (docs/training.md)."""
     ppo_epochs: int = 4
-    """PPO: passes over each iteration's data (SPEC section 10)."""
+    """PPO: passes over each iteration's data (docs/training.md)."""
     ppo_minibatches: int = 4
-    """PPO: minibatches per epoch (SPEC is silent; 4)."""
+    """PPO: minibatches per epoch (the paper is silent; 4)."""
     ppo_ent_coef: float = 0.01
-    """PPO: entropy bonus coefficient (SPEC section 10)."""
+    """PPO: entropy bonus coefficient (docs/training.md)."""
     ppo_vf_coef: float = 0.5
-    """PPO: value-loss coefficient (SPEC is silent; the usual 0.5)."""
+    """PPO: value-loss coefficient (the paper is silent; the usual 0.5)."""
     ppo_max_grad_norm: float = 0.5
-    """PPO: global gradient-norm clip (SPEC is silent; the usual 0.5)."""
+    """PPO: global gradient-norm clip (the paper is silent; the usual 0.5)."""
     network: str = "mlp"
     """Policy network: ``mlp`` (the paper's, Table 3; for reproducing the paper) or
     ``attention`` (egocentric entity features, attention over AUVs and targets, one set of
@@ -239,7 +239,7 @@ class TrainConfig:
 
     @property
     def rounds_per_iteration(self) -> int:
-        """Training rounds after each iteration (``E / L``, SPEC section 9)."""
+        """Training rounds after each iteration (``E / L``, docs/training.md)."""
         return self.num_envs // self.train_every
 
     @property

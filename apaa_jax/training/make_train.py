@@ -1,7 +1,7 @@
 """``make_train(config, env_params)``: the whole training iteration as one XLA program.
 
 PureJaxRL-style: everything below is pure and jittable. One *iteration* plays ``E`` episodes
-side by side from reset to ``max_steps`` (done-masked, SPEC section 9), then hands them to the
+side by side from reset to ``max_steps`` (done-masked, docs/training.md), then hands them to the
 agent's ``learn``. ``chunk`` scans ``K`` iterations; ``jax.vmap`` over the runner state makes
 ``S`` seeds one program.
 """
