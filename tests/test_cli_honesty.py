@@ -42,6 +42,7 @@ from apaa_jax.training import interrupt
 from apaa_jax.training.progress import train_fields
 from apaa_jax.training.resume import ResumeConflict, config_differences, reconcile
 from experiments.run import build_parser, main
+from tests.tiny import tiny_scenario
 
 pytestmark = pytest.mark.xdist_group("cli_honesty")  # one worker builds the shared runs
 
@@ -56,16 +57,6 @@ BOUNDS = {"task_reward": (0.0, MAX_TASK + 1e-4), "energy_used": (0.0, math.inf),
           "salvage_rate": (0.0, 1.0), "task_fraction": (0.0, 1.0)}
 
 
-def tiny_scenario(path: Path) -> Path:
-    """Two AUVs, two targets, one eddy, 20 steps: small programs, quick episodes."""
-    from apaa_jax.env import EnvParams, make_scenario, save_scenario
-
-    sc = make_scenario(auv_pos=[[3, 3], [7, 7]], auv_speed=[1, 1], auv_power=[3, 3],
-                       auv_energy=[600, 600], target_pos=[[3, 5], [7, 5]],
-                       target_weight=[2, 2], target_emergency=[8, 8], eddy_center=[[5, 5]],
-                       eddy_strength=[1.0])
-    save_scenario(path, EnvParams(scenario=sc, max_steps=20))
-    return path
 FORBIDDEN = (re.compile(r"(?<![\d.])500(?![\d.])"), re.compile(r"last 4"),
              re.compile(r"(?<![\d.])5000(?![\d.])"))
 

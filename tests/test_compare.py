@@ -7,6 +7,7 @@ import json
 import pytest
 
 from experiments.run import main
+from tests.tiny import tiny_scenario
 
 TINY = ["--seeds", "2", "--episodes", "24", "--envs", "4", "--no-progress",
         "--set", "buffer_size=2000", "--set", "batch_size=32", "--set", "eval_every=8",
@@ -17,12 +18,17 @@ FILES = ("report.md", "fig7_tcr.png", "fig8_task_reward.png", "fig9_energy_colli
 
 @pytest.fixture(scope="module")
 def comparison(tmp_path_factory, compile_cache):
-    out = tmp_path_factory.mktemp("cmp") / "c"
-    assert main(["compare", "--out", str(out), *TINY]) == 0
-    return out
+    # Two AUVs and two targets: the four learners' programs compile in half the time of
+    # the paper scenario's, and every file of the report is still written.
+    base = tmp_path_factory.mktemp("cmp")
+    args = [*TINY, "--scenario", str(tiny_scenario(base / "tiny.json"))]
+    out = base / "c"
+    assert main(["compare", "--out", str(out), *args]) == 0
+    return out, args
 
 
 def test_compare_writes_every_file(comparison):
+    comparison, _ = comparison
     for name in FILES:
         assert (comparison / name).stat().st_size > 0, name
     for algo in ("ddqn", "per", "ppo", "apaa"):
@@ -52,14 +58,16 @@ def test_compare_writes_every_file(comparison):
 
 
 def test_compare_resumes_without_retraining(comparison):
+    comparison, args = comparison
     before = {a: (comparison / a / "metrics.csv").read_bytes() for a in ("ddqn", "apaa")}
-    assert main(["compare", "--out", str(comparison), *TINY]) == 0
+    assert main(["compare", "--out", str(comparison), *args]) == 0
     for a, data in before.items():
         assert (comparison / a / "metrics.csv").read_bytes() == data
 
 
 def test_compare_refuses_other_settings_without_overwrite(comparison, capsys):
-    args = [x if x != "24" else "32" for x in TINY]
+    comparison, args = comparison
+    args = [x if x != "24" else "32" for x in args]
     assert main(["compare", "--out", str(comparison), *args]) == 2
     assert "other settings" in capsys.readouterr().err
     assert json.loads((comparison / "compare.json").read_text())["episodes"] == 24

@@ -27,9 +27,11 @@ def _rows(path):
         return list(csv.DictReader(f))
 
 
-def _same_runs(path_a, path_b, count, columns=COLUMNS, exact=False):
+def _same_runs(path_a, path_b, count, columns=COLUMNS, exact=False, keep=None):
     key = lambda r: (int(r["seed"]), int(r["episode"]))  # noqa: E731
     a, b = sorted(_rows(path_a), key=key), sorted(_rows(path_b), key=key)
+    if keep is not None:
+        a = [r for r in a if keep(r)]
     assert len(a) == len(b) == count
     assert [key(r) for r in a] == [key(r) for r in b]
     for x, y in zip(a, b):
@@ -58,11 +60,18 @@ def test_two_worker_sweep_equals_one_process(tmp_path, one_process):
 
 
 def test_two_process_distributed_sweep_equals_one_process(tmp_path, one_process):
-    """jax.distributed on localhost (gloo), seeds sharded 2 + 2: the same numbers, bit for bit,
-    as one process, and one run directory in ``train``'s format."""
+    """jax.distributed on localhost (gloo), seeds sharded 2 + 2, stopped after 8 episodes and
+    resumed to 12: the same numbers, bit for bit, as one uninterrupted process, and one run
+    directory in ``train``'s format. (Two distributed runs, not three: the uninterrupted
+    distributed run would only repeat the reference.)"""
     out = tmp_path / "dist"
+    short = [x if x != "12" else "8" for x in TINY]
     assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--runtime",
-                 "distributed", "--out", str(out), *TINY]) == 0
+                 "distributed", "--out", str(out), *short]) == 0
+    _same_runs(one_process / "metrics.csv", out / "metrics.csv", 4 * 8, exact=True,
+               keep=lambda r: int(r["episode"]) <= 8)  # episodes count from 1
+    assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--runtime",
+                 "distributed", "--out", str(out), "--resume", *TINY]) == 0
     _same_runs(one_process / "metrics.csv", out / "metrics.csv", 4 * 12, exact=True)
     _same_runs(one_process / "eval.csv", out / "eval.csv", 4 * 2, columns=("tcr", "task_reward"),
                exact=True)
@@ -71,15 +80,6 @@ def test_two_process_distributed_sweep_equals_one_process(tmp_path, one_process)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["seeds"] == 4 and summary["episodes"] == 12
     assert (out / "learning_curves.png").stat().st_size > 0
-
-    # Stopped after 8 episodes and resumed to 12 (both distributed): the uninterrupted numbers.
-    part = tmp_path / "part"
-    short = [x if x != "12" else "8" for x in TINY]
-    assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--runtime",
-                 "distributed", "--out", str(part), *short]) == 0
-    assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--runtime",
-                 "distributed", "--out", str(part), "--resume", *TINY]) == 0
-    _same_runs(out / "metrics.csv", part / "metrics.csv", 4 * 12, exact=True)
 
 
 def test_distributed_sweep_refuses_seeds_not_divisible(tmp_path, capsys):
