@@ -6,6 +6,8 @@ import dataclasses
 import typing
 
 ALGOS = ("ddqn", "per", "ppo", "apaa")
+LOG_MODES = ("none", "tensorboard")
+"""Values of :attr:`TrainConfig.log`."""
 """Learners ``--algo`` accepts."""
 NETWORKS = ("mlp", "attention")
 """``mlp``: the paper's flat network (Table 3); ``attention``: the size-agnostic generalist."""
@@ -60,6 +62,10 @@ class TrainConfig:
     """``K``: iterations per compiled call; 0 picks ``eval_every / num_envs`` (at least 1)."""
     keep_checkpoints: int = 3
     """Orbax checkpoints kept (the newest ones)."""
+    log: str = "none"
+    """Extra per-seed logging beside ``metrics.csv``: ``"none"`` or ``"tensorboard"`` (event
+    files under ``tensorboard/seed_<s>/``; needs the ``tensorboard`` extra). It never changes
+    the numbers a run produces."""
     seed_offset: int = 0
     """Index of this run's first seed: a sweep worker training seeds ``o..o+S-1`` of a larger
     sweep sets it to ``o``, so each seed is the same run wherever it trains."""
@@ -174,6 +180,7 @@ class TrainConfig:
         need(isinstance(self.seed_offset, int) and self.seed_offset >= 0, "seed_offset",
              "an integer >= 0")
         need(isinstance(self.random_scenarios, bool), "random_scenarios", "true or false")
+        need(self.log in LOG_MODES, "log", f"one of {list(LOG_MODES)}")
         need(isinstance(self.tsm_size, int) and self.tsm_size >= 1, "tsm_size", "an integer >= 1")
         need(isinstance(self.amend_after, int) and self.amend_after >= 0, "amend_after", "an integer >= 0")
         need(0 < self.eta < 1, "eta", "in (0, 1)")
