@@ -6,9 +6,9 @@ import dataclasses
 import typing
 
 ALGOS = ("ddqn", "per", "ppo", "apaa")
+"""Learners ``--algo`` accepts."""
 LOG_MODES = ("none", "tensorboard")
 """Values of :attr:`TrainConfig.log`."""
-"""Learners ``--algo`` accepts."""
 NETWORKS = ("mlp", "attention")
 """``mlp``: the paper's flat network (Table 3); ``attention``: the size-agnostic generalist."""
 INTERFACES = ("motion", "macro")
