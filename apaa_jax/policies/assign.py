@@ -1,18 +1,22 @@
 """Optimal one-to-one assignment of AUVs to open targets, re-planned every step.
 
 The solver is the Hungarian (Kuhn-Munkres) algorithm in its shortest-augmenting-path form
-with row and column potentials, written with ``lax`` loops so it compiles, vmaps and keeps
-static shapes. It was chosen over an auction because it is exact on float costs as they
-are: an auction is only optimal for integer costs with ``eps < 1/n``, which would mean
-quantising the time estimates (optimal for the rounded costs, not the real ones) and tuning
-a scaling schedule. Its loops have a fixed bound (``n`` rows, at most ``n + 1`` Dijkstra-like
-iterations and ``n`` augmentation steps per row), so no iteration cap can cut it short.
+with row and column potentials, as :func:`optax.assignment.hungarian_algorithm` implements
+it with ``lax`` loops (it compiles, vmaps and keeps static shapes). It was chosen over an
+auction because it is exact on float costs as they are: an auction is only optimal for
+integer costs with ``eps < 1/n``, which would mean quantising the time estimates (optimal
+for the rounded costs, not the real ones) and tuning a scaling schedule. Its loops have a
+fixed bound, so no iteration cap can cut it short.
+
+Ties: the solver takes the first column of least reduced cost at every step, the same rule
+as the hand-written solver this module used before, so the assignments (and every committed
+allocator result) are the same, ties included (``tests/test_assign_optax.py``).
 """
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
+import optax
 
 from apaa_jax.env.current import current_at, episode_time
 from apaa_jax.policies.steering import eta, next_target_pos, steer
@@ -30,62 +34,9 @@ def solve_assignment(cost):
     """
     cost = jnp.asarray(cost, jnp.float32)
     n = cost.shape[0]
-    # 1-based as in the textbook formulation: column 0 is a virtual start, row 0 unused.
-    a = jnp.zeros((n + 1, n + 1), jnp.float32).at[1:, 1:].set(cost)
-    cols = jnp.arange(n + 1)
-    inf = jnp.float32(jnp.inf)
-
-    def add_row(i, carry):
-        u, v, p, way = carry
-        p = p.at[0].set(i)
-        minv = jnp.full((n + 1,), inf)
-        used = jnp.zeros((n + 1,), bool)
-
-        def search_cond(c):
-            _, _, p, _, _, _, j0 = c
-            return p[j0] != 0
-
-        def search(c):
-            # One Dijkstra step on reduced costs: grow the alternating tree by the cheapest
-            # column, then shift potentials so every tree edge stays tight (reduced cost 0).
-            u, v, p, way, minv, used, j0 = c
-            used = used.at[j0].set(True)
-            i0 = p[j0]
-            reduced = a[i0] - u[i0] - v
-            free = ~used & (cols > 0)
-            better = free & (reduced < minv)
-            minv = jnp.where(better, reduced, minv)
-            way = jnp.where(better, j0, way)
-            masked = jnp.where(free, minv, inf)
-            j1 = jnp.argmin(masked)
-            delta = masked[j1]
-            u = u.at[p].add(jnp.where(used, delta, 0.0))
-            v = jnp.where(used, v - delta, v)
-            minv = jnp.where(free, minv - delta, minv)
-            return u, v, p, way, minv, used, j1
-
-        u, v, p, way, _, _, j0 = jax.lax.while_loop(
-            search_cond, search, (u, v, p, way, minv, used, jnp.zeros((), jnp.int32))
-        )
-
-        def augment(c):
-            p, j0 = c
-            j1 = way[j0]
-            return p.at[j0].set(p[j1]), j1
-
-        p, _ = jax.lax.while_loop(lambda c: c[1] != 0, augment, (p, j0))
-        return u, v, p, way
-
-    init = (
-        jnp.zeros((n + 1,), jnp.float32),
-        jnp.zeros((n + 1,), jnp.float32),
-        jnp.zeros((n + 1,), jnp.int32),
-        jnp.zeros((n + 1,), jnp.int32),
-    )
-    _, _, p, _ = jax.lax.fori_loop(1, n + 1, add_row, init)
-    # p[j] = row (1-based) matched to column j (1-based); invert to a column per row.
-    col_of_row = jnp.zeros((n + 1,), jnp.int32).at[p[1:]].set(jnp.arange(n, dtype=jnp.int32))
-    return col_of_row[1:]
+    # For a square matrix optax returns (row matched to column j, j) for j = 0..n-1.
+    rows, cols = optax.assignment.hungarian_algorithm(cost)
+    return jnp.zeros((n,), jnp.int32).at[rows].set(cols.astype(jnp.int32))
 
 
 def assign_targets(cost, is_open):
