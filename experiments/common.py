@@ -6,6 +6,8 @@ import json
 import time
 from pathlib import Path
 
+from apaa_jax.reports.files import write_json  # noqa: F401 (the commands write with it)
+
 
 class UsageError(Exception):
     """A bad command-line argument or input file; the CLI prints it and exits with status 2."""
@@ -43,14 +45,6 @@ def check_new_file(path, overwrite: bool) -> Path:
         raise UsageError(f"'{path}' exists; pass --overwrite to replace it")
     path.parent.mkdir(parents=True, exist_ok=True)
     return path
-
-
-def write_json(path, data) -> None:
-    """Write ``data`` as indented JSON, through a temporary file so a crash leaves no half file."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1) + "\n")
-    tmp.replace(path)
 
 
 def read_json(path, what: str):

@@ -1,147 +1,35 @@
 """``compare``: DDQN, PER, PPO-Clip and APAA on one scenario, and the paper's Figs. 7-10 and
-Tables 9-10 with seeds and confidence intervals."""
+Tables 9-10 with seeds and confidence intervals (:mod:`apaa_jax.reports.compare`)."""
 
 from __future__ import annotations
 
-import json
-import shutil
-import types
 from pathlib import Path
 
 import jax
-import numpy as np
 
-from apaa_jax.analysis.convergence import definition
-from apaa_jax.analysis.intervals import (
-    describe,
-    format_mean_sd,
-    format_stat,
-    method_for,
-    summarize,
-)
-from apaa_jax.analysis.intervals import note as interval_note
-from apaa_jax.analysis.ratios import format_share
-from apaa_jax.analysis.windows import (
-    evaluations_label,
-    final_label,
-    final_window,
-    plural,
-    smoothing_label,
-    smoothing_window,
-)
+from apaa_jax.analysis.intervals import describe, method_for
+from apaa_jax.analysis.windows import plural, smoothing_label
 from apaa_jax.env.trajectory import metrics_to_dict, trajectory_to_dict
 from apaa_jax.policies import ALLOCATORS
-from apaa_jax.training import interrupt, metrics_log
-from apaa_jax.training.checkpoint import Checkpointer
-from apaa_jax.training.config import ALGOS, TrainConfig
+from apaa_jax.reports import compare as report
+from apaa_jax.reports.plots import plot_comparison, plot_trajectories
+from apaa_jax.reports.text import short_metrics
+from apaa_jax.reports.training import greedy_evaluation, metric_bounds, write_evaluation
+from apaa_jax.training.config import ALGOS
 from apaa_jax.training.rollout import rollout
 from apaa_jax.training.runs import policy_from_spec
-from experiments import options
-from experiments.analysis import episodes_to_fraction, final_level, seed_curves
 from experiments.common import UsageError, scenario_from_args, write_json
-from experiments.plan_cmd import gap_cells, yardstick
-from experiments.plots import plot_comparison, plot_trajectories
-from experiments.train_cmd import last_evals, metric_bounds, run_eval, train_and_report
+from experiments.suite import checkpoint_here, config_for, prepare, train_all
 
-ORDER = ("ddqn", "per", "ppo", "apaa")
-"""Algorithms in the paper's order (Tables 9-10)."""
-NAMES = {"ddqn": "DDQN", "per": "PER", "ppo": "PPO-Clip", "apaa": "APAA"}
-
-PAPER_TABLE9_HOURS = {"ddqn": 2.75, "per": 3.77, "ppo": 0.74, "apaa": 0.5}
-"""Table 9: convergence time in hours (MATLAB 2018b, i7-10700)."""
-
-PAPER_TABLE10 = {
-    "ddqn": {"task_reward": 105, "collisions": 3, "energy_used": 560, "time": 84},
-    "per": {"task_reward": 110, "collisions": 2, "energy_used": 650, "time": 75},
-    "ppo": {"task_reward": 82, "collisions": 4, "energy_used": 1350, "time": 111},
-    "apaa": {"task_reward": 117, "collisions": 0, "energy_used": 337, "time": 12},
-}
-"""Table 10: performance after 5000 episodes."""
-
-TABLE10_COLUMNS = (("task_reward", "task reward", True), ("collisions", "collisions", False),
-                   ("energy_used", "energy [J]", False), ("time", "time [s]", False))
-"""(metric, label, higher is better)."""
-
-
-PAPER_EPISODES = 5000
-"""Episodes per run behind the paper's Table 9 hours (Table 4)."""
+ORDER = report.ORDER
+OWNED = {"algo": "--algos"}
+"""Config fields ``compare`` sets itself (no ``--set`` may)."""
 
 
 def _settings(args) -> dict:
     return {"scenario": args.scenario, "seed": args.seed, "episodes": args.episodes,
             "envs": args.envs, "seeds": args.seeds, "algos": list(args.algos), "set": args.set or [],
             "plan_width": args.plan_width}
-
-
-def _prepare(out: Path, settings: dict, overwrite: bool) -> None:
-    record = out / "compare.json"
-    if record.exists():
-        old = json.loads(record.read_text())
-        if old != settings and not overwrite:
-            diff = sorted(k for k in settings if old.get(k) != settings[k])
-            raise UsageError(
-                f"'{out}' holds a comparison with other settings ({', '.join(diff)}); pass "
-                "--overwrite to replace it, or the same settings to resume it"
-            )
-        if old != settings:
-            shutil.rmtree(out)
-    elif out.exists() and any(out.iterdir()) and not overwrite:
-        raise UsageError(f"'{out}' already holds results; pass --overwrite to replace them")
-    elif out.exists() and overwrite:
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    record.write_text(json.dumps(settings, indent=1))
-
-
-OWNED = {"algo": "--algos"}
-"""Config fields ``compare`` sets itself (no ``--set`` may)."""
-
-
-def config_for(algo: str, args, random_scenarios: bool = False, owned=None) -> TrainConfig:
-    """The config ``compare`` (or ``generalize``) trains ``algo`` with."""
-    return options.train_config(args, algo=algo, owned=owned or OWNED,
-                                random_scenarios=random_scenarios)
-
-
-def _train_one(algo: str, args, params, out: Path, label: str | None = None,
-               random_scenarios: bool = False, owned=None) -> dict:
-    config = config_for(algo, args, random_scenarios, owned)
-    run = out / algo
-    resume = (run / "config.json").exists()
-    if resume:
-        ck = Checkpointer(run / "checkpoints", keep=config.keep_checkpoints)
-        done = ck.latest_step()
-        ck.close()
-        if done is None:  # interrupted before the first checkpoint: start it again
-            shutil.rmtree(run)
-            resume = False
-    return train_and_report(config, params, run, label or args.scenario, resume=resume,
-                            progress=not args.no_progress, quiet=True)
-
-
-def train_all(algos, args, params, out: Path, label: str | None = None,
-              random_scenarios: bool = False, owned=None, where: str = "") -> dict:
-    """Train (or resume) every algorithm into ``out/<algo>``; a Ctrl-C names the one it
-    stopped in."""
-    summaries = {}
-    for i, algo in enumerate(algos):
-        print(f"[{where}{algo}] training {plural(args.seeds, 'seed')} x {args.episodes} "
-              "episodes ...", flush=True)
-        try:
-            summaries[algo] = _train_one(algo, args, params, out, label, random_scenarios, owned)
-        except interrupt.Interrupted as err:
-            err.where = f"{where}{algo}, algorithm {i + 1} of {len(algos)}"
-            raise
-        print(f"[{where}{algo}] done in {summaries[algo]['wall_s']:.1f} s "
-              f"(compile {summaries[algo]['compile_s']:.1f} s)", flush=True)
-    return summaries
-
-
-def checkpoint_here(args, what: str) -> None:
-    """After training, between report steps: stop on Ctrl-C (the command's next run redoes
-    only the report, every learner is trained and checkpointed)."""
-    if interrupt.requested():
-        interrupt.stop_here(args.episodes, args.episodes, where=f"training done; {what}")
 
 
 def run_compare(args) -> dict:
@@ -153,62 +41,30 @@ def run_compare(args) -> dict:
     if missing:
         raise UsageError(f"algorithms {missing} are not available in this build (have {list(ALGOS)})")
     for a in algos:  # every conflict is refused before anything is written
-        config_for(a, args)
+        config_for(a, args, OWNED)
     params = scenario_from_args(args)
     out = Path(args.out)
-    _prepare(out, _settings(args), args.overwrite)
-
-    summaries = train_all(algos, args, params, out)
-    metrics = {a: metrics_log.read_csv(out / a / "metrics.csv") for a in algos}
-    evals = {a: metrics_log.read_csv(out / a / "eval.csv") for a in algos}
+    prepare(out, _settings(args), args.overwrite)
+    results = train_all(algos, args, params, out, args.scenario, OWNED)
     bounds = metric_bounds(params)
     S = args.seeds
-    n_episodes = len(seed_curves(metrics[algos[0]], "tcr")[0])
-    last = final_window(n_episodes)
-    window = smoothing_window(n_episodes)
+    stats = report.compare_statistics(results, bounds)
+    window = stats["windows"]["smoothing_episodes"]
 
     # Figs. 7-9.
     checkpoint_here(args, "the figures are not drawn")
-    curves = {c: {a: seed_curves(metrics[a], c) for a in algos}
-              for c in ("tcr", "task_reward", "energy_used", "collisions")}
-    band = describe(method_for(S), S)
+    curves = stats.pop("curves")
     caption = (f"on '{args.scenario}': mean over {plural(S, 'seed')} of the "
-               f"{smoothing_label(window)} of the training episodes; band: {band}, clipped to "
-               "the possible range")
-    plot_comparison([("team cumulative reward", curves["tcr"], bounds["tcr"])],
-                    out / "fig7_tcr.png", window=window,
-                    title=f"Fig. 7: team cumulative reward {caption}")
-    plot_comparison([("task reward", curves["task_reward"], bounds["task_reward"])],
-                    out / "fig8_task_reward.png", window=window,
-                    title=f"Fig. 8: task reward {caption}")
-    plot_comparison([("(a) energy used [J]", curves["energy_used"], bounds["energy_used"]),
-                     ("(b) collisions", curves["collisions"], bounds["collisions"])],
-                    out / "fig9_energy_collisions.png", window=window,
-                    title=f"Fig. 9: energy and collisions {caption}")
-
-    # Table 10 (greedy evaluation, the last evaluations per seed) and convergence.
-    ge = {a: last_evals(evals[a], bounds=bounds) for a in algos}
-    table10 = {a: {col: ge[a]["metrics"][col] for col, _, _ in TABLE10_COLUMNS} for a in algos}
-    ep_tcr = {a: curves["tcr"][a] for a in algos}
-    finals = {a: final_level(c, last) for a, (_, c) in ep_tcr.items()}
-    best_algo = max(algos, key=lambda a: finals[a].mean())
-    best_final = float(finals[best_algo].mean())
-    conv = {}
-    span = (1.0, float(n_episodes))
-    for a, (ep, c) in ep_tcr.items():
-        reach = episodes_to_fraction(ep, c, 0.9, last=last, window=window, target=best_final)
-        own = episodes_to_fraction(ep, c, 0.9, last=last, window=window)
-        conv[a] = {"final_tcr": summarize(finals[a], *bounds["tcr"]),
-                   "to_90pct_best": summarize(reach[np.isfinite(reach)], *span),
-                   "reached": int(np.isfinite(reach).sum()),
-                   "to_90pct_own": summarize(own[np.isfinite(own)], *span),
-                   "reached_own": int(np.isfinite(own).sum()),
-                   "auc": summarize(c.mean(axis=1), *bounds["tcr"])}
-    windows = {"final_episodes": last, "smoothing_episodes": window, "episodes": n_episodes,
-               "evaluations": {a: ge[a]["evaluations"] for a in algos},
-               "evaluation_episodes": {a: ge[a]["episodes"] for a in algos},
-               "convergence_definition": definition(0.9, window, last,
-                                                     "the target level")}
+               f"{smoothing_label(window)} of the training episodes; band: "
+               f"{describe(method_for(S), S)}, clipped to the possible range")
+    for name, panels, title in (
+            ("fig7_tcr.png", [("team cumulative reward", "tcr")], "Fig. 7: team cumulative reward"),
+            ("fig8_task_reward.png", [("task reward", "task_reward")], "Fig. 8: task reward"),
+            ("fig9_energy_collisions.png", [("(a) energy used [J]", "energy_used"),
+                                            ("(b) collisions", "collisions")],
+             "Fig. 9: energy and collisions")):
+        plot_comparison([(label, curves[m], bounds[m]) for label, m in panels], out / name,
+                        window=window, title=f"{title} {caption}")
 
     # The classical allocators and the best plan found on the same scenario.
     checkpoint_here(args, "the allocators and the plan are not evaluated")
@@ -218,24 +74,25 @@ def run_compare(args) -> dict:
             jax.random.PRNGKey(0), params)
         allocators[name] = metrics_to_dict(final.metrics)
         alloc_traj[name] = trajectory_to_dict(s0, traj, final)
-    eval_tcr = {a: ge[a]["metrics"]["tcr"]["mean"] for a in algos}
     plan = None
     if args.plan_width:
+        from apaa_jax.analysis.gaps import yardstick
+
         print(f"[plan] beam search, width {args.plan_width}, both objectives ...", flush=True)
-        plan = yardstick(params, args.plan_width, progress=not args.no_progress)
-        cells = {a: gap_cells(eval_tcr[a], table10[a]["task_reward"]["mean"], plan) for a in algos}
-        cells.update({n: gap_cells(m["tcr"], m["task_reward"], plan) for n, m in allocators.items()})
-        plan["gaps"] = {n: [c["share"] for c in v] for n, v in cells.items()}
-        plan["share_notes"] = {n: [c["note"] for c in v] for n, v in cells.items()}
+        plan = report.plan_gaps(
+            yardstick(params, args.plan_width, progress=not args.no_progress),
+            {a: (stats["eval_tcr"][a], stats["table10"][a]["task_reward"]["mean"])
+             for a in algos}, allocators)
 
     # Fig. 10: every learner's best greedy seed and the best allocator, side by side.
     checkpoint_here(args, "Fig. 10 is not drawn")
     panels = []
     for a in algos:
-        res = run_eval(types.SimpleNamespace(run=str(out / a), overwrite=True, no_progress=True))
-        data = json.loads((out / a / "eval_best_trajectory.json").read_text())
+        ev = greedy_evaluation(results[a])
+        write_evaluation(results[a], ev)  # the run folder's eval files, as `eval` writes them
+        data = ev["trajectory"]
         panels.append((params, data, f"{a.upper()}: best of {plural(S, 'seed')} (seed "
-                       f"{res['best_seed']})\n{short_metrics(data['metrics'])}"))
+                       f"{ev['best_seed']})\n{short_metrics(data['metrics'])}"))
     best_alloc = max(ALLOCATORS, key=lambda n: allocators[n]["task_reward"])
     panels.append((params, alloc_traj[best_alloc],
                    f"{best_alloc} (best allocator by task reward)\n"
@@ -245,172 +102,16 @@ def run_compare(args) -> dict:
                             + ("; APAA with the amendment" if "apaa" in algos else "")
                             + f") on '{args.scenario}' after {args.episodes} training episodes, "
                             "and the best allocator")
-    result = {"algos": algos, "table9": {a: {"wall_s": summaries[a]["wall_s"],
-                                             "compile_s": summaries[a]["compile_s"]} for a in algos},
-              "table10": table10, "convergence": conv, "best_algo": best_algo,
-              "best_final_tcr": best_final, "eval_tcr": eval_tcr, "allocators": allocators,
-              "best_allocator": best_alloc, "plan": plan, "windows": windows,
+    result = {"algos": algos, "table9": {a: {"wall_s": results[a].summary["wall_s"],
+                                             "compile_s": results[a].summary["compile_s"]}
+                                         for a in algos},
+              "table10": stats["table10"], "convergence": stats["convergence"],
+              "best_algo": stats["best_algo"], "best_final_tcr": stats["best_final_tcr"],
+              "eval_tcr": stats["eval_tcr"], "allocators": allocators,
+              "best_allocator": best_alloc, "plan": plan, "windows": stats["windows"],
               "episodes": args.episodes, "seeds": S}
     write_json(out / "compare_results.json", result)
-    (out / "report.md").write_text(render_report(args, result))
+    (out / "report.md").write_text(report.render_report(_settings(args), result))
     print(f"wrote {out}/report.md, fig7_tcr.png, fig8_task_reward.png, fig9_energy_collisions.png, "
           f"fig10_trajectories.png, compare_results.json")
     return result
-
-
-def short_metrics(m: dict) -> str:
-    """A panel subtitle: ``"task 115.3, TCR 94.1, 402 J, 0 coll., 17 s"``."""
-    return (f"task {m['task_reward']:.1f}, TCR {m['tcr']:.1f}, {m['energy_used']:.0f} J, "
-            f"{m['collisions']:g} coll., {m['time']:.0f} s")
-
-
-def _rank(values: dict, higher: bool) -> list[str]:
-    return sorted(values, key=lambda a: -values[a] if higher else values[a])
-
-
-def render_report(args, r: dict) -> str:
-    algos, t9, t10, conv = r["algos"], r["table9"], r["table10"], r["convergence"]
-    w = r["windows"]
-    S = args.seeds
-    extra = "".join(f" --set {x}" for x in (args.set or []))
-    if list(args.algos) != list(ORDER):
-        extra = " --algos " + " ".join(args.algos) + extra
-    ev_counts = sorted(set(w["evaluations"].values()))
-    ev_label = evaluations_label(ev_counts[0], w["evaluation_episodes"][algos[0]])
-    lines = [
-        f"# {' vs '.join(NAMES[a] for a in algos)} on the '{args.scenario}' scenario",
-        "",
-        f"{plural(S, 'seed')} x {args.episodes} episodes per algorithm, E = {args.envs} "
-        f"episodes per iteration, base seed {args.seed}"
-        + (f", overrides {args.set}" if args.set else "") + ".",
-        "Every number below was produced by this run; the paper's values stand beside them.",
-        "",
-        "Regenerate with:",
-        "",
-        "```bash",
-        f"python experiments/run.py compare --scenario {args.scenario} --seeds {S} "
-        f"--episodes {args.episodes} --envs {args.envs} --seed {args.seed} "
-        f"--plan-width {args.plan_width} --out DIR" + extra,
-        "```",
-        "",
-        "## Table 10: greedy evaluation after training",
-        "",
-        f"Mean ± sd over {plural(S, 'seed')} of each seed's mean over {ev_label}.",
-        "",
-        "| algorithm | " + " | ".join(f"{lab} (ours)" + " | " + f"{lab} (paper)" for _, lab, _ in TABLE10_COLUMNS) + " |",
-        "|---|" + "---:|---:|" * len(TABLE10_COLUMNS),
-    ]
-    for a in algos:
-        cells = []
-        for col, _, _ in TABLE10_COLUMNS:
-            cells += [format_mean_sd(t10[a][col]), str(PAPER_TABLE10[a][col])]
-        lines.append(f"| {a.upper()} | " + " | ".join(cells) + " |")
-    equal = args.episodes == PAPER_EPISODES
-    lines += ["", "## Table 9: wall time to train", "",
-              "All seeds of an algorithm train together as one vmapped XLA program on this "
-              "machine's CPU; the paper trained one run at a time in MATLAB.", ""]
-    if equal:
-        lines += ["| algorithm | wall [s] | of which compile [s] | per seed [s] | paper [h] | "
-                  "paper / ours per seed |", "|---|---:|---:|---:|---:|---:|"]
-    else:
-        lines += ["The paper's hours are for runs of its full length (Table 4), this run "
-                  f"trained {args.episodes} episodes per seed: not the same work, so no speed "
-                  "ratio is shown.", "",
-                  "| algorithm | wall [s] | of which compile [s] | per seed [s] | paper [h] |",
-                  "|---|---:|---:|---:|---:|"]
-    for a in algos:
-        wall, c = t9[a]["wall_s"], t9[a]["compile_s"]
-        per_seed = wall / S
-        row = f"| {a.upper()} | {wall:.1f} | {c:.1f} | {per_seed:.1f} | {PAPER_TABLE9_HOURS[a]} |"
-        if equal:
-            row += f" {PAPER_TABLE9_HOURS[a] * 3600 / per_seed:,.0f}x |"
-        lines.append(row)
-    conv_stats = [conv[a][k] for a in algos for k in ("final_tcr", "auc")]
-    lines += ["", "## Convergence", "",
-              f"Final TCR = per seed, the mean TCR of {final_label(w['final_episodes'])} of "
-              f"{w['episodes']}. 'To 90 %' = {definition(0.9, w['smoothing_episodes'], w['final_episodes'], 'the target level')}. "
-              f"The target is the best algorithm's final TCR ({r['best_algo'].upper()}, "
-              f"{r['best_final_tcr']:.1f}) or the algorithm's own final TCR. AUC = mean TCR "
-              "over all episodes. Episode counts are over the seeds that reach the level. "
-              + interval_note(conv_stats), "",
-              "| algorithm | final TCR | to 90 % of best (seeds reaching) | to 90 % of own final "
-              "(seeds reaching) | AUC |",
-              "|---|---:|---:|---:|---:|"]
-    for a in algos:
-        c = conv[a]
-        lines.append(f"| {a.upper()} | {format_stat(c['final_tcr'])} | "
-                     f"{format_stat(c['to_90pct_best'], 0, False)} ({c['reached']}/{S}) | "
-                     f"{format_stat(c['to_90pct_own'], 0, False)} ({c['reached_own']}/{S}) | "
-                     f"{format_stat(c['auc'])} |")
-    lines += ["", "## Classical allocators and the best plan", "",
-              "One episode of each allocator (deterministic) on the same scenario; learners as in "
-              f"Table 10 (TCR likewise from {ev_label})."]
-    plan = r.get("plan")
-    if plan:
-        lines += [f"Optimality gap: the share of the best plan's TCR ({plan['tcr']:.1f}) and task "
-                  f"reward ({plan['task_reward']:.1f}) each method reaches; beam search of width "
-                  f"{plan['width']}, one search per objective ({plan['search_s']:.0f} s), so these "
-                  "are shares of the best plan found, not of a proven optimum. A share is shown "
-                  "only where the plan's value is positive; '(above plan)' marks a method that "
-                  "beat the plan found, '(below 0)' a negative value."]
-    lines += ["", "| method | TCR | task reward | energy [J] | collisions | time [s] |"
-              + (" share of plan TCR | share of plan task reward |" if plan else ""),
-              "|---|---:|---:|---:|---:|---:|" + ("---:|---:|" if plan else "")]
-    notes = []
-    for name in [*algos, *r["allocators"]]:
-        if name in algos:
-            row = (f"| {name.upper()} | {r['eval_tcr'][name]:.1f} | " + " | ".join(
-                f"{t10[name][c]['mean']:.1f}" for c in ("task_reward", "energy_used", "collisions", "time")) + " |")
-        else:
-            m = r["allocators"][name]
-            row = (f"| {name} | {m['tcr']:.1f} | " + " | ".join(
-                f"{m[c]:.1f}" for c in ("task_reward", "energy_used", "collisions", "time")) + " |")
-        if plan:
-            cells = [{"share": v, "note": n} for v, n in zip(plan["gaps"][name],
-                                                             plan["share_notes"][name])]
-            row += f" {format_share(cells[0])} | {format_share(cells[1])} |"
-            notes += [f"{name}: {c['note']}" for c in cells if c["note"] and c["share"] is None]
-        lines.append(row)
-    if notes:
-        lines += ["", "No share: " + "; ".join(sorted(set(notes))) + "."]
-    lines += ["", "## Figures", "",
-              "![Fig. 7](fig7_tcr.png)", "", "![Fig. 8](fig8_task_reward.png)", "",
-              "![Fig. 9](fig9_energy_collisions.png)", "", "![Fig. 10](fig10_trajectories.png)", "",
-              "## Where we agree with the paper and where we don't", ""]
-    if not equal:
-        lines += [f"These orderings come from {args.episodes} training episodes per seed, the "
-                  "paper's from runs of its full length (Table 4), so they say little about "
-                  "the paper's claims.", ""]
-    lines += agreement(algos, t10, t9, conv)
-    return "\n".join(lines) + "\n"
-
-
-def agreement(algos, t10, t9, conv) -> list[str]:
-    """Plain statements comparing our orderings with the paper's."""
-    out = []
-    for col, label, higher in TABLE10_COLUMNS:
-        ours = _rank({a: t10[a][col]["mean"] for a in algos}, higher)
-        paper = _rank({a: PAPER_TABLE10[a][col] for a in algos}, higher)
-        verdict = "agrees" if ours[0] == paper[0] else "differs"
-        out.append(f"- **{label}**: best here is {ours[0].upper()}, in the paper "
-                   f"{paper[0].upper()} ({verdict}); our order {' > '.join(x.upper() for x in ours)} "
-                   f"(best first), the paper's {' > '.join(x.upper() for x in paper)}.")
-        for a in algos:
-            m = t10[a][col]["mean"]
-            p = PAPER_TABLE10[a][col]
-            if p and abs(m - p) / abs(p) > 0.25:
-                out.append(f"  - {a.upper()}: {m:.1f} here vs {p} in the paper "
-                           f"({'higher' if m > p else 'lower'} by {abs(m - p) / abs(p):.0%}).")
-    speed = _rank({a: conv[a]["to_90pct_best"]["mean"] if conv[a]["reached"]
-                   else np.inf for a in algos}, higher=False)
-    out.append(f"- **convergence**: fastest to 90 % of the best final TCR is {speed[0].upper()}; "
-               f"the paper finds APAA fastest (Fig. 7) "
-               f"({'agrees' if speed[0] == 'apaa' else 'differs'}).")
-    fastest = _rank({a: t9[a]["wall_s"] for a in algos}, higher=False)
-    paper_fastest = _rank({a: PAPER_TABLE9_HOURS[a] for a in algos}, higher=False)
-    out.append(f"- **training time**: quickest here is {fastest[0].upper()}, in the paper "
-               f"{paper_fastest[0].upper()} "
-               f"({'agrees' if fastest[0] == paper_fastest[0] else 'differs'}). Wall times here "
-               "include every seed at once and depend on episode lengths (a policy that finishes "
-               "early plays fewer steps).")
-    return out

@@ -1,6 +1,7 @@
 """Where each setting of a command came from, and the conflicts between sources.
 
-A config field can be set by a flag (``--episodes``), a ``--preset`` and ``--set NAME=VALUE``.
+A config field can be set by a flag (``--episodes``), a ``--config FILE`` (TOML or JSON), a
+``--preset`` and ``--set NAME=VALUE``.
 :func:`train_config` builds the :class:`~apaa_jax.training.config.TrainConfig` of a command
 and refuses (exit 2, naming both sources) a flag and a ``--set`` or preset of the same field,
 a ``--set`` of a field the command itself decides, and episodes that ``--envs`` does not
@@ -19,8 +20,11 @@ from pathlib import Path
 from experiments.common import UsageError
 
 FLAG_FIELDS = {"algo": "algo", "episodes": "episodes", "envs": "num_envs", "seeds": "num_seeds",
-               "seed": "seed"}
+               "seed": "seed", "log": "log"}
 """Option dest -> the :class:`TrainConfig` field it sets."""
+FLAG_CHANGES_ON_RESUME = frozenset({"log"})
+"""Fields whose flag may change them on ``--resume`` (the others need ``--set``, so that a flag
+typed again by habit never silently changes a run)."""
 
 
 def explicit_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[str]:
@@ -51,6 +55,43 @@ def flag_text(args, dest: str) -> str:
     return f"--{dest.replace('_', '-')} {value}"
 
 
+def config_file_sets(path) -> list[tuple[str, str, str]]:
+    """``[(field, raw value, source), ...]`` of a ``--config FILE``: a TOML (``.toml``) or
+    JSON table of config fields, each value given as ``--set`` would (the config checks
+    names and values, with the same errors)."""
+    if not path:
+        return []
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+    except OSError as err:
+        raise UsageError(f"--config '{path}' cannot be read: {err.strerror or err}") from None
+    try:
+        if path.suffix.lower() == ".json":
+            import json
+
+            data = json.loads(text)
+        else:
+            import tomllib
+
+            data = tomllib.loads(text.decode())
+    except ValueError as err:  # JSONDecodeError and TOMLDecodeError are ValueErrors
+        kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
+        raise UsageError(f"--config '{path}' is not valid {kind}: {err}") from None
+    if not isinstance(data, dict):
+        raise UsageError(f"--config '{path}' must hold a table of config fields, got "
+                         f"{type(data).__name__}")
+    out = []
+    for name, value in data.items():
+        raw = str(value).lower() if isinstance(value, bool) else str(value)
+        out.append((str(name), raw, f"--config {path} ({name}={raw})"))
+    return out
+
+
+def _config_file(args) -> list[tuple[str, str, str]]:
+    return config_file_sets(getattr(args, "config", None))
+
+
 def parse_sets(items) -> list[tuple[str, str, str]]:
     """``[(field, raw value, "--set field=value"), ...]`` of ``--set`` items (the config
     checks names and values)."""
@@ -78,7 +119,7 @@ def check_conflicts(args, owned: dict | None = None) -> dict:
                                 f"both set '{name}'; drop one, or override the preset with "
                                 f"--set {name}=...")
     seen = {}
-    for name, _, text in parse_sets(getattr(args, "set", None)):
+    for name, _, text in [*_config_file(args), *parse_sets(getattr(args, "set", None))]:
         if name in owned:
             problems.append(f"{text} conflicts with {owned[name]}, which sets '{name}' for "
                             "this command")
@@ -123,9 +164,10 @@ def train_config(args, *, algo: str | None = None, owned: dict | None = None,
     values["random_scenarios"] = (getattr(args, "scenario", None) == "random"
                                   if random_scenarios is None else random_scenarios)
     preset = getattr(args, "preset", None)
+    from_file = [f"{name}={raw}" for name, raw, _ in _config_file(args)]
     try:
         config = TrainConfig(**values).with_overrides(
-            [*extra_sets, *(preset_items(preset) if preset else []),
+            [*extra_sets, *from_file, *(preset_items(preset) if preset else []),
              *(getattr(args, "set", None) or [])])
     except ValueError as err:
         raise UsageError(str(err)) from None
@@ -170,3 +212,61 @@ def run_py() -> str:
 def command_line(argv: list[str]) -> str:
     """A shell command that runs ``run.py argv`` with this interpreter."""
     return shlex.join([sys.executable, run_py(), *argv])
+
+
+def resume_settings(args, scenario_from_args):
+    """``(config, env_params, scenario label)`` of ``train --out DIR --resume``: the run's
+    ``config.json``, with the changes it allows (``--set episodes=N``, ``--log``); options
+    given again that differ from it are all listed and refused."""
+    import json
+
+    from apaa_jax.env.scenario_io import params_from_dict, params_to_dict
+    from apaa_jax.training.config import TrainConfig
+    from apaa_jax.training.resume import (
+        RESUMABLE,
+        RESUMABLE_GENERALIST,
+        ResumeConflict,
+        reconcile,
+    )
+
+    if not args.out:
+        raise UsageError("--resume needs --out DIR, the run to continue")
+    cfg_path = Path(args.out) / "config.json"
+    if not cfg_path.exists():
+        raise UsageError(f"--resume: '{args.out}' holds no config.json, so there is no run to "
+                         "resume")
+    stored = json.loads(cfg_path.read_text())
+    check_conflicts(args)
+    generalist = stored.get("trainer") == "generalist"
+    base = TrainConfig.from_dict(stored["config"])
+    given_ = {}
+    for dest, field in FLAG_FIELDS.items():
+        if given(args, dest):
+            given_[field] = (getattr(args, dest), flag_text(args, dest),
+                             field in FLAG_CHANGES_ON_RESUME)
+    if args.preset:
+        for item in preset_items(args.preset):
+            name = item.split("=", 1)[0]
+            value = getattr(base.with_overrides([item]), name)
+            given_[name] = (value, f"--preset {args.preset} ({item})", False)
+    for name, raw, text in [*_config_file(args), *parse_sets(args.set)]:
+        try:
+            value = getattr(base.with_overrides([f"{name}={raw}"]), name)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+        given_[name] = (value, text, True)
+    problems = []
+    try:
+        # Against every field (defaults filled in): a run made before a field existed
+        # still resumes, and may set the new field where it is resumable.
+        merged = reconcile(base.to_dict(), given_,
+                           RESUMABLE_GENERALIST if generalist else RESUMABLE, str(args.out))
+    except ResumeConflict as err:
+        problems, merged = err.problems, None
+    if any(given(args, d) for d in ("scenario", "auvs", "targets")):
+        if params_to_dict(scenario_from_args(args)) != stored["scenario"]:
+            problems.append(f"--scenario {args.scenario} differs from the scenario the run used")
+    if problems:
+        raise ResumeConflict(str(args.out), problems)
+    label = stored.get("meta", {}).get("scenario", "the run's scenario")
+    return TrainConfig.from_dict(merged), params_from_dict(stored["scenario"]), label

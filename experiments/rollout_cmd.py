@@ -8,6 +8,8 @@ import numpy as np
 from apaa_jax.env.actions import check_actions
 from apaa_jax.env.scenario_io import save_scenario
 from apaa_jax.env.trajectory import trajectory_to_dict
+from apaa_jax.reports.plots import plot_trajectory
+from apaa_jax.reports.text import metrics_line, metrics_title
 from apaa_jax.training.rollout import replay, rollout
 from apaa_jax.training.runs import policy_from_spec
 from experiments.common import (
@@ -19,15 +21,10 @@ from experiments.common import (
     scenario_from_args,
     write_json,
 )
-from experiments.plan_cmd import metrics_title
-from experiments.plots import plot_trajectory
 
 
 def _print_metrics(m: dict) -> None:
-    print(
-        f"TCR {m['tcr']:.2f} | task reward {m['task_reward']:.2f} | energy {m['energy_used']:.1f} J"
-        f" | collisions {m['collisions']} | time {m['time']:.0f} s | salvaged {m['salvaged']}"
-    )
+    print(metrics_line(m))
 
 
 def run_rollout(args) -> dict:

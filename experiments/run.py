@@ -85,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="run.py", description=__doc__, formatter_class=HelpFormatter)
     sub = parser.add_subparsers(dest="command")
 
-    from apaa_jax.training.config import ALGOS, describe_fields
+    from apaa_jax.training.config import ALGOS, LOG_MODES, describe_fields
 
     def add(name, description="", **kw):
         return sub.add_parser(name, formatter_class=HelpFormatter,
@@ -102,6 +102,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override a config field (repeatable), e.g. --set gamma=0.95; with "
                    "--resume, --set episodes=N extends the run (default: none)")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="a TOML (.toml) or JSON (.json) table of config fields, e.g. lr = 0.002; "
+                   "checked like --set, and a field it sets may not be set again by a flag or "
+                   "--set (default: none)")
+    p.add_argument("--log", default="none", choices=list(LOG_MODES),
+                   help="also write TensorBoard event files of the logged numbers under "
+                   "<out>/tensorboard/seed_<s>/ (needs the 'tensorboard' extra); may change on "
+                   "--resume")
     p.add_argument("--out", default=None, help="run directory (default: runs/<algo>-<time>)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint, with the settings "
@@ -264,8 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 COMMANDS = {
     "train": ("experiments.train_cmd", "run_train"),
-    "eval": ("experiments.train_cmd", "run_eval"),
-    "plot": ("experiments.train_cmd", "run_plot"),
+    "eval": ("experiments.eval_cmd", "run_eval"),
+    "plot": ("experiments.eval_cmd", "run_plot"),
     "compare": ("experiments.compare_cmd", "run_compare"),
     "sweep": ("experiments.sweep_cmd", "run_sweep"),
     "generalize": ("experiments.generalize_cmd", "run_generalize"),
@@ -337,13 +345,18 @@ def interrupted_line(args, err: BaseException) -> str:
     return interrupt.Interrupted(*last).line(cmd)
 
 
-if __name__ == "__main__":
+def cli(argv: list[str] | None = None) -> int:
+    """The entry point of ``python experiments/run.py`` and of the ``apaa`` console script:
+    :func:`main` with the Agg backend, and a Ctrl-C before the command started."""
     try:
         import matplotlib
 
         matplotlib.use("Agg")  # the CLI writes image files; only the entry point picks a backend
-        status = main()
+        return main(argv)
     except KeyboardInterrupt:  # before the command started: nothing to resume
         print("interrupted before the command started; nothing was written", file=sys.stderr)
-        status = 130
-    sys.exit(status)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

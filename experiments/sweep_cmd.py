@@ -15,6 +15,7 @@ trains it.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import signal
@@ -134,10 +135,10 @@ def run_member(args) -> dict:
     """One process of a ``jax.distributed`` sweep: join the runtime, train this process's share
     of the seeds (sharded over every device of every process), and let process 0 write the run
     directory in ``train``'s format."""
+    from apaa_jax.reports.training import train_and_report
     from apaa_jax.training.placement import SeedSharded, initialize_distributed
-    from experiments.train_cmd import config_from_args, train_and_report
 
-    config = config_from_args(args)  # conflicts are refused before joining the runtime
+    config = options.train_config(args)  # conflicts are refused before joining the runtime
     initialize_distributed(args.coordinator, args.num_processes, args.process_id)
     import jax
 
@@ -151,7 +152,7 @@ def run_member(args) -> dict:
     summary = train_and_report(config, params, Path(args.out), scenario_label=args.scenario,
                                resume=args.resume, overwrite=args.overwrite,
                                progress=not args.no_progress and placement.is_writer,
-                               quiet=not placement.is_writer, placement=placement)
+                               quiet=not placement.is_writer, placement=placement).summary
     wall = time.perf_counter() - t0
     if placement.is_writer:
         info = {"algo": args.algo, "seeds": args.seeds, "runtime": "distributed",
@@ -262,8 +263,7 @@ def merge_checkpoints(parts: list[Path], out: Path, config) -> None:
 
 
 def run_sweep(args) -> dict:
-    from experiments.train_cmd import config_from_args
-
+    config_from_args = options.train_config
     if args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
     if args.seeds < 1:
@@ -332,7 +332,8 @@ def run_sweep(args) -> dict:
 def _merge(args, config, params, out: Path, blocks, wall: float) -> dict:
     """Merge the workers' logs and final states into ``out`` and write the run's reports,
     so that the folder reads like one ``train`` run (``eval`` and ``plot`` take it)."""
-    from experiments.train_cmd import report_run
+    from apaa_jax.reports.training import write_run_reports
+    from apaa_jax.training.runs import load_run
 
     parts = [(out / f"worker-{w}", off) for w, (off, _) in enumerate(blocks)]
     n = merge_csv([(p / "metrics.csv", off) for p, off in parts], out / "metrics.csv")
@@ -344,7 +345,9 @@ def _merge(args, config, params, out: Path, blocks, wall: float) -> dict:
     summary = {"episodes": episodes, "seeds": args.seeds, "wall_s": wall, "compile_s": compile_s,
                "episodes_per_s": episodes * args.seeds / max(wall - compile_s, 1e-9)}
     write_json(out / "summary.json", summary)
-    report_run(config, params, out, args.scenario, summary, quiet=True)
+    merged = load_run(out)  # the workers' results, merged in the folder above
+    write_run_reports(dataclasses.replace(merged, summary=summary), args.scenario,
+                      say=lambda *a: None)
     info = {"algo": args.algo, "seeds": args.seeds, "workers": len(blocks), "episodes": episodes,
             "runtime": "processes", "wall_s": wall, "rows": n,
             "seed_episodes_per_s": args.seeds * episodes / wall, "workers_detail": details}

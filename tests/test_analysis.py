@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from experiments.analysis import episodes_to_fraction, final_level, moving_average, seed_curves
+from apaa_jax.analysis.curves import episodes_to_fraction, final_level, moving_average, seed_curves
 
 
 def test_moving_average_by_hand():

@@ -161,7 +161,8 @@ def test_run_policy_plays_any_size_and_cli(tiny_runs, tmp_path):
 
 
 def test_evaluate_writes_every_field_and_matches_generalize(tmp_path):
-    from experiments.generalize_cmd import _per_episode, _summarise
+    from apaa_jax.reports.generalize import per_episode as _per_episode
+    from apaa_jax.reports.generalize import summarise as _summarise
 
     out = tmp_path / "e.json"
     rc = main(["evaluate", "--policy", "coalition", "--policy", "random", "--scenarios", "6",

@@ -1,7 +1,8 @@
 """Pictures: trajectories in the style of the paper's Fig. 10, learning curves, comparisons.
 
 No backend is chosen here (a notebook keeps its inline plots); the CLI entry point
-(``experiments/run.py``) picks Agg.
+(``experiments/run.py``, ``apaa``) picks Agg. Curves are smoothed by
+:func:`apaa_jax.analysis.curves.moving_average` of :func:`~apaa_jax.analysis.curves.seed_curves`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import jax.numpy as jnp
 import matplotlib.pyplot as plt
 import numpy as np
 
+from apaa_jax.analysis.curves import moving_average, seed_curves
 from apaa_jax.analysis.intervals import band as interval_band
 from apaa_jax.analysis.intervals import describe
 from apaa_jax.analysis.salvages import salvage_events
@@ -130,16 +132,6 @@ def plot_trajectories(panels, path, title: str = "", grid: int = 21) -> None:
     plt.close(fig)
 
 
-def _smooth(y: np.ndarray, window: int) -> np.ndarray:
-    """Trailing moving average over ``window`` episodes (shorter at the start)."""
-    if window <= 1 or len(y) < 2:
-        return y
-    c = np.cumsum(np.insert(y, 0, 0.0))
-    n = np.arange(1, len(y) + 1)
-    lo = np.maximum(0, n - window)
-    return (c[n] - c[lo]) / (n - lo)
-
-
 def plot_learning_curves(metrics: dict, path, title: str = "", window: int = 50,
                          evals: dict | None = None, bounds: dict | None = None) -> None:
     """TCR, task reward, energy and collisions vs episode: mean over seeds and a band.
@@ -157,15 +149,8 @@ def plot_learning_curves(metrics: dict, path, title: str = "", window: int = 50,
     seeds = np.unique(metrics["seed"])
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
     for ax, (col, label) in zip(axes.ravel(), panels):
-        curves = []
-        for s in seeds:
-            sel = metrics["seed"] == s
-            order = np.argsort(metrics["episode"][sel])
-            ep = metrics["episode"][sel][order]
-            curves.append(_smooth(metrics[col][sel][order].astype(float), window))
-        n = min(len(c) for c in curves)
-        arr = np.stack([c[:n] for c in curves])
-        ep = ep[:n]
+        ep, raw = seed_curves(metrics, col)
+        arr = moving_average(raw, window)
         mean = arr.mean(axis=0)
         ax.plot(ep, mean, color="tab:blue", lw=1.4,
                 label=f"training (mean of {len(seeds)} seed{'s' if len(seeds) != 1 else ''})")
@@ -207,13 +192,11 @@ def plot_comparison(panels, path, title: str = "", window: int = 50) -> list[str
     ``panels``: ``[(ylabel, {algo: (episodes, curves (S, T))}, (low, high)), ...]``, one
     axis each. Returns the band descriptions used (for the caller's caption).
     """
-    from experiments.analysis import moving_average
-
     used = []
     fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 4.4), squeeze=False)
     for ax, (label, by_algo, (low, high)) in zip(axes[0], panels):
         for algo, (ep, curves) in by_algo.items():
-            smooth = moving_average(curves.astype(float), window)
+            smooth = moving_average(curves, window)
             b = interval_band(smooth, low, high)
             c = _ALGO_COLORS.get(algo)
             ax.plot(ep, b["mean"], color=c, lw=1.3, label=f"{algo.upper()} (n={b['n']})")

@@ -21,6 +21,7 @@ from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.placement import LocalPlacement
 from apaa_jax.training.progress import Bar, train_fields
+from apaa_jax.training.result import RunResult
 from apaa_jax.training.resume import RESUMABLE as _RESUMABLE
 from apaa_jax.training.resume import config_differences
 
@@ -50,8 +51,9 @@ def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite
                                   + "; ".join(problems)
                                   + "; resume with the same settings or start a new run")
         # config.json is brought up to date only once the checkpoint has been restored.
-        stored["config"]["episodes"] = config.episodes
-        stored["config"]["keep_checkpoints"] = config.keep_checkpoints
+        for name in _RESUMABLE:
+            if name in record["config"]:
+                stored["config"][name] = record["config"][name]
         return stored
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise RunDirError(
@@ -65,6 +67,7 @@ def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite
         for name in _OWN_FILES:
             (out / name).unlink(missing_ok=True)
         shutil.rmtree(out / "checkpoints", ignore_errors=True)
+        shutil.rmtree(out / "tensorboard", ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
     cfg_path.write_text(json.dumps(record, indent=1))
     return record
@@ -77,8 +80,10 @@ def _scheduled_eval(prev_episodes: int, episodes: int, eval_every: int) -> bool:
 
 def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = False,
                  overwrite: bool = False, progress: bool = True, log=print,
-                 placement=None, meta: dict | None = None) -> dict:
-    """Train ``config.num_seeds`` seeds on ``env_params`` into ``out_dir``.
+                 placement=None, meta: dict | None = None) -> RunResult:
+    """Train ``config.num_seeds`` seeds on ``env_params`` into ``out_dir``; returns the
+    :class:`~apaa_jax.training.result.RunResult` (final state, per-episode metrics and
+    evaluations as arrays, summary).
 
     Writes ``config.json``, ``metrics.csv`` (one row per seed and episode), ``eval.csv``
     (greedy episode per seed every ``eval_every`` episodes, and at the end), ``summary.json``
@@ -92,6 +97,10 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
 
     ``meta`` (JSON) is stored in ``config.json`` beside the config for readers of the run
     (e.g. the scenario's name); resume does not compare it.
+
+    ``config.log = "tensorboard"`` also writes the logged numbers as TensorBoard event files
+    under ``out_dir/tensorboard/seed_<s>/`` (:mod:`apaa_jax.training.tensorboard`); it
+    changes no result and may change on resume.
 
     SIGINT (Ctrl-C) lets the compiled call in flight finish, saves its checkpoint and raises
     :class:`~apaa_jax.training.interrupt.Interrupted` (a ``KeyboardInterrupt``) naming the
@@ -109,13 +118,17 @@ def _agreed(pl, flag: bool) -> bool:
 
 
 def _run_training(config, env_params, out_dir, resume, overwrite, progress, log, placement,
-                  meta) -> dict:
+                  meta) -> RunResult:
     pl = LocalPlacement() if placement is None else placement
     pl.check_seeds(config.num_seeds)
     writer = pl.is_writer
     if not writer:
         progress, log = False, (lambda *_: None)
     out = Path(out_dir)
+    if config.log == "tensorboard" and writer:
+        from apaa_jax.training.tensorboard import check_available
+
+        check_available()  # before anything is written
     record = _prepare(out, config, env_params, resume, overwrite, pl, meta)
     pl.sync("apaa_jax:prepared")
     train = make_train(config, env_params)
@@ -130,6 +143,7 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         # the distributed branch above already runs it this way, with the same numbers.
         rs = jax.jit(jax.vmap(train.init))(seed_keys(config))
     done = 0
+    episodes_done = 0
     if resume:
         try:
             rs = ck.restore(rs, keep_sharding=pl.distributed)
@@ -138,19 +152,39 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
             raise
         episodes_done = int(pl.to_host(rs.episodes)[0])
         done = episodes_done // E
+    # An evaluation at the checkpoint itself stays only if an uninterrupted run (chunks of K
+    # from the start) would have made it too, not just as a shorter run's final one.
+    keep_last = done % K == 0 and _scheduled_eval((done - K) * E, done * E, config.eval_every)
+
+    def keep_metrics(r):
+        return int(r["episode"]) <= episodes_done
+
+    def keep_evals(r):
+        return int(r["episode"]) < episodes_done or (int(r["episode"]) == episodes_done
+                                                     and keep_last)
+
     if resume and writer:
         (out / "config.json").write_text(json.dumps(record, indent=1))
-        metrics_log.truncate(out / "metrics.csv", lambda r: int(r["episode"]) <= episodes_done)
-        # An evaluation at the checkpoint itself stays only if an uninterrupted run (chunks
-        # of K from the start) would have made it too, not just as a shorter run's final one.
-        keep_last = done % K == 0 and _scheduled_eval((done - K) * E, done * E, config.eval_every)
-        metrics_log.truncate(
-            out / "eval.csv",
-            lambda r: int(r["episode"]) < episodes_done
-            or (int(r["episode"]) == episodes_done and keep_last),
-        )
+        metrics_log.truncate(out / "metrics.csv", keep_metrics)
+        metrics_log.truncate(out / "eval.csv", keep_evals)
         log(f"resuming '{out}' at episode {episodes_done} of {total * E}")
     pl.sync("apaa_jax:restored")
+    # The result's columns: what the logs held before this segment (read with the filters
+    # the writer truncates with, so every process agrees), then this segment's rows.
+    before = {name: metrics_log.read_csv(out / name, keep)
+              if resume and (out / name).exists() else {}
+              for name, keep in (("metrics.csv", keep_metrics), ("eval.csv", keep_evals))}
+    train_log = metrics_log.Columns(metrics_log.TRAIN_COLUMNS, before["metrics.csv"])
+    eval_log = metrics_log.Columns(metrics_log.EVAL_COLUMNS, before["eval.csv"])
+    board = None
+    if writer and config.log == "tensorboard":
+        from apaa_jax.training.tensorboard import EventLog
+
+        fresh = not (out / "tensorboard").exists()
+        board = EventLog(out / "tensorboard", S, purge_step=episodes_done + 1 if resume else None)
+        if resume and fresh:  # turned on at a resume: the logged episodes first
+            board.add_columns("train", before["metrics.csv"])
+            board.add_columns("eval", before["eval.csv"])
 
     chunk_fns = {}
 
@@ -187,19 +221,23 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         rs, outs = chunk_fns[k](rs)
         outs = pl.to_host(outs)
         dt = time.perf_counter() - t0
+        rows = metrics_log.format_rows(
+            metrics_log.training_rows(outs["metrics"], outs["epsilon"], done * E))
+        train_log.add(rows)
         if writer:
-            metrics_log.append_rows(out / "metrics.csv", metrics_log.TRAIN_COLUMNS,
-                                    metrics_log.training_rows(outs["metrics"], outs["epsilon"], done * E))
+            metrics_log.write_rows(out / "metrics.csv", metrics_log.TRAIN_COLUMNS, rows)
+            if board is not None:
+                board.add("train", metrics_log.TRAIN_COLUMNS, rows)
         prev_ep = done * E
         done += k
         ep = done * E
         if _scheduled_eval(prev_ep, ep, config.eval_every):
             ev = pl.to_host(eval_fn(rs.agent))
             last_eval = ep
-            if writer:
-                metrics_log.append_rows(out / "eval.csv", metrics_log.EVAL_COLUMNS,
-                                        metrics_log.eval_rows(ev.metrics, ep))
+            _log_eval(ev, ep, eval_log, out if writer else None, board)
         ck.save(done, rs)
+        if board is not None:
+            board.flush()
         if writer:
             timing_path.write_text(json.dumps({
                 "wall_s": prev_wall + time.perf_counter() - t_start,
@@ -211,23 +249,41 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         if done < total and _agreed(pl, interrupt.requested()):
             bar.close()
             ck.close()
+            if board is not None:
+                board.close()
             interrupt.stop_here(done * E, total * E)  # after this chunk's checkpoint
     bar.close()
     ck.close()
     # Every run ends with an evaluation of its final state (also a resumed, finished one).
     if last_eval is None:
-        logged = metrics_log.read_csv(out / "eval.csv") if (out / "eval.csv").exists() else {}
+        logged = eval_log.arrays()
         last_eval = int(logged["episode"].max()) if len(logged) else None
     if last_eval != total * E:
         ev = pl.to_host(eval_fn(rs.agent))
-        if writer:
-            metrics_log.append_rows(out / "eval.csv", metrics_log.EVAL_COLUMNS,
-                                    metrics_log.eval_rows(ev.metrics, total * E))
+        _log_eval(ev, total * E, eval_log, out if writer else None, board)
+    if board is not None:
+        board.close()
     wall = prev_wall + time.perf_counter() - t_start
     compile_s += prev_compile
     summary = {"episodes": total * E, "seeds": S, "wall_s": wall, "compile_s": compile_s,
                "episodes_per_s": (total * E * S) / max(wall - compile_s, 1e-9)}
     if writer:
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    # A distributed run's state is spread over the processes: every process gathers it
+    # (a collective), so the result holds every seed wherever it is read.
+    state = pl.to_host(rs) if pl.distributed else rs
     pl.sync("apaa_jax:finished")
-    return summary
+    return RunResult(config=config, env_params=env_params, state=state,
+                     metrics=train_log.arrays(), evaluations=eval_log.arrays(),
+                     summary=summary, train=train, out_dir=out, meta=dict(meta or {}))
+
+
+def _log_eval(ev, episode: int, eval_log, out: Path | None, board) -> None:
+    """One evaluation's rows: into the result, and (the writer) into ``eval.csv`` and the
+    event files."""
+    rows = metrics_log.format_rows(metrics_log.eval_rows(ev.metrics, episode))
+    eval_log.add(rows)
+    if out is not None:
+        metrics_log.write_rows(out / "eval.csv", metrics_log.EVAL_COLUMNS, rows)
+    if board is not None:
+        board.add("eval", metrics_log.EVAL_COLUMNS, rows)

@@ -21,16 +21,57 @@ def _fmt(v) -> str:
     return f"{float(v):.6g}"
 
 
-def append_rows(path, columns, rows) -> None:
-    """Append rows (sequences in ``columns`` order), writing the header for a new file."""
+def format_rows(rows) -> list[list[str]]:
+    """Rows as the logs write them (ints as ints, floats to 6 significant digits)."""
+    return [[_fmt(v) for v in r] for r in rows]
+
+
+def write_rows(path, columns, text_rows) -> None:
+    """Append already formatted rows (:func:`format_rows`), writing the header for a new
+    file."""
     path = Path(path)
     new = not path.exists()
     with path.open("a", newline="") as f:
         w = csv.writer(f)
         if new:
             w.writerow(columns)
-        for r in rows:
-            w.writerow([_fmt(v) for v in r])
+        w.writerows(text_rows)
+
+
+def append_rows(path, columns, rows) -> None:
+    """Append rows (sequences in ``columns`` order), writing the header for a new file."""
+    write_rows(path, columns, format_rows(rows))
+
+
+def _column(name: str, values) -> np.ndarray:
+    """One column as :func:`read_csv` gives it: parsed from the logged text."""
+    vals = np.array([float(v) for v in values])
+    return vals.astype(int) if name in ("seed", "episode") else vals
+
+
+class Columns:
+    """The columns of a log built in memory, equal to :func:`read_csv` of the same rows: each
+    value goes through the text the file holds, so a report from memory and one from the file
+    cannot differ."""
+
+    def __init__(self, columns, start: dict | None = None):
+        self.names = tuple(columns)
+        self._text = {c: [] for c in self.names}
+        self._start = {c: np.asarray(v) for c, v in (start or {}).items()}
+
+    def add(self, text_rows) -> None:
+        for r in text_rows:
+            for c, v in zip(self.names, r):
+                self._text[c].append(v)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        if not self._start and not self._text[self.names[0]]:
+            return {}
+        out = {}
+        for c in self.names:
+            new = _column(c, self._text[c])
+            out[c] = np.concatenate([self._start[c], new]) if c in self._start else new
+        return out
 
 
 def training_rows(metrics, epsilon, first_episode: int):
@@ -72,14 +113,11 @@ def truncate(path, keep) -> None:
     tmp.replace(path)
 
 
-def read_csv(path) -> dict[str, np.ndarray]:
-    """Columns of a log as float arrays (``seed`` and ``episode`` as ints)."""
+def read_csv(path, keep=None) -> dict[str, np.ndarray]:
+    """Columns of a log as float arrays (``seed`` and ``episode`` as ints); ``keep(row_dict)``
+    selects rows as :func:`truncate` does."""
     with Path(path).open(newline="") as f:
-        rows = list(csv.DictReader(f))
+        rows = [r for r in csv.DictReader(f) if keep is None or keep(r)]
     if not rows:
         return {}
-    out = {}
-    for c in rows[0]:
-        vals = np.array([float(r[c]) for r in rows])
-        out[c] = vals.astype(int) if c in ("seed", "episode") else vals
-    return out
+    return {c: _column(c, [r[c] for r in rows]) for c in rows[0]}

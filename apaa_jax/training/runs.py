@@ -13,26 +13,40 @@ from pathlib import Path
 import jax
 
 from apaa_jax.env.scenario_io import params_from_dict
+from apaa_jax.training import metrics_log
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.evaluation import agent_policy
 from apaa_jax.training.loop import RunDirError
 from apaa_jax.training.make_train import make_train, seed_keys
+from apaa_jax.training.result import RunResult
 
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained" / "generalist"
 """The shipped generalist: ``config.json`` and ``params.msgpack`` of a ``train --preset
 generalist`` run (``docs/generalization.md`` has the command and its held-out results)."""
 
 
+def _stored(run: Path) -> dict:
+    cfg_path = run / "config.json"
+    if not cfg_path.exists():
+        raise RunDirError(f"'{run}' holds no config.json (not a training run directory)")
+    try:
+        stored = json.loads(cfg_path.read_text())
+        stored["config"], stored["scenario"]  # noqa: B018 (both must be there)
+    except (json.JSONDecodeError, KeyError, TypeError) as err:
+        raise RunDirError(f"'{cfg_path}' is not a run config ({err})") from None
+    return stored
+
+
 def load_train_run(run_dir):
     """``(config, env_params, train, runner_state)`` of the newest checkpoint of a run of the
     paper-network trainer (``network=mlp``)."""
     run = Path(run_dir)
-    cfg_path = run / "config.json"
-    if not cfg_path.exists():
-        raise RunDirError(f"'{run}' holds no config.json (not a training run directory)")
-    stored = json.loads(cfg_path.read_text())
+    stored = _stored(run)
     config = TrainConfig.from_dict(stored["config"])
+    if config.network != "mlp":
+        raise RunDirError(f"'{run}' is a network={config.network} (generalist) run: load its "
+                          "policy with policy_from_run")
     params = params_from_dict(stored["scenario"])
     train = make_train(config, params)
     # Shapes only: the restore fills them (running init eagerly would compile each of its
@@ -44,6 +58,25 @@ def load_train_run(run_dir):
     finally:
         ck.close()
     return config, params, train, state
+
+
+def load_run(run_dir) -> RunResult:
+    """The :class:`~apaa_jax.training.result.RunResult` of a run directory written by
+    :func:`~apaa_jax.training.loop.run_training` (``train``, ``sweep``): the newest
+    checkpoint's state and the logged metrics, evaluations and summary, the same result
+    ``run_training`` returned."""
+    run = Path(run_dir)
+    config, params, train, state = load_train_run(run)
+    stored = _stored(run)
+
+    def columns(name):
+        return metrics_log.read_csv(run / name) if (run / name).exists() else {}
+
+    summary_path = run / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    return RunResult(config=config, env_params=params, state=state,
+                     metrics=columns("metrics.csv"), evaluations=columns("eval.csv"),
+                     summary=summary, train=train, out_dir=run, meta=stored.get("meta", {}))
 
 
 def _sized(policy, num_auvs: int, num_targets: int, where: str):
@@ -60,20 +93,33 @@ def _sized(policy, num_auvs: int, num_targets: int, where: str):
     return checked
 
 
-def policy_from_run(run_dir, *, seed: int = 0, amended: bool = True):
-    """The greedy policy ``policy(key, state, params)`` of a run directory.
+def result_policy(result: RunResult, seed: int = 0, amended: bool = True):
+    """The greedy (``eps = 0``) policy of seed ``seed`` of a result, unchecked: APAA plays
+    its amended argmax unless ``amended=False`` (the plain Q argmax)."""
+    train = result.train if result.train is not None else make_train(result.config,
+                                                                      result.env_params)
+    plain = getattr(train.agent, "plain_greedy", None)
+    greedy = None if amended or plain is None else plain
+    return agent_policy(train.agent, result.agent_state(seed), greedy)
+
+
+def policy_from_run(run, *, seed: int = 0, amended: bool = True):
+    """The greedy policy ``policy(key, state, params)`` of a run: a run directory or a
+    :class:`~apaa_jax.training.result.RunResult`; it plays with
+    :func:`~apaa_jax.training.rollout.rollout`, :func:`~apaa_jax.training.evaluation.evaluate_batch`
+    and the CLI's ``--policy run:DIR``.
 
     A generalist run (``network=attention``) plays any size; a paper-network run plays its
     own size only (seed ``seed`` of the run; APAA amended unless ``amended=False``).
     """
-    run = Path(run_dir)
-    cfg_path = run / "config.json"
-    if not cfg_path.exists():
-        raise RunDirError(f"'{run}' holds no config.json (not a training run directory)")
-    try:
-        network = json.loads(cfg_path.read_text())["config"].get("network", "mlp")
-    except (json.JSONDecodeError, KeyError, TypeError) as err:
-        raise RunDirError(f"'{cfg_path}' is not a run config ({err})") from None
+    if isinstance(run, RunResult):
+        where = f"run '{run.out_dir}'" if run.out_dir is not None else "the run"
+        if not 0 <= seed < run.num_seeds:
+            raise ValueError(f"seed must be in 0..{run.num_seeds - 1} for {where}, got {seed}")
+        return _sized(result_policy(run, seed, amended), run.env_params.num_auvs,
+                      run.env_params.num_targets, where)
+    run = Path(run)
+    network = _stored(run)["config"].get("network", "mlp")
     if network == "attention":
         from apaa_jax.training.generalist import network_policy
         from apaa_jax.training.generalist_loop import load_generalist
@@ -83,10 +129,10 @@ def policy_from_run(run_dir, *, seed: int = 0, amended: bool = True):
     config, params, train, rs = load_train_run(run)
     if not 0 <= seed < config.num_seeds:
         raise ValueError(f"seed must be in 0..{config.num_seeds - 1} for '{run}', got {seed}")
-    agent_state = jax.tree.map(lambda x: x[seed], rs.agent)
-    greedy = None if amended or not hasattr(train.agent, "plain_greedy") else train.agent.plain_greedy
-    return _sized(agent_policy(train.agent, agent_state, greedy), params.num_auvs,
-                  params.num_targets, f"run '{run}'")
+    result = RunResult(config=config, env_params=params, state=rs, metrics={},
+                       evaluations={}, summary={}, train=train, out_dir=run)
+    return _sized(result_policy(result, seed, amended), params.num_auvs, params.num_targets,
+                  f"run '{run}'")
 
 
 _PRETRAINED = {}
