@@ -1,0 +1,217 @@
+"""The JaxMARL and gymnax adapters (docs/ecosystem.md), checked with each library's own
+``LogWrapper`` against the native environment.
+
+Each test rolls out a batch of envs under ``jit(vmap(scan))`` for longer than an episode, so
+the adapters auto-reset several times, with an epsilon-greedy policy on the observations:
+the greedy envs salvage both targets (termination), the random ones hit the time limit
+(truncation). The native env is then replayed with the same actions, reset by hand when an
+episode ends, and the episode returns the wrappers logged must equal its TCR.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from apaa_jax.env import NUM_ACTIONS, load_scenario, obs_dim, reset, step
+from apaa_jax.env.actions import DIRECTIONS
+from tests.tiny import tiny_scenario
+
+jaxmarl_baselines = pytest.importorskip("jaxmarl.wrappers.baselines")
+gymnax_purerl = pytest.importorskip("gymnax.wrappers.purerl")
+
+from apaa_jax.adapters.gymnax import METRICS, AUVSalvageGymnax, JointDiscrete  # noqa: E402
+from apaa_jax.adapters.jaxmarl import AUVSalvageMARL  # noqa: E402
+
+STEPS = 48  # 20-step episodes: at least two auto-resets per env
+EPSILON = jnp.array([0.0, 0.2, 0.6, 1.0])  # one env per entry
+
+
+@pytest.fixture(scope="module")
+def params(tmp_path_factory):
+    return load_scenario(tiny_scenario(tmp_path_factory.mktemp("adapters") / "tiny.json"))
+
+
+def greedy_actions(obs, n_u, n_m):
+    """Full speed towards the nearest open target, read from the observations alone."""
+    own = obs[:, :2]
+    start = 6 + 4 * (n_u - 1)
+    tgt = obs[:, start:start + 5 * n_m].reshape(obs.shape[0], n_m, 5)
+    is_open = (tgt[..., 4] == 0) & (tgt[..., 2] > 0)
+    d = tgt[..., :2] - own[:, None]
+    nearest = jnp.argmin(jnp.where(is_open, jnp.linalg.norm(d, axis=-1), jnp.inf), axis=1)
+    heading = d[jnp.arange(obs.shape[0]), nearest]
+    return (1 + jnp.argmax(heading @ jnp.asarray(DIRECTIONS).T, axis=1)).astype(jnp.int32)
+
+
+def eps_greedy(key, obs, eps, n_u, n_m):
+    k1, k2 = jax.random.split(key)
+    rand = jax.random.randint(k1, (n_u,), 0, NUM_ACTIONS, jnp.int32)
+    return jnp.where(jax.random.uniform(k2, (n_u,)) < eps, rand, greedy_actions(obs, n_u, n_m))
+
+
+def native_episodes(params, actions):
+    """The native env on ``actions`` ``(T, N_u)`` with a hand reset after each episode:
+    per step, whether it ended an episode, the episode's metrics so far and its length."""
+    _, s0 = reset(jax.random.PRNGKey(0), params)
+
+    def body(s, a):
+        _, s2, _, done, info = step(jax.random.PRNGKey(0), s, a, params)
+        out = (done, info["terminated"], s2.metrics, s2.t)
+        return jax.tree.map(lambda r, x: jnp.where(done, r, x), s0, s2), out
+
+    return jax.lax.scan(body, s0, actions)[1]
+
+
+def running_return(rewards, ended):
+    """``(E, T)`` return of the current episode after each step, restarting after an end."""
+    rewards, ended = np.asarray(rewards), np.asarray(ended)
+    out, acc = np.zeros_like(rewards), np.zeros(rewards.shape[0], rewards.dtype)
+    for t in range(rewards.shape[1]):
+        acc = acc + rewards[:, t]
+        out[:, t] = acc
+        acc = np.where(ended[:, t], 0.0, acc)
+    return out
+
+
+def check_against_native(params, actions, ended, returns, lengths, infos):
+    """``ended``, ``lengths`` ``(E, T)``, ``returns`` ``(E, T)`` team return of the episode
+    each step ended (as the wrapper logged it), ``infos`` the adapter's metrics ``(E, T)``."""
+    done, terminated, metrics, t = jax.jit(jax.vmap(native_episodes, in_axes=(None, 0)))(
+        params, actions)
+    np.testing.assert_array_equal(ended, done)
+    assert np.asarray(done).sum(axis=1).min() >= 2  # every env auto-reset at least twice
+    # Both kinds of ending occur: the tests cover termination and truncation.
+    assert np.asarray(terminated).any() and (np.asarray(done) & ~np.asarray(terminated)).any()
+    done = np.asarray(done)
+    np.testing.assert_allclose(np.asarray(returns)[done], np.asarray(metrics.tcr)[done],
+                               rtol=1e-5, atol=1e-4)
+    np.testing.assert_array_equal(np.asarray(lengths)[done], np.asarray(t)[done])
+    for m in METRICS:
+        np.testing.assert_allclose(infos[m], getattr(metrics, m), rtol=1e-5, atol=1e-4)
+
+
+# ------------------------------------------------------------------------------ JaxMARL
+
+
+@pytest.fixture(scope="module")
+def marl_rollout(params):
+    env = jaxmarl_baselines.LogWrapper(AUVSalvageMARL(params))
+    n_u, n_m = params.num_auvs, params.num_targets
+
+    def one_env(key, eps):
+        obs, state = env.reset(key)
+
+        def body(carry, key):
+            obs, state = carry
+            k_act, k_step = jax.random.split(key)
+            joint = eps_greedy(k_act, jnp.stack([obs[a] for a in env.agents]), eps, n_u, n_m)
+            actions = {a: joint[i] for i, a in enumerate(env.agents)}
+            obs, state, rew, dones, info = env.step(k_step, state, actions)
+            return (obs, state), (joint, rew, dones, info)
+
+        return jax.lax.scan(body, (obs, state), jax.random.split(key, STEPS))[1]
+
+    keys = jax.random.split(jax.random.PRNGKey(1), EPSILON.shape[0])
+    return env, jax.jit(jax.vmap(one_env))(keys, EPSILON)
+
+
+def test_jaxmarl_interface(params):
+    env = AUVSalvageMARL(params)
+    assert env.agents == ["auv_0", "auv_1"] and env.num_agents == 2
+    obs, state = env.reset(jax.random.PRNGKey(0))
+    for a in env.agents:
+        space = env.observation_space(a)
+        assert type(space).__name__ == "Box" and space.shape == (obs_dim(2, 2),)
+        assert obs[a].shape == space.shape and bool(space.contains(obs[a]))
+        assert type(env.action_space(a)).__name__ == "Discrete"
+        assert env.action_space(a).n == NUM_ACTIONS == 17
+    avail = env.get_avail_actions(state)
+    assert all(bool(avail[a].all()) and avail[a].shape == (NUM_ACTIONS,) for a in env.agents)
+    np.testing.assert_array_equal(env.get_obs(state)["auv_1"], obs["auv_1"])
+    with pytest.raises(ValueError, match="individual"):
+        AUVSalvageMARL(params, reward="shared")
+
+
+def test_jaxmarl_logwrapper_returns_equal_native_tcr(params, marl_rollout):
+    env, (joint, rew, dones, info) = marl_rollout
+    assert joint.shape == (EPSILON.shape[0], STEPS, 2)
+    assert set(dones) == {"__all__", "auv_0", "auv_1"}
+    for a in env.agents:
+        np.testing.assert_array_equal(dones[a], dones["__all__"])
+    # Infos are per agent (JaxMARL's baselines reshape them to one value per actor).
+    assert all(v.shape == (EPSILON.shape[0], STEPS, 2) for v in info.values())
+    ended = info["returned_episode"][..., 0]
+    np.testing.assert_array_equal(ended, dones["__all__"])
+    # Individual rewards: the agents' returns sum to the team's.
+    team_return = info["returned_episode_returns"].sum(-1)
+    np.testing.assert_allclose(running_return(rew["auv_0"] + rew["auv_1"], ended),
+                               info["tcr"][..., 0], rtol=1e-5, atol=1e-4)
+    check_against_native(params, joint, ended, team_return,
+                         info["returned_episode_lengths"][..., 0],
+                         {m: info[m][..., 0] for m in METRICS})
+    term, trunc = np.asarray(info["terminated"][..., 0]), np.asarray(info["truncated"][..., 0])
+    np.testing.assert_array_equal(term | trunc, ended)
+    assert not (term & trunc).any()
+
+
+def test_jaxmarl_team_reward_gives_everyone_the_sum(params):
+    ind, team = AUVSalvageMARL(params), AUVSalvageMARL(params, reward="team")
+    key = jax.random.PRNGKey(0)
+    _, s = ind.reset(key)
+    actions = {"auv_0": jnp.int32(2), "auv_1": jnp.int32(6)}
+    r_ind, r_team = jax.jit(lambda s: (ind.step_env(key, s, actions)[2],
+                                       team.step_env(key, s, actions)[2]))(s)
+    total = float(r_ind["auv_0"] + r_ind["auv_1"])
+    assert float(r_team["auv_0"]) == float(r_team["auv_1"]) == pytest.approx(total)
+
+
+# ------------------------------------------------------------------------------- gymnax
+
+
+@pytest.fixture(scope="module")
+def gymnax_rollout(params):
+    env = gymnax_purerl.LogWrapper(AUVSalvageGymnax(params))
+    n_u, n_m = params.num_auvs, params.num_targets
+
+    def one_env(key, eps):
+        obs, state = env.reset(key, params)
+
+        def body(carry, key):
+            obs, state = carry
+            k_act, k_step = jax.random.split(key)
+            joint = eps_greedy(k_act, obs, eps, n_u, n_m)
+            obs, state, rew, term, trunc, info = env.step(k_step, state, joint, params)
+            return (obs, state), (joint, rew, term, trunc, info)
+
+        return jax.lax.scan(body, (obs, state), jax.random.split(key, STEPS))[1]
+
+    keys = jax.random.split(jax.random.PRNGKey(2), EPSILON.shape[0])
+    return jax.jit(jax.vmap(one_env))(keys, EPSILON)
+
+
+def test_gymnax_interface(params):
+    env = AUVSalvageGymnax(params)
+    assert env.default_params is params and env.num_actions == NUM_ACTIONS
+    obs, state = env.reset(jax.random.PRNGKey(0))
+    space = env.observation_space(params)
+    assert type(space).__name__ == "Box" and space.shape == (2, obs_dim(2, 2)) == obs.shape
+    act = env.action_space(params)
+    assert isinstance(act, JointDiscrete) and act.shape == (2,)
+    samples = jax.vmap(act.sample)(jax.random.split(jax.random.PRNGKey(0), 400))
+    assert samples.dtype == jnp.int32 and set(np.unique(samples)) == set(range(NUM_ACTIONS))
+    assert bool(act.contains(jnp.array([0, 16]))) and not bool(act.contains(jnp.array([0, 17])))
+    np.testing.assert_array_equal(env.get_obs(state), obs)
+
+
+def test_gymnax_logwrapper_returns_equal_native_tcr(params, gymnax_rollout):
+    joint, rew, term, trunc, info = gymnax_rollout
+    assert joint.shape == (EPSILON.shape[0], STEPS, 2) and rew.shape == joint.shape[:2]
+    ended = info["returned_episode"]
+    np.testing.assert_array_equal(ended, np.asarray(term) | np.asarray(trunc))
+    assert not (np.asarray(term) & np.asarray(trunc)).any()
+    np.testing.assert_allclose(running_return(rew, ended), info["tcr"], rtol=1e-5, atol=1e-4)
+    check_against_native(params, joint, ended, info["returned_episode_returns"],
+                         info["returned_episode_lengths"], {m: info[m] for m in METRICS})
