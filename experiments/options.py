@@ -72,8 +72,11 @@ def config_file_sets(path) -> list[tuple[str, str, str]]:
 
             data = json.loads(text)
         else:
-            import tomllib
-
+            try:
+                import tomllib
+            except ImportError:  # Python 3.10
+                raise UsageError(f"--config '{path}': TOML files need Python 3.11 or newer; "
+                                 "give the table as JSON (a .json file)") from None
             data = tomllib.loads(text.decode())
     except ValueError as err:  # JSONDecodeError and TOMLDecodeError are ValueErrors
         kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
@@ -112,8 +115,12 @@ def check_conflicts(args, owned: dict | None = None) -> dict:
                if hasattr(args, dest) and given(args, dest)}
     problems = []
     preset = getattr(args, "preset", None)
+    from_file = {name: text for name, _, text in _config_file(args)}
     if preset:
         for name, _, _ in parse_sets(preset_items(preset)):
+            if name in from_file:
+                problems.append(f"{from_file[name]} and --preset {preset} (which sets {name}) "
+                                f"both set '{name}'; drop one")
             if name in sources:
                 problems.append(f"{sources[name]} and --preset {preset} (which sets {name}) "
                                 f"both set '{name}'; drop one, or override the preset with "

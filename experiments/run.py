@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import os
 import sys
 import textwrap
 from pathlib import Path
@@ -349,9 +350,12 @@ def cli(argv: list[str] | None = None) -> int:
     """The entry point of ``python experiments/run.py`` and of the ``apaa`` console script:
     :func:`main` with the Agg backend, and a Ctrl-C before the command started."""
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")  # the CLI writes image files; only the entry point picks a backend
+        # The CLI writes image files; only the entry point picks a backend (before matplotlib
+        # loads, so that `--help` need not load it).
+        if "matplotlib" in sys.modules:
+            sys.modules["matplotlib"].use("Agg")
+        else:
+            os.environ["MPLBACKEND"] = "Agg"
         return main(argv)
     except KeyboardInterrupt:  # before the command started: nothing to resume
         print("interrupted before the command started; nothing was written", file=sys.stderr)

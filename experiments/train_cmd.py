@@ -25,6 +25,13 @@ def run_train(args):
         label = args.scenario
     if config.network == "attention":
         return _train_generalist(config, params, args)
+    if config.log == "tensorboard":
+        from apaa_jax.training.tensorboard import check_available
+
+        try:
+            check_available()
+        except RuntimeError as err:
+            raise UsageError(str(err)) from None
     out = Path(args.out) if args.out else default_run_dir(config.algo)
     args.out = str(out)  # the resume command printed on Ctrl-C names it
     return train_and_report(config, params, out, scenario_label=label, resume=args.resume,

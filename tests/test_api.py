@@ -7,7 +7,6 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import jax
@@ -100,6 +99,7 @@ def test_policy_from_result_and_from_directory_play_the_same(readme_run):
 
 
 def test_console_script_is_the_cli(capsys):
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
     module, _, function = scripts["apaa"].partition(":")
     assert (module, function) == ("experiments.run", "cli")

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from apaa_jax.analysis.convergence import definition
-from apaa_jax.analysis.curves import episodes_to_fraction, final_level
+from apaa_jax.analysis.curves import episodes_to_fraction, final_level, seed_curves
 from apaa_jax.analysis.intervals import (
     describe,
     feasible_range,
@@ -59,15 +59,11 @@ def last_evals(evals: dict, count: int = LAST_EVALUATIONS, bounds: dict | None =
     "metrics": {metric: {"mean", "sd", "n", "lo", "hi", "method", "level"}}}``; ``k`` and
     ``episodes`` are the ones actually averaged, and each interval lies inside ``bounds``."""
     seeds = np.unique(evals["seed"])
-    per_seed = {c: [] for c in METRIC_NAMES}
-    used = None
-    for s in seeds:
-        sel = evals["seed"] == s
-        order = np.argsort(evals["episode"][sel])
-        eps = evals["episode"][sel][order][-count:]
-        used = eps if used is None or len(eps) < len(used) else used
-        for c in METRIC_NAMES:
-            per_seed[c].append(float(np.mean(evals[c][sel][order][-count:])))
+    per_seed = {}
+    for c in METRIC_NAMES:  # every seed is evaluated at the same episodes
+        episodes, values = seed_curves(evals, c)
+        per_seed[c] = [float(np.mean(row[-count:])) for row in values]
+    used = episodes[-count:]
     k = len(used)
     bounds = bounds or {}
     return {"evaluations": k, "episodes": [int(e) for e in used], "seeds": len(seeds),

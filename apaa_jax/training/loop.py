@@ -181,10 +181,16 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         from apaa_jax.training.tensorboard import EventLog
 
         fresh = not (out / "tensorboard").exists()
-        board = EventLog(out / "tensorboard", S, purge_step=episodes_done + 1 if resume else None)
-        if resume and fresh:  # turned on at a resume: the logged episodes first
-            board.add_columns("train", before["metrics.csv"])
-            board.add_columns("eval", before["eval.csv"])
+        # A resume hides what an interrupted segment logged from the checkpoint's episode on
+        # (TensorBoard's purge), then writes again the rows the logs keep from there: all of
+        # them if the event files are new (logging turned on at this resume).
+        board = EventLog(out / "tensorboard", S, purge_step=episodes_done if resume else None)
+        if resume:
+            first = 0 if fresh else episodes_done
+            for kind, name in (("train", "metrics.csv"), ("eval", "eval.csv")):
+                cols = before[name]
+                sel = cols["episode"] >= first if cols else None
+                board.add_columns(kind, {c: v[sel] for c, v in cols.items()})
 
     chunk_fns = {}
 
