@@ -215,3 +215,15 @@ def test_gymnax_logwrapper_returns_equal_native_tcr(params, gymnax_rollout):
     np.testing.assert_allclose(running_return(rew, ended), info["tcr"], rtol=1e-5, atol=1e-4)
     check_against_native(params, joint, ended, info["returned_episode_returns"],
                          info["returned_episode_lengths"], {m: info[m] for m in METRICS})
+
+
+def test_docs_examples_run():
+    """The code blocks of docs/ecosystem.md run as written."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "ecosystem.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 2
+    for code in blocks:
+        exec(compile(code, "docs/ecosystem.md", "exec"), {"__name__": "docs_example"})
