@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> dict:
             cfg = TrainConfig(algo=algo, episodes=args.protocol_episodes)
             t0 = time.perf_counter()
             summ = run_training(cfg, paper_params(), Path(tmp) / f"protocol-{algo}", progress=False,
-                                log=quiet)
+                                log=quiet).summary
             wall = time.perf_counter() - t0
             hours = PAPER_TABLE9_HOURS.get(algo)
             protocol.append({"algo": algo, "episodes": args.protocol_episodes, "wall_s": wall,
@@ -121,7 +121,8 @@ def main(argv: list[str] | None = None) -> dict:
         for n in args.sweep_seeds:
             cfg = TrainConfig(algo=args.sweep_algo, episodes=args.sweep_episodes, num_seeds=n)
             t0 = time.perf_counter()
-            summ = run_training(cfg, paper_params(), Path(tmp) / f"sweep-{n}", progress=False, log=quiet)
+            summ = run_training(cfg, paper_params(), Path(tmp) / f"sweep-{n}", progress=False,
+                                log=quiet).summary
             wall = time.perf_counter() - t0
             run_part = wall - summ["compile_s"]
             sweep.append({"algo": args.sweep_algo, "seeds": n, "episodes_run": args.sweep_episodes,
