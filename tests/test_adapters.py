@@ -227,3 +227,17 @@ def test_docs_examples_run():
     assert len(blocks) == 2
     for code in blocks:
         exec(compile(code, "docs/ecosystem.md", "exec"), {"__name__": "docs_example"})
+
+
+@pytest.mark.parametrize("module, library", [("apaa_jax.adapters.jaxmarl", "jaxmarl"),
+                                             ("apaa_jax.adapters.gymnax", "gymnax")])
+def test_missing_library_names_the_extra(monkeypatch, module, library):
+    import importlib
+    import sys
+
+    monkeypatch.delitem(sys.modules, module)
+    for name in [m for m in sys.modules if m == library or m.startswith(library + ".")]:
+        monkeypatch.setitem(sys.modules, name, None)  # an import of it now fails
+    monkeypatch.setitem(sys.modules, library, None)
+    with pytest.raises(ImportError, match=rf"'{library}' package: install the 'ecosystem' extra"):
+        importlib.import_module(module)

@@ -18,7 +18,7 @@ def require(module: str, package: str):
     """Import ``module`` (from the pip package ``package``) or raise a clear ImportError."""
     try:
         return importlib.import_module(module)
-    except ImportError as err:  # pragma: no cover - exercised only without the extra
+    except ImportError as err:
         raise ImportError(
             f"apaa_jax.adapters needs the '{package}' package: install the 'ecosystem' extra "
             f"(pip install 'apaa_jax[ecosystem]') or pip install {package}"
