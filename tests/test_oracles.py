@@ -87,31 +87,40 @@ def test_ddqn_loss_and_gradient_match_rlax():
     ddqn = DDQN(network=net, optimizer=make_optimizer(1e-3, 0.0), obs_dim=obs_dim,
                 num_actions=A, batch_size=B, gamma=GAMMA, buffer_size=32, target_period=1,
                 eps0=1.0, eps_decay=0.9, updates_per_round=1)
-    k1, k2 = jax.random.split(jax.random.PRNGKey(0))
-    params = net.init(k1, jnp.zeros((obs_dim,)))
-    target_params = net.init(k2, jnp.zeros((obs_dim,)))
     rng = np.random.default_rng(1)
-    batch = rb.Transition(
-        obs=_floats(rng, (B, obs_dim), 1.0), action=jnp.asarray(rng.integers(0, A, B), jnp.int32),
-        reward=_floats(rng, (B,)), next_obs=_floats(rng, (B, obs_dim), 1.0),
-        discount=jnp.where(jnp.asarray(rng.random(B) < 0.3), 0.0, GAMMA))
-    weights = jnp.asarray(rng.random(B), jnp.float32)
+    batch = rb.Transition(  # numpy: constants of the one compiled program below
+        obs=rng.normal(size=(B, obs_dim)).astype(np.float32),
+        action=rng.integers(0, A, B).astype(np.int32),
+        reward=(3 * rng.normal(size=B)).astype(np.float32),
+        next_obs=rng.normal(size=(B, obs_dim)).astype(np.float32),
+        discount=np.where(rng.random(B) < 0.3, 0.0, GAMMA).astype(np.float32))
+    weights = rng.random(B).astype(np.float32)
 
-    def rlax_loss(p, w):
-        td = jax.vmap(rlax.double_q_learning)(
-            net.apply(p, batch.obs), batch.action, batch.reward, batch.discount,
-            net.apply(target_params, batch.next_obs), net.apply(p, batch.next_obs))
-        return jnp.mean(w * rlax.l2_loss(td))
+    @jax.jit
+    def pairs():
+        """(ours, rlax's) (loss, gradient) unweighted and weighted, in one program."""
+        params = net.init(jax.random.PRNGKey(0), jnp.zeros((obs_dim,)))
+        target_params = net.init(jax.random.PRNGKey(1), jnp.zeros((obs_dim,)))
 
-    ref = jax.jit(jax.value_and_grad(rlax_loss))
-    unweighted = jax.jit(jax.value_and_grad(lambda p: ddqn.loss(p, target_params, batch)[0]))
-    weighted = jax.jit(jax.value_and_grad(lambda p: ddqn.loss(p, target_params, batch, weights)[0]))
-    for ours, w in ((unweighted, jnp.ones(B)), (weighted, weights)):
-        (l_ours, g_ours), (l_ref, g_ref) = ours(params), ref(params, w)
+        def rlax_loss(p, w):
+            td = jax.vmap(rlax.double_q_learning)(
+                net.apply(p, batch.obs), batch.action, batch.reward, batch.discount,
+                net.apply(target_params, batch.next_obs), net.apply(p, batch.next_obs))
+            return jnp.mean(w * rlax.l2_loss(td))
+
+        ref = jax.value_and_grad(rlax_loss)
+        unweighted = jax.value_and_grad(lambda p: ddqn.loss(p, target_params, batch)[0])
+        weighted = jax.value_and_grad(lambda p: ddqn.loss(p, target_params, batch, weights)[0])
+        return ((unweighted(params), ref(params, jnp.ones(B))),
+                (weighted(params), ref(params, weights)))
+
+    pairs = jax.device_get(pairs())
+    for (l_ours, g_ours), (l_ref, g_ref) in pairs:
         np.testing.assert_allclose(l_ours, l_ref, rtol=1e-6)
         for a, b in zip(jax.tree.leaves(g_ours), jax.tree.leaves(g_ref)):
             np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
-    np.testing.assert_allclose(l2_loss(jnp.arange(3.0)), rlax.l2_loss(jnp.arange(3.0)))
+    x = np.arange(3.0)
+    np.testing.assert_allclose(l2_loss(x), rlax.l2_loss(x))
 
 
 # --------------------------------------------------------------------------------- GAE
@@ -128,23 +137,26 @@ def test_gae_matches_rlax_on_one_padded_episode(seed, length, terminal, lam):
     discount 0 (no bootstrap), a truncated one keeps gamma (bootstraps ``V(s_L)``). The
     padding holds garbage that must not leak into the valid steps; there ours gives 0.
     """
+    # Inputs in numpy, so the only compiled programs are the two GAEs (fixed shapes).
     rng = np.random.default_rng(seed)
-    rewards, values = _floats(rng, (T, N)), _floats(rng, (T, N))
-    bootstrap = _floats(rng, (N,))
-    next_values = jnp.concatenate([values[1:], bootstrap[None]])
-    next_values = next_values.at[length - 1].set(bootstrap)
-    discounts = jnp.full((T, N), GAMMA).at[length - 1].set(0.0 if terminal else GAMMA)
-    discounts = jnp.where(jnp.arange(T)[:, None] < length, discounts,
-                          jnp.asarray(rng.random((T, N)), jnp.float32))
-    valid = jnp.arange(T) < length
+    rewards, values = (3 * rng.normal(size=(2, T, N))).astype(np.float32)
+    bootstrap = (3 * rng.normal(size=N)).astype(np.float32)
+    next_values = np.concatenate([values[1:], bootstrap[None]])
+    next_values[length - 1] = bootstrap
+    discounts = rng.random((T, N)).astype(np.float32)  # garbage in the padding
+    discounts[:length] = GAMMA
+    discounts[length - 1] = 0.0 if terminal else GAMMA
+    valid = np.arange(T) < length
 
-    adv, ret = OURS_GAE(rewards, values, next_values, discounts, valid, lam)
+    adv, ret = jax.device_get(OURS_GAE(rewards, values, next_values, discounts, valid, lam))
 
-    # rlax's view at fixed shapes (one compile): values_k1[L] is the bootstrap V(s_L), and
-    # lambda_t = 0 at the last valid step stops the padding's advantages flowing back.
-    values_k1 = jnp.concatenate([values, bootstrap[None]]).at[length].set(bootstrap)
-    lam_t = jnp.where(jnp.arange(T)[:, None] < length - 1, lam, 0.0) * jnp.ones((T, N))
-    ref_adv, ref_ret = _rlax_gae(rewards, discounts, values_k1, lam_t)
+    # rlax's view at fixed shapes: values_k1[L] is the bootstrap V(s_L), and lambda_t = 0 at
+    # the last valid step stops the padding's advantages flowing back.
+    values_k1 = np.concatenate([values, bootstrap[None]])
+    values_k1[length] = bootstrap
+    lam_t = np.where(np.arange(T)[:, None] < length - 1, lam, 0.0) * np.ones((T, N))
+    ref_adv, ref_ret = jax.device_get(_rlax_gae(rewards, discounts, values_k1,
+                                                lam_t.astype(np.float32)))
     ref_adv, ref_ret = ref_adv[:length], ref_ret[:length]
     np.testing.assert_allclose(adv[:length], ref_adv, rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(ret[:length], ref_ret, rtol=1e-5, atol=1e-4)
