@@ -223,10 +223,17 @@ def test_help_shows_every_default_and_own_texts():
 
 
 def test_plots_choose_no_backend_on_import():
-    for module in ("plots.py", "generalize_cmd.py", "train_cmd.py", "compare_cmd.py"):
-        assert "matplotlib.use(" not in (ROOT / "experiments" / module).read_text(), module
+    modules = [*(ROOT / "apaa_jax" / "reports").glob("*.py"), *(ROOT / "experiments").glob("*.py")]
+    assert any(p.name == "plots.py" for p in modules)
+    for path in modules:
+        if path.name != "run.py":
+            text = path.read_text()
+            assert "matplotlib.use(" not in text and "MPLBACKEND" not in text, path.name
+    # Only the entry point (`cli`, behind `python experiments/run.py` and `apaa`) picks Agg.
     run_py = (ROOT / "experiments" / "run.py").read_text()
-    assert run_py.index('matplotlib.use("Agg")') > run_py.index('if __name__ == "__main__":')
+    cli = run_py.index("def cli(")
+    assert run_py.index('.use("Agg")') > cli and run_py.index('"MPLBACKEND"') > cli
+    assert run_py.index("sys.exit(cli())") > run_py.index('if __name__ == "__main__":')
 
 
 # --------------------------------------------------------------------------- conflicts

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class RunResult:
     """One finished (or stopped) run of the paper-network trainer (``network=mlp``).
 
@@ -24,6 +24,7 @@ class RunResult:
     directory agree to the bit. ``state`` is the final runner state, every leaf with a leading
     seed axis; ``train`` is the :func:`~apaa_jax.training.make_train.make_train` bundle that
     made it (its ``agent`` plays the state). ``summary`` is what ``summary.json`` holds.
+    Results compare by identity (their arrays have no single truth value).
     """
 
     config: Any

@@ -32,9 +32,11 @@ def _stored(run: Path) -> dict:
         raise RunDirError(f"'{run}' holds no config.json (not a training run directory)")
     try:
         stored = json.loads(cfg_path.read_text())
-        stored["config"], stored["scenario"]  # noqa: B018 (both must be there)
-    except (json.JSONDecodeError, KeyError, TypeError) as err:
+    except json.JSONDecodeError as err:
         raise RunDirError(f"'{cfg_path}' is not a run config ({err})") from None
+    missing = [k for k in ("config", "scenario") if not isinstance(stored, dict) or k not in stored]
+    if missing:
+        raise RunDirError(f"'{cfg_path}' is not a run config (no {' or '.join(missing)})")
     return stored
 
 
