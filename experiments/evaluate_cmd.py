@@ -13,16 +13,14 @@ import jax
 
 from apaa_jax.env.scenario_io import resolve_scenario
 from apaa_jax.env.scenarios import RandomScenarioConfig, random_params
+from apaa_jax.reports.evaluate import render_table
 from apaa_jax.training.evaluation import (
-    EVALUATE_FIELDS,
     evaluate_policy,
     evaluation_scenarios,
     summarize_evaluation,
 )
 from apaa_jax.training.runs import policy_from_spec
 from experiments.common import UsageError, check_new_file, write_json
-
-DIGITS = {"salvage_rate": 3, "task_fraction": 3, "energy": 0, "collisions": 2, "time": 1}
 
 
 def scenarios_from_args(args):
@@ -77,17 +75,3 @@ def run_evaluate(args) -> dict:
     print(render_table(result))
     print(f"wrote {out}")
     return result
-
-
-def render_table(result: dict) -> str:
-    """Markdown table: mean [95 % interval] per policy and field."""
-    lines = ["| policy | " + " | ".join(EVALUATE_FIELDS) + " | n |",
-             "|---|" + "---:|" * (len(EVALUATE_FIELDS) + 1)]
-    for spec, m in result["policies"].items():
-        cells = []
-        for f in EVALUATE_FIELDS:
-            d = DIGITS[f]
-            lo, hi = result["ci95"][spec][f]
-            cells.append(f"{m[f]:.{d}f} [{lo:.{d}f}, {hi:.{d}f}]")
-        lines.append(f"| {spec} | " + " | ".join(cells) + f" | {m['n']} |")
-    return "\n".join(lines)

@@ -6,6 +6,8 @@
   several learners on one scenario (``compare``);
 - :mod:`~apaa_jax.reports.generalize`: learners and allocators on held-out random scenarios
   (``generalize``);
+- :mod:`~apaa_jax.reports.evaluate`: the table of several policies on the same scenarios
+  (``evaluate``);
 - :mod:`~apaa_jax.reports.apaa_tables`: the final TSM and APAM (the paper's Tables 1 and 2);
 - :mod:`~apaa_jax.reports.plots`: trajectories (Fig. 10 style), learning curves, comparisons;
 - :mod:`~apaa_jax.reports.text` and :mod:`~apaa_jax.reports.files`: one-line metric texts and
