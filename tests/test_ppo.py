@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -21,6 +20,7 @@ from apaa_jax.learners.ppo import (
     masked_mean,
     value_loss,
 )
+from apaa_jax.training.config import TrainConfig
 
 REWARDS = [1.0, 0.0, 2.0, 1.0]
 VALUES = [0.5, 1.0, 0.0, 2.0]
@@ -120,7 +120,7 @@ def test_value_loss_and_entropy_by_hand():
 
 
 def test_make_ppo_defaults_and_network_shapes():
-    ppo = make_ppo(SimpleNamespace(), obs_dim=6, num_actions=17)
+    ppo = make_ppo(TrainConfig(algo="ppo"), obs_dim=6, num_actions=17)
     assert (ppo.gamma, ppo.lam, ppo.clip, ppo.epochs, ppo.minibatches) == (0.99, 0.95, 0.2, 4, 4)
     assert (ppo.ent_coef, ppo.vf_coef) == (0.01, 0.5)
     assert ppo.network == ActorCritic(num_actions=17, hidden=64, layers=2)
@@ -137,7 +137,7 @@ def test_make_ppo_defaults_and_network_shapes():
 
 
 def _ppo(**kw):
-    cfg = SimpleNamespace(hidden=16, layers=2, **kw)
+    cfg = TrainConfig(algo="ppo", hidden=16, layers=2, **kw)
     return make_ppo(cfg, obs_dim=4, num_actions=17)
 
 

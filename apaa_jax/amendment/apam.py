@@ -10,10 +10,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from apaa_jax.amendment.config import TERMS
 from apaa_jax.amendment.tsm import TSM, choose_row, mean_reward, write_row
-
-TERMS = ("tcr", "tcr+e", "tcr+sr", "tcr+e+sr")
-"""Which of the three indicators enter the APAM (ablations; ``tcr+e+sr`` is Eq. 30)."""
 
 
 def position_onehot(seq, filled, num_targets: int):

@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-AMEND_KEYS = ("index", "emergency", "weight")
-"""``index``: the paper's; ``emergency``/``weight``: rank by initial ``e0`` / ``w0``,
-largest first, ties to the lower index."""
+from apaa_jax.amendment.config import AMEND_KEYS
 
 
 def target_ranks(scenario, key: str):

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 from flax import struct
 
 from apaa_jax.amendment.apam import compute_apam, insert_episode, update_momentum
+from apaa_jax.amendment.config import AmendmentConfig
 from apaa_jax.amendment.tsm import TSM, init_tsm
 
 
@@ -26,22 +25,6 @@ class AmendmentState:
     """``(N_u, N_m, N_m)`` ``Delta apam`` (Eq. 31)."""
     changes: jnp.ndarray
     """Number of episodes that entered the TSM (int32), for logs."""
-
-
-@dataclasses.dataclass(frozen=True)
-class AmendmentConfig:
-    """APAA's constants (Table 5, docs/apaa.md)."""
-
-    tsm_size: int = 15
-    eta: float = 0.1
-    w2: float = 0.9
-    w3: float = 0.7
-    amend_after: int = 50
-    terms: str = "tcr+e+sr"
-    momentum: bool = True
-    renormalize: bool = True
-    entropy_clip: float = 10.0
-    key: str = "index"
 
 
 def init_amendment(cfg: AmendmentConfig, num_auvs: int, num_targets: int) -> AmendmentState:

@@ -23,6 +23,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from apaa_jax.env.actions import NUM_ACTIONS
 from apaa_jax.env.entities import EntityObs
 
 INTERFACES = ("macro", "motion")
@@ -72,10 +73,12 @@ class AllocationNet(nn.Module):
     targets at :data:`NEG_INF`, or ``(N_u, 17)`` for ``motion``. ``value`` is ``(N_u,)``.
     """
 
+    dim: int
+    """Embedding width (``TrainConfig.attention_dim``)."""
+    heads: int
+    """Attention heads (``TrainConfig.attention_heads``)."""
     interface: str = "macro"
-    dim: int = 64
-    heads: int = 4
-    num_motion_actions: int = 17
+    num_motion_actions: int = NUM_ACTIONS
 
     @nn.compact
     def __call__(self, obs: EntityObs):

@@ -16,6 +16,7 @@ from flax import struct
 
 from apaa_jax.learners import prioritized as per
 from apaa_jax.learners import replay_buffer as rb
+from apaa_jax.learners.defaults import EPS_MIN
 from apaa_jax.learners.losses import batched_double_q_td_error, l2_loss, l2_regularization_mask
 from apaa_jax.learners.networks import MLP
 
@@ -59,7 +60,7 @@ class DDQN:
     per_eps: float = per.PRIORITY_EPS
     total_updates: int = 1
     """Updates of the whole run: ``beta`` anneals over them."""
-    eps_min: float = 0.0
+    eps_min: float = EPS_MIN
     """Floor of epsilon (0: the paper's decay to zero)."""
 
     def init(self, key) -> DQNState:

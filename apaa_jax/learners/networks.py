@@ -10,8 +10,8 @@ class MLP(nn.Module):
     """``obs -> outputs``: ``layers`` hidden ``Dense(hidden) + tanh``, then a linear head."""
 
     outputs: int
-    hidden: int = 64
-    layers: int = 2
+    hidden: int
+    layers: int
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:

@@ -21,6 +21,7 @@ import optax
 from flax import struct
 
 from apaa_jax.learners import replay_buffer as rb
+from apaa_jax.learners.defaults import PPO_FIELDS, PPOConfig
 from apaa_jax.learners.networks import MLP
 
 
@@ -31,9 +32,9 @@ class ActorCritic(nn.Module):
     weights, and one pair is shared by every AUV.
     """
 
-    num_actions: int = 17
-    hidden: int = 64
-    layers: int = 2
+    num_actions: int
+    hidden: int
+    layers: int
 
     @nn.compact
     def __call__(self, x: jnp.ndarray):
@@ -121,13 +122,13 @@ class PPO:
 
     network: ActorCritic
     optimizer: optax.GradientTransformation
-    gamma: float = 0.99
-    lam: float = 0.95
-    clip: float = 0.2
-    epochs: int = 4
-    minibatches: int = 4
-    ent_coef: float = 0.01
-    vf_coef: float = 0.5
+    gamma: float
+    lam: float = PPOConfig.lam
+    clip: float = PPOConfig.clip
+    epochs: int = PPOConfig.epochs
+    minibatches: int = PPOConfig.minibatches
+    ent_coef: float = PPOConfig.ent_coef
+    vf_coef: float = PPOConfig.vf_coef
     obs_dim: int | None = None
     """Default for :meth:`init` (set by :func:`make_ppo`)."""
 
@@ -250,19 +251,14 @@ def make_optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformat
 
 
 def make_ppo(config, obs_dim: int, num_actions: int) -> PPO:
-    """Build the learner from a config (missing fields take the documented defaults)."""
-    get = lambda name, default: getattr(config, name, default)  # noqa: E731
+    """Build the learner from a :class:`~apaa_jax.training.config.TrainConfig` (its
+    ``ppo_*`` fields map to the learner's through :data:`~apaa_jax.learners.defaults.PPO_FIELDS`)."""
+    hp = {ours: getattr(config, theirs) for theirs, ours in PPO_FIELDS.items()}
+    max_grad_norm = hp.pop("max_grad_norm")
     return PPO(
-        network=ActorCritic(
-            num_actions=num_actions, hidden=get("hidden", 64), layers=get("layers", 2)
-        ),
-        optimizer=make_optimizer(get("lr", 1e-3), get("ppo_max_grad_norm", 0.5)),
-        gamma=get("gamma", 0.99),
-        lam=get("ppo_lambda", 0.95),
-        clip=get("ppo_clip", 0.2),
-        epochs=get("ppo_epochs", 4),
-        minibatches=get("ppo_minibatches", 4),
-        ent_coef=get("ppo_ent_coef", 0.01),
-        vf_coef=get("ppo_vf_coef", 0.5),
+        network=ActorCritic(num_actions=num_actions, hidden=config.hidden, layers=config.layers),
+        optimizer=make_optimizer(config.lr, max_grad_norm),
+        gamma=config.gamma,
         obs_dim=obs_dim,
+        **hp,
     )

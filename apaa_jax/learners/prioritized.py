@@ -1,7 +1,8 @@
 """Proportional prioritized experience replay (Schaul et al., 2016) for DDQN (docs/training.md).
 
-docs/training.md: proportional priorities on DDQN, ``alpha = 0.6``, ``beta`` annealed linearly
-``0.4 -> 1`` and priority ``eps = 1e-6``.
+docs/training.md: proportional priorities on DDQN, priority exponent ``alpha``, ``beta``
+annealed linearly and priority ``eps``, with the defaults of
+:class:`~apaa_jax.learners.defaults.PERConfig`.
 
 Proportional variant (Schaul et al. 2016, Sec. 3.3): slot ``i`` stores the priority
 ``p_i = (|delta_i| + eps)^alpha`` (``alpha`` already applied), is sampled with probability
@@ -32,14 +33,15 @@ import jax.numpy as jnp
 from flax import struct
 
 from apaa_jax.learners import replay_buffer as rb
+from apaa_jax.learners.defaults import PERConfig
 
-ALPHA = 0.6
+ALPHA = PERConfig.alpha
 """Priority exponent (docs/training.md)."""
-BETA0 = 0.4
+BETA0 = PERConfig.beta0
 """Initial importance-sampling exponent (docs/training.md)."""
-BETA1 = 1.0
+BETA1 = PERConfig.beta1
 """Final importance-sampling exponent (docs/training.md)."""
-PRIORITY_EPS = 1e-6
+PRIORITY_EPS = PERConfig.eps
 """Added to ``|td|`` so that no stored transition has zero priority (docs/training.md)."""
 
 

@@ -23,13 +23,9 @@ from flax import struct
 
 from apaa_jax.amendment.action import amended_distributions
 from apaa_jax.amendment.apam import apam_for_episode
+from apaa_jax.amendment.config import AmendmentConfig, amendment_config
 from apaa_jax.amendment.keys import apam_by_target, sequences_to_ranks, target_ranks
-from apaa_jax.amendment.state import (
-    AmendmentConfig,
-    AmendmentState,
-    init_amendment,
-    observe_episodes,
-)
+from apaa_jax.amendment.state import AmendmentState, init_amendment, observe_episodes
 from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.ddqn import DDQN, DQNState, make_ddqn
 from apaa_jax.learners.ppo import PPO, PPOState, make_ppo
@@ -169,16 +165,6 @@ class APAAAgent:
 
     def epsilon(self, state: APAAState):
         return state.dqn.epsilon
-
-
-def amendment_config(config) -> AmendmentConfig:
-    """The APAA fields of a :class:`~apaa_jax.training.config.TrainConfig`."""
-    return AmendmentConfig(
-        tsm_size=config.tsm_size, eta=config.eta, w2=config.w2, w3=config.w3,
-        amend_after=config.amend_after, terms=config.apaa_terms, momentum=config.apaa_momentum,
-        renormalize=config.apam_renormalize, entropy_clip=config.entropy_clip,
-        key=config.apaa_key,
-    )
 
 
 @dataclasses.dataclass(frozen=True)

@@ -5,6 +5,9 @@ from __future__ import annotations
 import dataclasses
 import typing
 
+from apaa_jax.amendment.config import AMEND_KEYS, TERMS, AmendmentConfig
+from apaa_jax.learners.defaults import EPS_MIN, PERConfig, PPOConfig
+
 ALGOS = ("ddqn", "per", "ppo", "apaa")
 """Learners ``--algo`` accepts."""
 LOG_MODES = ("none", "tensorboard")
@@ -73,49 +76,49 @@ class TrainConfig:
     """Draw a fresh random scenario (Sec. 6.1, docs/model.md) at every episode reset, of the
     run scenario's size and region, instead of replaying the run scenario; greedy evaluation
     during training stays on the run scenario. ``train --scenario random`` sets it."""
-    tsm_size: int = 15
+    tsm_size: int = AmendmentConfig.tsm_size
     """APAA: ``N``, rows of the task sequence matrix (Table 5)."""
-    eta: float = 0.1
+    eta: float = AmendmentConfig.eta
     """APAA: ``eta``, cap of the ``P_sr`` weight ``w1`` (Eq. 29, Table 5)."""
-    w2: float = 0.9
+    w2: float = AmendmentConfig.w2
     """APAA: momentum decay when the TSM is unchanged (Eq. 31, Table 5)."""
-    w3: float = 0.7
+    w3: float = AmendmentConfig.w3
     """APAA: momentum update factor when the TSM changed (Eq. 31, Table 5)."""
-    amend_after: int = 50
+    amend_after: int = AmendmentConfig.amend_after
     """APAA: ``M``, amendment starts in episode ``M + 1`` (Algorithm 1 line 8)."""
-    apaa_terms: str = "tcr+e+sr"
+    apaa_terms: str = AmendmentConfig.terms
     """APAA: indicators in the APAM: ``tcr``, ``tcr+e``, ``tcr+sr`` or ``tcr+e+sr`` (Eq. 30)."""
-    apaa_momentum: bool = True
+    apaa_momentum: bool = AmendmentConfig.momentum
     """APAA: add the momentum ``d`` in even episodes (Eq. 32); False for the ablation."""
-    apam_renormalize: bool = True
+    apam_renormalize: bool = AmendmentConfig.renormalize
     """APAA: renormalise Eq. 30's weights over defined indicators (see docs/apaa.md)."""
-    entropy_clip: float = 10.0
+    entropy_clip: float = AmendmentConfig.entropy_clip
     """APAA: clip of the exponent of ``w_e`` (Eq. 25, docs/apaa.md)."""
-    apaa_key: str = "index"
+    apaa_key: str = AmendmentConfig.key
     """APAA: what the TSM and APAM rows are keyed by: ``index`` (the paper's target index,
     Sec. 5.1), or the target's rank by initial ``emergency`` or by initial ``weight`` (largest
     first), which means the same thing in every scenario (docs/apaa.md)."""
-    per_alpha: float = 0.6
+    per_alpha: float = PERConfig.alpha
     """PER: priority exponent ``alpha`` (docs/training.md)."""
-    per_beta0: float = 0.4
+    per_beta0: float = PERConfig.beta0
     """PER: importance-sampling exponent at the start, annealed linearly (docs/training.md)."""
-    per_beta1: float = 1.0
+    per_beta1: float = PERConfig.beta1
     """PER: importance-sampling exponent at the end of the run (docs/training.md)."""
-    per_eps: float = 1e-6
+    per_eps: float = PERConfig.eps
     """PER: priority = ``|td| + per_eps`` (docs/training.md)."""
-    ppo_lambda: float = 0.95
+    ppo_lambda: float = PPOConfig.lam
     """PPO: GAE ``lambda`` (docs/training.md)."""
-    ppo_clip: float = 0.2
+    ppo_clip: float = PPOConfig.clip
     """PPO: clip range of the probability ratio (docs/training.md)."""
-    ppo_epochs: int = 4
+    ppo_epochs: int = PPOConfig.epochs
     """PPO: passes over each iteration's data (docs/training.md)."""
-    ppo_minibatches: int = 4
+    ppo_minibatches: int = PPOConfig.minibatches
     """PPO: minibatches per epoch (the paper is silent; 4)."""
-    ppo_ent_coef: float = 0.01
+    ppo_ent_coef: float = PPOConfig.ent_coef
     """PPO: entropy bonus coefficient (docs/training.md)."""
-    ppo_vf_coef: float = 0.5
+    ppo_vf_coef: float = PPOConfig.vf_coef
     """PPO: value-loss coefficient (the paper is silent; the usual 0.5)."""
-    ppo_max_grad_norm: float = 0.5
+    ppo_max_grad_norm: float = PPOConfig.max_grad_norm
     """PPO: global gradient-norm clip (the paper is silent; the usual 0.5)."""
     network: str = "mlp"
     """Policy network: ``mlp`` (the paper's, Table 3; for reproducing the paper) or
@@ -143,7 +146,7 @@ class TrainConfig:
     imitation_margin: float = 0.8
     """Attention trainer, DDQN/APAA: margin of the large-margin imitation loss of the warm
     start (DQfD's 0.8): the teacher's choice is pulled this far above every other Q-value."""
-    eps_min: float = 0.0
+    eps_min: float = EPS_MIN
     """Floor of the exploration rate: ``eps = max(eps_min, eps0 * eps_decay^n)``. 0 is the
     paper's schedule (Eq. 34)."""
     attention_dim: int = 64
@@ -199,8 +202,7 @@ class TrainConfig:
         need(self.ppo_ent_coef >= 0, "ppo_ent_coef", ">= 0")
         need(self.ppo_vf_coef >= 0, "ppo_vf_coef", ">= 0")
         need(self.ppo_max_grad_norm > 0, "ppo_max_grad_norm", "> 0")
-        need(self.apaa_terms in ("tcr", "tcr+e", "tcr+sr", "tcr+e+sr"), "apaa_terms",
-             "one of ['tcr', 'tcr+e', 'tcr+sr', 'tcr+e+sr']")
+        need(self.apaa_terms in TERMS, "apaa_terms", f"one of {list(TERMS)}")
         need(isinstance(self.iters_per_call, int) and self.iters_per_call >= 0, "iters_per_call",
              "an integer >= 0")
         need(self.lr > 0, "lr", "> 0")
@@ -208,8 +210,7 @@ class TrainConfig:
         need(0 <= self.gamma <= 1, "gamma", "in [0, 1]")
         need(0 <= self.eps0 <= 1, "eps0", "in [0, 1]")
         need(0 < self.eps_decay <= 1, "eps_decay", "in (0, 1]")
-        need(self.apaa_key in ("index", "emergency", "weight"), "apaa_key",
-             "one of ['index', 'emergency', 'weight']")
+        need(self.apaa_key in AMEND_KEYS, "apaa_key", f"one of {list(AMEND_KEYS)}")
         need(self.network in NETWORKS, "network", f"one of {list(NETWORKS)}")
         need(self.interface in INTERFACES, "interface", f"one of {list(INTERFACES)}")
         for name in ("rollout_steps", "attention_dim", "attention_heads",

@@ -266,7 +266,7 @@ def make_learner(config: TrainConfig, network: AllocationNet, optimizer):
     if config.algo == "ddqn":
         return gl.DQNLearner(config=config, network=network, optimizer=optimizer)
     if config.algo == "apaa":
-        from apaa_jax.training.agents import amendment_config
+        from apaa_jax.amendment.config import amendment_config
 
         return gl.APAALearner(config=config, network=network, optimizer=optimizer,
                               amendment=amendment_config(config))

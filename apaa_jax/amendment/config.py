@@ -1,0 +1,63 @@
+"""APAA's constants (Table 5, docs/apaa.md): the one place their defaults are stated.
+
+Kept free of JAX so that :class:`~apaa_jax.training.config.TrainConfig` (and ``--help``) can
+take its APAA defaults from here without importing an accelerator stack.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+TERMS = ("tcr", "tcr+e", "tcr+sr", "tcr+e+sr")
+"""Which of the three indicators enter the APAM (ablations; ``tcr+e+sr`` is Eq. 30)."""
+AMEND_KEYS = ("index", "emergency", "weight")
+"""``index``: the paper's; ``emergency``/``weight``: rank by initial ``e0`` / ``w0``,
+largest first, ties to the lower index (:mod:`apaa_jax.amendment.keys`)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AmendmentConfig:
+    """APAA's constants (Table 5, docs/apaa.md)."""
+
+    tsm_size: int = 15
+    """``N``: rows of the task sequence matrix (Eq. 19, Table 5)."""
+    eta: float = 0.1
+    """Cap of the ``P_sr`` weight ``w1`` (Eq. 29, Table 5)."""
+    w2: float = 0.9
+    """Momentum decay when the TSM is unchanged (Eq. 31, Table 5)."""
+    w3: float = 0.7
+    """Momentum update factor when the TSM changed (Eq. 31, Table 5)."""
+    amend_after: int = 50
+    """``M``: amendment starts in episode ``M + 1`` (Algorithm 1 line 8)."""
+    terms: str = "tcr+e+sr"
+    """Indicators in the APAM (Eq. 30; the others are ablations)."""
+    momentum: bool = True
+    """Add the momentum ``d`` in even episodes (Eq. 32)."""
+    renormalize: bool = True
+    """Renormalise Eq. 30's weights over the defined indicators (docs/apaa.md)."""
+    entropy_clip: float = 10.0
+    """Clip of the exponent of ``w_e`` (Eq. 25)."""
+    key: str = "index"
+    """What the TSM rows are keyed by (:mod:`apaa_jax.amendment.keys`)."""
+
+
+TRAIN_CONFIG_FIELDS = {
+    "tsm_size": "tsm_size",
+    "eta": "eta",
+    "w2": "w2",
+    "w3": "w3",
+    "amend_after": "amend_after",
+    "apaa_terms": "terms",
+    "apaa_momentum": "momentum",
+    "apam_renormalize": "renormalize",
+    "entropy_clip": "entropy_clip",
+    "apaa_key": "key",
+}
+"""``TrainConfig`` field -> :class:`AmendmentConfig` field: the one mapping between the
+command-line names and the amendment's own."""
+
+
+def amendment_config(config) -> AmendmentConfig:
+    """The :class:`AmendmentConfig` of a :class:`~apaa_jax.training.config.TrainConfig`."""
+    return AmendmentConfig(**{ours: getattr(config, theirs)
+                              for theirs, ours in TRAIN_CONFIG_FIELDS.items()})

@@ -1,0 +1,123 @@
+"""Each default is stated once: TrainConfig takes the amendment's and the learners' defaults
+from their own configs, and the learners are built from TrainConfig by one named mapping."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+from pathlib import Path
+
+import pytest
+
+from apaa_jax.amendment import config as amendment_config_module
+from apaa_jax.amendment.config import TRAIN_CONFIG_FIELDS, AmendmentConfig, amendment_config
+from apaa_jax.learners import defaults
+from apaa_jax.learners.defaults import PER_FIELDS, PPO_FIELDS, PERConfig, PPOConfig
+from apaa_jax.training import config as config_module
+from apaa_jax.training.config import TrainConfig
+
+PKG = Path(config_module.__file__).resolve().parents[1]
+
+MAPPINGS = [
+    (AmendmentConfig, TRAIN_CONFIG_FIELDS),
+    (PPOConfig, PPO_FIELDS),
+    (PERConfig, PER_FIELDS),
+]
+
+
+def _defaults(cls) -> dict:
+    return {f.name: f.default for f in dataclasses.fields(cls)}
+
+
+def _default_nodes(source: str, class_name: str) -> dict:
+    """``field -> AST node of its default`` in the class ``class_name`` of ``source``."""
+    tree = ast.parse(source)
+    cls = next(n for n in ast.walk(tree) if isinstance(n, ast.ClassDef) and n.name == class_name)
+    return {n.target.id: n.value for n in cls.body
+            if isinstance(n, ast.AnnAssign) and n.value is not None}
+
+
+@pytest.mark.parametrize("source_cls, mapping", MAPPINGS, ids=lambda x: getattr(x, "__name__", ""))
+def test_mapping_covers_the_source_and_defaults_agree(source_cls, mapping):
+    tc = _defaults(TrainConfig)
+    assert sorted(mapping.values()) == sorted(_defaults(source_cls)), "every field mapped once"
+    for theirs, ours in mapping.items():
+        assert theirs in tc
+        assert tc[theirs] == getattr(source_cls, ours)
+        assert type(tc[theirs]) is type(getattr(source_cls, ours))
+
+
+def test_train_config_states_no_mapped_default_itself():
+    """TrainConfig's mapped fields (and eps_min) default to an attribute of the source
+    config, never to a literal of their own."""
+    nodes = _default_nodes(inspect.getsource(config_module), "TrainConfig")
+    sources = {"AmendmentConfig": TRAIN_CONFIG_FIELDS, "PPOConfig": PPO_FIELDS,
+               "PERConfig": PER_FIELDS}
+    for cls_name, mapping in sources.items():
+        for theirs, ours in mapping.items():
+            node = nodes[theirs]
+            assert isinstance(node, ast.Attribute), f"{theirs} states its own default"
+            assert (node.value.id, node.attr) == (cls_name, ours)
+    assert isinstance(nodes["eps_min"], ast.Name) and nodes["eps_min"].id == "EPS_MIN"
+
+
+def test_learners_state_no_default_of_their_own():
+    """The learners take their defaults from the one source too (no duplicated literal)."""
+    read = lambda rel: (PKG / rel).read_text()  # noqa: E731
+    ppo = _default_nodes(read("learners/ppo.py"), "PPO")
+    for name in ("lam", "clip", "epochs", "minibatches", "ent_coef", "vf_coef"):
+        assert isinstance(ppo[name], ast.Attribute) and ppo[name].value.id == "PPOConfig"
+    assert "gamma" not in ppo, "gamma comes from TrainConfig.gamma"
+    ddqn = _default_nodes(read("learners/ddqn.py"), "DDQN")
+    for name in ("per_alpha", "per_beta0", "per_beta1", "per_eps"):
+        assert isinstance(ddqn[name], ast.Attribute) and ddqn[name].value.id == "per"
+    assert isinstance(ddqn["eps_min"], ast.Name)
+    per_src = read("learners/prioritized.py")
+    for const, field in (("ALPHA", "alpha"), ("BETA0", "beta0"), ("BETA1", "beta1"),
+                         ("PRIORITY_EPS", "eps")):
+        assert f"{const} = PERConfig.{field}\n" in per_src
+    # Network widths come from TrainConfig (hidden, layers, attention_dim, attention_heads).
+    for rel, cls, names in (("learners/networks.py", "MLP", ("hidden", "layers")),
+                            ("learners/ppo.py", "ActorCritic", ("num_actions", "hidden", "layers")),
+                            ("learners/attention.py", "AllocationNet", ("dim", "heads"))):
+        assert not set(names) & set(_default_nodes(read(rel), cls)), (cls, names)
+    # No getattr(config, name, default) fallbacks left.
+    for rel in ("learners/ppo.py", "learners/ddqn.py", "training/agents.py",
+                "amendment/config.py", "training/generalist.py"):
+        tree = ast.parse(read(rel))
+        calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)
+                 and getattr(n.func, "id", None) == "getattr" and len(n.args) == 3]
+        assert not calls, rel
+
+
+def test_learners_built_from_train_config_read_every_mapped_field():
+    from apaa_jax.learners.ddqn import make_ddqn
+    from apaa_jax.learners.ppo import make_ppo
+
+    cfg = TrainConfig(algo="apaa", tsm_size=3, eta=0.2, w2=0.5, w3=0.6, amend_after=7,
+                      apaa_terms="tcr+sr", apaa_momentum=False, apam_renormalize=False,
+                      entropy_clip=3.0, apaa_key="weight")
+    assert amendment_config(cfg) == AmendmentConfig(3, 0.2, 0.5, 0.6, 7, "tcr+sr", False, False,
+                                                    3.0, "weight")
+    assert amendment_config(TrainConfig()) == AmendmentConfig()
+    cfg = TrainConfig(algo="ppo", ppo_lambda=0.5, ppo_clip=0.3, ppo_epochs=2, ppo_minibatches=3,
+                      ppo_ent_coef=0.2, ppo_vf_coef=0.4, gamma=0.9)
+    ppo = make_ppo(cfg, obs_dim=4, num_actions=17)
+    assert (ppo.lam, ppo.clip, ppo.epochs, ppo.minibatches, ppo.ent_coef, ppo.vf_coef,
+            ppo.gamma) == (0.5, 0.3, 2, 3, 0.2, 0.4, 0.9)
+    cfg = TrainConfig(algo="per", per_alpha=0.5, per_beta0=0.3, per_beta1=0.9, per_eps=1e-3,
+                      eps_min=0.1)
+    dqn = make_ddqn(cfg, obs_dim=4, num_actions=17)
+    assert (dqn.per_alpha, dqn.per_beta0, dqn.per_beta1, dqn.per_eps, dqn.eps_min) == (
+        0.5, 0.3, 0.9, 1e-3, 0.1)
+
+
+def test_default_sources_stay_free_of_jax():
+    """``--help`` reads TrainConfig without importing JAX: the sources must not import it."""
+    for module in (amendment_config_module, defaults):
+        tree = ast.parse(inspect.getsource(module))
+        imported = {a.name.split(".")[0] for n in ast.walk(tree)
+                    if isinstance(n, (ast.Import, ast.ImportFrom))
+                    for a in (n.names if isinstance(n, ast.Import) else [ast.alias(n.module or "")])}
+        assert not imported & {"jax", "flax", "optax", "distrax"}, module.__name__
