@@ -44,7 +44,8 @@ def run_member(args) -> dict:
     """One process of a ``jax.distributed`` sweep (:func:`apaa_jax.training.sweep.train_member`)."""
     config = options.train_config(args)  # conflicts are refused before joining the runtime
     try:
-        return train_member(config, scenario_from_args(args), Path(args.out), args.scenario,
+        return train_member(config, lambda: scenario_from_args(args), Path(args.out),
+                            args.scenario,
                             coordinator=args.coordinator, num_processes=args.num_processes,
                             process_id=args.process_id, resume=args.resume,
                             overwrite=args.overwrite, progress=not args.no_progress)

@@ -223,11 +223,13 @@ def run_processes(cmds, logs, labels, runs, total: int, progress: bool, desc: st
     return [w for w, c in enumerate(codes) if c != 0], wall
 
 
-def train_member(config, params, out: Path, scenario_label: str, *, coordinator, num_processes,
-                 process_id, resume: bool, overwrite: bool, progress: bool):
+def train_member(config, make_params, out: Path, scenario_label: str, *, coordinator,
+                 num_processes, process_id, resume: bool, overwrite: bool, progress: bool):
     """One process of a ``jax.distributed`` sweep: join the runtime, train this process's
     share of the seeds (sharded over every device of every process) and let process 0 write
-    the run directory in ``train``'s format and ``sweep.json``. Returns the run's summary."""
+    the run directory in ``train``'s format and ``sweep.json``. ``make_params()`` builds the
+    scenario once the runtime is joined (no JAX call may come before). Returns the run's
+    summary."""
     from apaa_jax.reports.files import write_json
     from apaa_jax.reports.training import train_and_report
     from apaa_jax.training.placement import SeedSharded, initialize_distributed
@@ -237,6 +239,7 @@ def train_member(config, params, out: Path, scenario_label: str, *, coordinator,
 
     placement = SeedSharded()
     placement.check_seeds(config.num_seeds)
+    params = make_params()
     t0 = time.perf_counter()
     summary = train_and_report(config, params, out, scenario_label=scenario_label,
                                resume=resume, overwrite=overwrite,
