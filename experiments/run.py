@@ -83,7 +83,7 @@ def _add_training_size(p, seeds_default: int, episodes_help: str = "") -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="run.py", description=__doc__, formatter_class=HelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     sub = parser.add_subparsers(dest="command")
 
     from apaa_jax.training.config import ALGOS, LOG_MODES, describe_fields
