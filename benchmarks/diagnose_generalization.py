@@ -34,7 +34,7 @@ import numpy as np
 
 from apaa_jax.env import random_params, reset, step
 from apaa_jax.env.actions import NUM_ACTIONS
-from apaa_jax.env.observation import observe
+from apaa_jax.env.observation import observe, observe_view
 from apaa_jax.policies import POLICIES
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.evaluation import agent_policy, heldout_keys, scenario_batch
@@ -314,7 +314,7 @@ def main(argv=None) -> dict:
                                                        s["discounted"])
         else:
             def sampled(key, state, params, _train=train, _st=agent_state):
-                return _train.agent.act(_st, key, observe(state, params), state, 0)
+                return _train.agent.act(_st, key, observe_view(state, params), 0)
 
             s2 = evaluate_policy(sampled, params_batch, keys)
             info["sampled"] = reduce_summary(s2)

@@ -35,8 +35,7 @@ from apaa_jax.amendment.state import (
     observe_episodes,
 )
 from apaa_jax.amendment.tsm import TSM, choose_row, init_tsm
-from apaa_jax.env import observe as env_observe
-from apaa_jax.env import paper_params, reset
+from apaa_jax.env import agent_view, observe_view, paper_params, reset
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training
@@ -640,12 +639,13 @@ def test_amended_distributions_skip_completed_and_dissolved_targets():
         auv_pos=jnp.asarray(pos), target_pos=jnp.asarray(tpos),
         completed=jnp.array([True, False, False, False, False]),
         target_weight=state.target_weight.at[1].set(0.0),  # T1 dissolved
-        task_count=jnp.array([1, 5, 2], jnp.int32))
+        salvages=jnp.array([1, 5, 2], jnp.int32))
+    view = agent_view(state, None)
     is_open = np.array([False, False, True, True, True])
     rng = np.random.default_rng(3)
     table = rng.uniform(0, 1, (3, 5, 5)).astype(np.float32)
     q = rng.normal(size=(3, 17)).astype(np.float32)
-    p = np.asarray(amended_all(jnp.asarray(q), jnp.asarray(table), state, True))
+    p = np.asarray(amended_all(jnp.asarray(q), jnp.asarray(table), view, True))
     for m, j in ((0, 1), (2, 2)):
         f = ref_factors(table[m, :, j], pos[m], tpos, is_open)
         base = softmax(q[m].astype(float))
@@ -656,7 +656,7 @@ def test_amended_distributions_skip_completed_and_dissolved_targets():
     np.testing.assert_allclose(ratio[[1, 2, 3, 9, 10, 11]], ratio[0], rtol=1e-5)
     assert np.all(ratio[[5, 6, 7, 13, 14, 15]] > ratio[0] * 1.01)
     np.testing.assert_allclose(p[1], softmax(q[1].astype(float)), rtol=1e-6)  # j = N_m
-    off = np.asarray(amended_all(jnp.asarray(q), jnp.asarray(table), state, False))
+    off = np.asarray(amended_all(jnp.asarray(q), jnp.asarray(table), view, False))
     np.testing.assert_allclose(off, np.stack([softmax(x.astype(float)) for x in q]), rtol=1e-6)
 
 
@@ -786,7 +786,8 @@ def test_agent_distribution_applies_eqs_32_and_33(direct):
     agent = make_train(CFG, PARAMS).agent
     state = jax.tree.map(lambda x: x[0], direct["a"][0].agent)
     _, env = jax.jit(lambda k: reset(k, PARAMS))(jax.random.PRNGKey(5))
-    obs = env_observe(env, PARAMS)
+    view = observe_view(env, PARAMS)
+    obs = view.obs
     q = np.asarray(agent.dqn.learner.q_values(state.dqn.params, obs), float)
     a, d = np.asarray(state.amend.apam, float), np.asarray(state.amend.momentum, float)
     assert a[:, :, 0].any()  # a non-trivial case
@@ -794,7 +795,7 @@ def test_agent_distribution_applies_eqs_32_and_33(direct):
     dist = jax.jit(agent.distribution)
     got = {}
     for ep, table in ((3, None), (4, np.clip(a + d, 0, 1)), (5, a)):  # M = 3
-        got[ep] = p = np.asarray(dist(state, obs, env, jnp.int32(ep)))
+        got[ep] = p = np.asarray(dist(state, view, jnp.int32(ep)))
         for m in range(3):
             base = softmax(q[m])
             if table is None:
@@ -806,8 +807,8 @@ def test_agent_distribution_applies_eqs_32_and_33(direct):
     assert not np.allclose(got[3], got[5])
     if np.abs(np.clip(a + d, 0, 1) - a)[:, :, 0].max() > 1e-3:
         assert not np.allclose(got[4], got[5])
-    np.testing.assert_array_equal(jax.jit(agent.greedy)(state, obs, env), np.argmax(got[5], axis=1))
-    np.testing.assert_array_equal(agent.plain_greedy(state, obs, env), np.argmax(q, axis=1))
+    np.testing.assert_array_equal(jax.jit(agent.greedy)(state, view), np.argmax(got[5], axis=1))
+    np.testing.assert_array_equal(agent.plain_greedy(state, view), np.argmax(q, axis=1))
 
 
 def test_resume_restores_the_amendment_state(runs, direct):

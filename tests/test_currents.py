@@ -152,7 +152,7 @@ def _compare_replays(analytic, grid, actions, jit_replay, eps):
     assert np.all(dev[valid] <= tol[valid]), float(np.max(dev[valid] / tol[valid]))
     # The same salvages, at the same steps, by the same AUVs.
     np.testing.assert_array_equal(np.asarray(tr_g.state.completed), np.asarray(tr_a.state.completed))
-    np.testing.assert_array_equal(np.asarray(sf_g.task_seq), np.asarray(sf_a.task_seq))
+    np.testing.assert_array_equal(np.asarray(tr_g.state.salvages), np.asarray(tr_a.state.salvages))
     assert int(sf_g.metrics.salvaged) == int(sf_a.metrics.salvaged)
     return dev[valid], tol[valid], int(sf_a.metrics.salvaged)
 

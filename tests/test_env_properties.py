@@ -15,6 +15,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from apaa_jax.amendment.sequences import init_sequences, record_step
 from apaa_jax.env import NUM_ACTIONS, random_params, reset, step
 
 KEY = jax.random.PRNGKey(0)
@@ -22,6 +23,14 @@ N_U, N_M = 3, 5  # RandomScenarioConfig defaults
 T = 30  # steps per hypothesis episode
 MAX_STEPS = 25  # < T, so truncation happens inside the scan for slow-decaying episodes
 K_DRAG = 3.425
+
+
+@jax.jit
+def _final_sequences(salvagers, rew, valid):
+    """The amendment's task sequences at the end, folded over the steps' reports."""
+    n_u, n_m = salvagers.shape[1:]
+    body = lambda s, x: (record_step(s, *x), None)  # noqa: E731
+    return jax.lax.scan(body, init_sequences(n_u, n_m), (salvagers, rew, valid))[0]
 
 
 # --------------------------------------------------------------------------- (a) vmap == loop
@@ -209,13 +218,18 @@ def _check_episode(params, s0, obs0, states, obs, rew, done, info):
     assert np.array_equal(m.collisions[1:], np.cumsum(info["collisions"]))
     assert np.array_equal(m.salvaged, c.sum(1))
     np.testing.assert_allclose(m.time, S.t * dt, rtol=1e-6)
-    # Every completed target is in the task sequence of at least one AUV, at most once each.
-    seq = S.task_seq[-1]
+    # The salvagers each step reports are in range and complete exactly that step's targets;
+    # the amendment's task sequences kept from them hold every completed target at least
+    # once, each at most once per AUV, as many as the AUV's salvage count.
+    salv = info["salvagers"]
+    assert np.array_equal(np.any(salv, axis=1), info["completed_now"])
+    assert np.array_equal(S.salvages[1:], np.cumsum(salv.sum(-1), axis=0))
+    seq = np.asarray(_final_sequences(salv, rew, info["valid"]).seq)
     for j in np.flatnonzero(c[-1]):
         assert np.any(seq == j)
     for i in range(N_U):
         row = seq[i][seq[i] >= 0]
-        assert len(set(row.tolist())) == len(row) == S.task_count[-1, i]
+        assert len(set(row.tolist())) == len(row) == S.salvages[-1, i]
 
     # Each valid step against docs/model.md, recomputed in float64.
     current = _vortex_np if params.current_model == "vortex" else _paper_np

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from apaa_jax.amendment.sequences import init_sequences, record_step
 from apaa_jax.env import (
     EnvParams,
     make_scenario,
@@ -69,6 +70,19 @@ def run(params, action_seq, state=None):
         obs, state, rew, done, info = STEP(KEY, state, jnp.asarray(a, jnp.int32), params)
         out.append((obs, state, np.asarray(rew), bool(done), jax.tree.map(np.asarray, info)))
     return out
+
+
+def sequences(out, seqs=None):
+    """The amendment's task sequences after each step of ``out``, kept (as in training) from
+    what ``step`` reports: ``info["salvagers"]``, the rewards and ``info["valid"]``."""
+    n_u, n_m = out[0][4]["salvagers"].shape
+    seqs = init_sequences(n_u, n_m) if seqs is None else seqs
+    res = []
+    for _, _, rew, _, info in out:
+        seqs = record_step(seqs, jnp.asarray(info["salvagers"]), jnp.asarray(rew),
+                           jnp.asarray(info["valid"]))
+        res.append(seqs)
+    return res
 
 
 def vortex_ref(p, centres, strengths, delta):
@@ -222,33 +236,52 @@ def _two_auv_salvage(auv1_x):
 
 def test_salvage_one_auv_alone_is_not_enough():
     # AUV1 at (4.4, 5) is 0.6 > R_c = 0.5 away. w(1) = 3 - 0.01 * 3 = 2.97 > pow_0 = 2.
-    [(_, s1, r1, done, i1)] = run(_two_auv_salvage(4.4), [[STAY, STAY, STAY]])
+    out = run(_two_auv_salvage(4.4), [[STAY, STAY, STAY]])
+    [(_, s1, r1, done, i1)] = out
     assert not bool(s1.completed[0])
     close(s1.target_weight, [2.97, 1.98])
     close(i1["r_c"], 0.0)
     close(r1, [-0.5, -0.5, -0.5])  # staying, no nearer: r_m = -0.5 only
-    assert np.all(np.asarray(s1.task_seq) == -1)
+    assert not np.any(i1["salvagers"]) and np.all(np.asarray(s1.salvages) == 0)
+    assert np.all(np.asarray(sequences(out)[0].seq) == -1)
     assert int(s1.metrics.salvaged) == 0 and not done
 
 
 def test_salvage_needs_two_auvs_power():
     # AUV1 at (4.6, 5): 0.4 < R_c. Power in range 2 + 2 = 4 >= 2.97 -> T0 completes.
-    [(obs1, s1, r1, done, i1)] = run(_two_auv_salvage(4.6), [[STAY, STAY, STAY]])
+    out = run(_two_auv_salvage(4.6), [[STAY, STAY, STAY]])
+    [(obs1, s1, r1, done, i1)] = out
     assert list(np.asarray(s1.completed)) == [True, False]
     assert list(np.asarray(i1["completed_now"])) == [True, False]
     # r_c = e0 * w(1) / w0 = 8 * 2.97 / 3 = 7.92, paid to every AUV (also the far AUV2).
     close(i1["r_c"], 7.92)
     close(r1, [7.92 - 0.5] * 3)
     # Both salvagers record T0; AUV2 (not in range) records nothing.
-    assert np.asarray(s1.task_seq).tolist() == [[0, -1], [0, -1], [-1, -1]]
-    assert np.asarray(s1.task_count).tolist() == [1, 1, 0]
-    close(s1.subtask_reward, [[7.42, 0], [7.42, 0], [0, 0]])
-    close(s1.reward_since_salvage, [0.0, 0.0, 7.42])
+    assert i1["salvagers"].tolist() == [[True, False], [True, False], [False, False]]
+    assert np.asarray(s1.salvages).tolist() == [1, 1, 0]
+    [q1] = sequences(out)
+    assert np.asarray(q1.seq).tolist() == [[0, -1], [0, -1], [-1, -1]]
+    assert np.asarray(q1.count).tolist() == [1, 1, 0]
+    close(q1.subtask_reward, [[7.42, 0], [7.42, 0], [0, 0]])
+    close(q1.since, [0.0, 0.0, 7.42])
     close(s1.metrics.task_reward, 3 * 7.92)
     assert int(s1.metrics.salvaged) == 1 and not done
     # Observation: target 0's completed flag is 1, its emergency entry 7.92 / 10.
     close(obs1[:, 6 + 4 * 2 + 4], [1.0] * 3)
     close(obs1[:, 6 + 4 * 2 + 3], [0.792] * 3)
+
+
+def test_a_step_after_done_reports_no_salvage_and_keeps_the_sequences():
+    # Everything salvaged at once (done), then a step more: info["salvagers"] is all False
+    # and the amendment's sequences (and the env's salvage counts) stay as they were.
+    sc = scenario([[5, 5]], [[5, 5]], power=5.0, weight=[2.0], emergency=[8.0])
+    out = run(EnvParams(scenario=sc), [[STAY], [STAY]])
+    (_, s1, _, done1, i1), (_, s2, r2, _, i2) = out
+    assert done1 and i1["salvagers"].tolist() == [[True]] and not np.any(i2["salvagers"])
+    q1, q2 = sequences(out)
+    for a, b in zip(jax.tree.leaves(q1), jax.tree.leaves(q2)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert np.asarray(s2.salvages).tolist() == [1] and np.all(r2 == 0.0)
 
 
 @pytest.mark.parametrize(
@@ -269,7 +302,9 @@ def test_two_targets_complete_in_one_step():
     sc = scenario([[5, 3], [9, 1]], [[5, 5.2], [1, 1], [5.3, 5.1]], power=[5.0, 1.0],
                   weight=[2.0, 2.0, 3.0], emergency=[8.0, 7.0, 9.0])
     p = EnvParams(scenario=sc)
-    (_, s1, r1, _, i1), (_, s2, r2, done2, i2) = run(p, [[N, STAY], [N, STAY]])
+    out = run(p, [[N, STAY], [N, STAY]])
+    (_, s1, r1, _, i1), (_, s2, r2, done2, i2) = out
+    _, q2 = sequences(out)
     # Step 1: AUV0 at (5, 4): 1.2 from T0, 1.14 from T2 -> nothing completes; it got closer
     # (min 2.12 -> 1.14): r = r_e = -2. AUV1: r_m = -0.5.
     assert not np.any(np.asarray(s1.completed))
@@ -281,19 +316,22 @@ def test_two_targets_complete_in_one_step():
     close(i2["r_c"], r_c)
     close(r2, [-2.0 + r_c, -0.5 + r_c])
     # Task sequence: lower target index first.
-    assert np.asarray(s2.task_seq).tolist() == [[0, 2, -1], [-1, -1, -1]]
-    assert np.asarray(s2.task_count).tolist() == [2, 0]
+    assert np.asarray(q2.seq).tolist() == [[0, 2, -1], [-1, -1, -1]]
+    assert np.asarray(q2.count).tolist() == [2, 0]
+    assert np.asarray(s2.salvages).tolist() == [2, 0]
     # Subtask reward: the first salvage of the step gets the reward since the episode start
     # (both steps), the second salvage of the same step covers no steps and gets 0.
-    close(s2.subtask_reward, [[-2.0 + (-2.0 + r_c), 0.0, 0.0], [0.0, 0.0, 0.0]])
-    close(s2.reward_since_salvage, [0.0, -0.5 + (-0.5 + r_c)])
+    close(q2.subtask_reward, [[-2.0 + (-2.0 + r_c), 0.0, 0.0], [0.0, 0.0, 0.0]])
+    close(q2.since, [0.0, -0.5 + (-0.5 + r_c)])
     close(s2.metrics.task_reward, 2 * r_c)
     assert int(s2.metrics.salvaged) == 2 and not done2
     # Step 3: AUV0 stays (r_m = -0.5, only T1 open); its next salvage would be entry 2.
-    [(_, s3, r3, _, _)] = run(p, [[STAY, STAY]], state=s2)
+    out3 = run(p, [[STAY, STAY]], state=s2)
+    [(_, s3, r3, _, _)] = out3
+    [q3] = sequences(out3, q2)
     close(r3, [-0.5, -0.5])
-    close(s3.reward_since_salvage, [-0.5, -0.5 + (-0.5 + r_c) - 0.5])
-    close(s3.subtask_reward, s2.subtask_reward)
+    close(q3.since, [-0.5, -0.5 + (-0.5 + r_c) - 0.5])
+    close(q3.subtask_reward, q2.subtask_reward)
 
 
 def test_completed_target_frozen_while_open_target_drifts():
@@ -417,7 +455,7 @@ def test_emergency_scales_with_weight_at_salvage_step():
     close(r_c[6], 10.0 * 1.2 / 4.0)
     close(r_c[7:], [0.0, 0.0])
     close(out[6][2], [3.0 - 0.5])
-    assert out[6][1].task_seq.tolist() == [[0, -1]]
+    assert np.asarray(sequences(out)[6].seq).tolist() == [[0, -1]]
     # The weight is frozen at 1.2 once salvaged, T1 keeps decaying: 4 - 0.4 * 9 = 0.4.
     close(out[8][1].target_weight, [1.2, 0.4], atol=1e-5)
     close(out[8][1].metrics.task_reward, 3.0)
@@ -440,13 +478,14 @@ def test_paper_task_reward_of_salvaging_everything_at_once():
     sc = scenario([[5, 5]] * 3, [[5, 5]] * 5, speed=speeds, power=powers, weight=weights,
                   emergency=e0)
     p = EnvParams(scenario=sc, decay=0.0)
-    [(_, s1, r1, done, info)] = run(p, [[STAY, STAY, STAY]])
+    out = run(p, [[STAY, STAY, STAY]])
+    [(_, s1, r1, done, info)] = out
     total = 3 * sum(e0)  # 3 * 41.4906 = 124.4718
     assert abs(float(s1.metrics.task_reward) - total) < 1e-3
     assert abs(float(s1.metrics.task_reward) - 124.5) < 0.05
     assert done and bool(info["terminated"])
     assert int(s1.metrics.salvaged) == 5
-    assert np.asarray(s1.task_seq).tolist() == [[0, 1, 2, 3, 4]] * 3
+    assert np.asarray(sequences(out)[0].seq).tolist() == [[0, 1, 2, 3, 4]] * 3
     # Each AUV: r_c = 41.4906, r_o = -2 (all at one point), r_m = -0.5 (distance 0 -> 0).
     close(r1, [sum(e0) - 2.5] * 3, atol=1e-4)
     close(s1.metrics.collisions, 3, atol=0)

@@ -17,6 +17,7 @@ from apaa_jax.amendment.macro import (
     macro_amendment_factors,
     observe_finished,
 )
+from apaa_jax.amendment.sequences import TaskSequences
 from apaa_jax.amendment.state import AmendmentConfig, init_amendment, observe_episode
 from apaa_jax.env.environment import reset, step
 from apaa_jax.learners.attention import NEG_INF
@@ -87,24 +88,26 @@ def test_observe_finished_takes_exactly_the_episodes_that_ended():
     _, state = jax.jit(jax.vmap(reset, in_axes=(None, 0)), static_argnums=0)(None, batch)
     state = jax.jit(lambda s, b: jax.vmap(step, in_axes=(None, 0, 0, 0))(
         None, s, jnp.ones((4, 2), jnp.int32), b)[1])(state, batch)
-    state = state.replace(
-        task_seq=jnp.array([[[0, 1, -1], [2, -1, -1]], [[1, -1, -1], [0, 2, -1]],
-                            [[2, 0, 1], [-1, -1, -1]], [[0, -1, -1], [1, 2, -1]]]),
-        subtask_reward=jnp.arange(24, dtype=jnp.float32).reshape(4, 2, 3))
+    seqs = TaskSequences(
+        seq=jnp.array([[[0, 1, -1], [2, -1, -1]], [[1, -1, -1], [0, 2, -1]],
+                       [[2, 0, 1], [-1, -1, -1]], [[0, -1, -1], [1, 2, -1]]]),
+        count=jnp.zeros((4, 2), jnp.int32),
+        subtask_reward=jnp.arange(24, dtype=jnp.float32).reshape(4, 2, 3),
+        since=jnp.zeros((4, 2), jnp.float32))
     done = jnp.array([True, False, True, True])
-    got = jax.jit(lambda a, s, b, d: observe_finished(cfg, a, s, b, d))(
-        init_amendment(cfg, 2, 3), state, batch, done)
+    got = jax.jit(lambda a, t, q, b, d: observe_finished(cfg, a, t, q, b, d))(
+        init_amendment(cfg, 2, 3), state.metrics.tcr, seqs, batch, done)
     observe = jax.jit(lambda a, q, t, r: observe_episode(cfg, a, q, t, r))
     ref = init_amendment(cfg, 2, 3)
     from apaa_jax.amendment.keys import sequences_to_ranks, target_ranks
 
     for i in (0, 2, 3):
-        fs = jax.tree.map(lambda x, i=i: x[i], state)
+        fs, q = jax.tree.map(lambda x, i=i: x[i], (state, seqs))
         p = jax.tree.map(lambda x, i=i: x[i], batch)
-        tcr, sr = episode_score(fs, p)
+        tcr, sr = episode_score(fs.metrics.tcr, q.subtask_reward, p)
         scale = 2 * float(jnp.sum(p.scenario.target_emergency))
         assert float(tcr) == pytest.approx(float(fs.metrics.tcr) / scale, rel=1e-6)
-        seq = sequences_to_ranks(fs.task_seq, target_ranks(p.scenario, "emergency"))
+        seq = sequences_to_ranks(q.seq, target_ranks(p.scenario, "emergency"))
         ref = observe(ref, seq, tcr, sr)
     for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(ref)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6)

@@ -45,10 +45,12 @@ def amended_distribution(q_values, apam, subtask, auv_pos, target_pos, is_open, 
     return amended / jnp.sum(amended)
 
 
-def amended_distributions(q_values, apam, env_state, active):
-    """:func:`amended_distribution` for every AUV: ``q_values (N_u, 17)``, ``apam (N_u, N_m, N_m)``."""
-    is_open = env_state.open_targets()
+def amended_distributions(q_values, apam, view, active):
+    """:func:`amended_distribution` for every AUV: ``q_values (N_u, 17)``, ``apam (N_u, N_m, N_m)``.
+
+    ``view``: the episode's :class:`~apaa_jax.env.observation.AgentView` (each AUV's subtask
+    is its salvage count).
+    """
     return jax.vmap(amended_distribution, in_axes=(0, 0, 0, 0, None, None, None))(
-        q_values, apam, env_state.task_count, env_state.auv_pos, env_state.target_pos, is_open,
-        active,
+        q_values, apam, view.salvages, view.auv_pos, view.target_pos, view.target_open, active,
     )

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from apaa_jax.amendment.keys import apam_by_target, sequences_to_ranks, target_ranks
+from apaa_jax.amendment.sequences import TaskSequences
 from apaa_jax.amendment.state import AmendmentConfig, AmendmentState, observe_episode
 
 
@@ -47,29 +48,31 @@ def amended_macro_distributions(q_values, apam, ranks, subtask, is_open, active)
     return amended / jnp.sum(amended, axis=-1, keepdims=True)
 
 
-def episode_score(final_state, params):
-    """The episode's team cumulative reward and subtask rewards divided by its largest task
-    reward ``N_u * sum(e0)``, so that episodes of different random scenarios compare in the
-    TSM (Eq. 19) on one scale."""
-    scale = final_state.auv_pos.shape[0] * jnp.sum(params.scenario.target_emergency)
+def episode_score(tcr, subtask_reward, params):
+    """The episode's team cumulative reward and ``(N_u, N_m)`` subtask rewards divided by its
+    largest task reward ``N_u * sum(e0)``, so that episodes of different random scenarios
+    compare in the TSM (Eq. 19) on one scale."""
+    scale = subtask_reward.shape[-2] * jnp.sum(params.scenario.target_emergency)
     scale = jnp.maximum(scale, 1e-6)
-    return final_state.metrics.tcr / scale, final_state.subtask_reward / scale
+    return tcr / scale, subtask_reward / scale
 
 
-def observe_finished(cfg: AmendmentConfig, state: AmendmentState, final_states, params, done):
+def observe_finished(cfg: AmendmentConfig, state: AmendmentState, tcrs,
+                     sequences: TaskSequences, params, done):
     """Feed every episode of a batch that ``done`` marks (leading axis ``E``) to the
     amendment (Eqs. 19-31), in env-index order; the others leave it untouched.
 
-    Sequences are stored in rank space (``cfg.key``) and scores normalised by
-    :func:`episode_score`.
+    ``tcrs``: ``(E,)`` team cumulative rewards; ``sequences``: the episodes'
+    :class:`~apaa_jax.amendment.sequences.TaskSequences`. Sequences are stored in rank space
+    (``cfg.key``) and scores normalised by :func:`episode_score`.
     """
 
     def body(s, ep):
-        fs, p, d = ep
+        tcr, seqs, p, d = ep
         ranks = target_ranks(p.scenario, cfg.key)
-        seq = sequences_to_ranks(fs.task_seq, ranks)
-        tcr, sr = episode_score(fs, p)
+        seq = sequences_to_ranks(seqs.seq, ranks)
+        tcr, sr = episode_score(tcr, seqs.subtask_reward, p)
         return jax.lax.cond(d, lambda: observe_episode(cfg, s, seq, tcr, sr), lambda: s), None
 
-    state, _ = jax.lax.scan(body, state, (final_states, params, done))
+    state, _ = jax.lax.scan(body, state, (tcrs, sequences, params, done))
     return state

@@ -2,7 +2,7 @@
 
 from apaa_jax.env.actions import NUM_ACTIONS, check_actions
 from apaa_jax.env.environment import AUVSalvageEnv, reset, step
-from apaa_jax.env.observation import obs_dim, observe
+from apaa_jax.env.observation import AgentView, agent_view, obs_dim, observe, observe_view
 from apaa_jax.env.params import EnvParams, EnvState, EpisodeMetrics, Scenario
 from apaa_jax.env.scenario_io import (
     ScenarioError,
@@ -25,6 +25,7 @@ from apaa_jax.env.scenarios import (
 
 __all__ = [
     "NUM_ACTIONS",
+    "AgentView",
     "AUVSalvageEnv",
     "EnvParams",
     "EnvState",
@@ -32,11 +33,13 @@ __all__ = [
     "RandomScenarioConfig",
     "Scenario",
     "ScenarioError",
+    "agent_view",
     "check_actions",
     "load_scenario",
     "make_scenario",
     "obs_dim",
     "observe",
+    "observe_view",
     "paper_params",
     "paper_scenario",
     "params_from_dict",

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from apaa_jax.env import dynamics, rewards
 from apaa_jax.env.actions import NUM_ACTIONS
@@ -39,44 +38,9 @@ def reset(key, params: EnvParams):
         done=jnp.zeros((), bool),
         auv_return=jnp.zeros((n_u,), jnp.float32),
         metrics=EpisodeMetrics.zeros(),
-        task_seq=jnp.full((n_u, n_m), -1, jnp.int32),
-        task_count=jnp.zeros((n_u,), jnp.int32),
-        subtask_reward=jnp.zeros((n_u, n_m), jnp.float32),
-        reward_since_salvage=jnp.zeros((n_u,), jnp.float32),
+        salvages=jnp.zeros((n_u,), jnp.int32),
     )
     return observe(state, params), state
-
-
-def _append_salvages(state: EnvState, salvagers, rew):
-    """Append this step's salvages to each AUV's task sequence (docs/apaa.md).
-
-    Targets completed in the same step enter in index order. The subtask reward of the first
-    one is the AUV's reward since its previous salvage, this step included; a second salvage
-    in the same step covers an empty stretch of steps and gets 0.
-    """
-    n_m = state.task_seq.shape[1]
-    since = state.reward_since_salvage + rew
-    s = salvagers.astype(jnp.int32)  # (N_u, N_m)
-    # Earlier salvages this step, as a product with a constant strictly-upper-triangular
-    # matrix: XLA:CPU lowers cumsum to a slow reduce-window.
-    earlier = jnp.asarray(np.triu(np.ones((n_m, n_m), np.int32), k=1))
-    rank = jnp.sum(s[:, :, None] * earlier[None, :, :], axis=1)
-    slot = state.task_count[:, None] + rank
-    hit = salvagers[:, :, None] & (slot[:, :, None] == jnp.arange(n_m)[None, None, :])
-    targets = jnp.arange(n_m, dtype=jnp.int32)[None, :, None]
-    filled = jnp.any(hit, axis=1)  # (N_u, slots)
-    new_seq = jnp.sum(jnp.where(hit, targets, 0), axis=1)
-    first = hit & (rank == 0)[:, :, None]
-    first_slot = jnp.any(first, axis=1)
-    task_seq = jnp.where(filled, new_seq, state.task_seq)
-    sr = jnp.where(first_slot, since[:, None], jnp.where(filled, 0.0, state.subtask_reward))
-    any_salvage = jnp.any(salvagers, axis=1)
-    return (
-        task_seq,
-        state.task_count + jnp.sum(s, axis=1),
-        sr,
-        jnp.where(any_salvage, 0.0, since),
-    )
 
 
 def step(key, state: EnvState, actions, params: EnvParams):
@@ -91,8 +55,11 @@ def step(key, state: EnvState, actions, params: EnvParams):
 
     Returns:
       ``(obs, state, rewards, done, info)`` with ``rewards`` of shape ``(N_u,)`` and ``info``
-      holding ``terminated``, ``truncated``, ``valid`` (the step happened before done), and
-      the reward terms ``r_e``, ``r_m``, ``r_o``, ``r_c``.
+      holding ``terminated``, ``truncated``, ``valid`` (the step happened before done), the
+      reward terms ``r_e``, ``r_m``, ``r_o``, ``r_c``, ``collisions``, ``completed_now``
+      (``(N_m,)`` the targets salvaged this step) and ``salvagers`` (``(N_u, N_m)``: AUV
+      ``i`` helped salvage target ``j`` this step, Eq. 10). The amendment keeps its task
+      sequences from ``salvagers`` and the rewards (:mod:`apaa_jax.amendment.sequences`).
     """
     del key
     sc = params.scenario
@@ -153,7 +120,6 @@ def step(key, state: EnvState, actions, params: EnvParams):
     truncated = (t >= params.max_steps) & ~terminated
     done = terminated | truncated
 
-    task_seq, task_count, sr, since = _append_salvages(state, salvagers, rew)
     m = state.metrics
     metrics = EpisodeMetrics(
         tcr=m.tcr + jnp.sum(rew),
@@ -174,10 +140,7 @@ def step(key, state: EnvState, actions, params: EnvParams):
         done=done,
         auv_return=state.auv_return + rew,
         metrics=metrics,
-        task_seq=task_seq,
-        task_count=task_count,
-        subtask_reward=sr,
-        reward_since_salvage=since,
+        salvages=state.salvages + jnp.sum(salvagers.astype(jnp.int32), axis=1),
     )
     # A finished episode stays as it was (episode-synchronous batches, docs/training.md).
     valid = ~state.done
@@ -193,6 +156,7 @@ def step(key, state: EnvState, actions, params: EnvParams):
         "r_c": jnp.where(valid, r_c, 0.0),
         "collisions": jnp.where(valid, pairs, 0),
         "completed_now": completed_now & valid,
+        "salvagers": salvagers & valid,
     }
     obs = observe(new_state, params)
     return obs, new_state, jnp.where(valid, rew, zero), new_state.done, info

@@ -1,8 +1,10 @@
-"""Each AUV's observation (Sec. 4.1, docs/model.md)."""
+"""Each AUV's observation (Sec. 4.1, docs/model.md), and the small view of the state that
+learning agents receive with it (:class:`AgentView`)."""
 
 from __future__ import annotations
 
 import jax.numpy as jnp
+from flax import struct
 
 from apaa_jax.env.current import current_at, episode_time
 
@@ -56,3 +58,34 @@ def observe(state, params, current=None):
     targets = jnp.broadcast_to(targets, (n_u, targets.shape[0]))
     cur = current / params.obs_current_scale
     return jnp.concatenate([own, others, targets, cur], axis=1).astype(jnp.float32)
+
+
+@struct.dataclass
+class AgentView:
+    """What a learning agent sees of one episode: the observations, plus the few state
+    fields the amended action choice (Eq. 33) reads. Agents never get the whole
+    :class:`~apaa_jax.env.params.EnvState`; leading axes broadcast."""
+
+    obs: object
+    """Every AUV's observation: ``(N_u, obs_dim)`` (:func:`observe`), or an
+    :class:`~apaa_jax.env.entities.EntityObs` for the attention network."""
+    auv_pos: jnp.ndarray
+    """``(N_u, 2)`` AUV positions ``up_i(t)``."""
+    target_pos: jnp.ndarray
+    """``(N_m, 2)`` target positions ``mp_j(t)``."""
+    target_open: jnp.ndarray
+    """``(N_m,)`` bool: the target is neither salvaged nor dissolved."""
+    salvages: jnp.ndarray
+    """``(N_u,)`` int32: targets each AUV has helped salvage, i.e. the index ``j`` of its
+    current subtask (Eq. 33)."""
+
+
+def agent_view(state, obs) -> AgentView:
+    """The :class:`AgentView` of one (unbatched) ``state`` with its observation ``obs``."""
+    return AgentView(obs=obs, auv_pos=state.auv_pos, target_pos=state.target_pos,
+                     target_open=state.open_targets(), salvages=state.salvages)
+
+
+def observe_view(state, params) -> AgentView:
+    """:func:`agent_view` with the paper's observation :func:`observe`."""
+    return agent_view(state, observe(state, params))

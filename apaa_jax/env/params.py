@@ -157,14 +157,10 @@ class EnvState:
     """``(N_u,)`` each AUV's cumulative reward ``R^i`` (Eq. 19)."""
     metrics: EpisodeMetrics
     """Running episode metrics."""
-    task_seq: jnp.ndarray
-    """``(N_u, N_m)`` int32: targets each AUV salvaged, in completion order, padded with -1."""
-    task_count: jnp.ndarray
-    """``(N_u,)`` int32: salvages so far (the index ``j`` of the AUV's current subtask)."""
-    subtask_reward: jnp.ndarray
-    """``(N_u, N_m)`` SR of each entry of ``task_seq`` (docs/apaa.md); 0 where padded."""
-    reward_since_salvage: jnp.ndarray
-    """``(N_u,)`` reward summed since the AUV's previous salvage (or the episode start)."""
+    salvages: jnp.ndarray
+    """``(N_u,)`` int32: targets each AUV has helped salvage so far (Eq. 10). Which targets,
+    in which order, is the amendment's own record (:mod:`apaa_jax.amendment.sequences`),
+    kept from ``info["salvagers"]``."""
 
     def open_targets(self) -> jnp.ndarray:
         """``(N_m,)`` bool: not completed and not dissolved."""

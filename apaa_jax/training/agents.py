@@ -4,13 +4,17 @@ An agent is a small set of pure functions that :func:`apaa_jax.training.make_tra
 plugs into one loop:
 
 - ``init(key) -> agent_state``
-- ``act(agent_state, key, obs, env_state, episode, params) -> actions``: one environment,
-  ``episode`` the 1-based number of the episode being played (docs/training.md), ``params`` its
-  :class:`~apaa_jax.env.params.EnvParams` (the rank-keyed amendment reads the targets' ranks).
+- ``act(agent_state, key, view, episode, params) -> actions``: one environment, ``view`` its
+  :class:`~apaa_jax.env.observation.AgentView` (the observations and the few state fields
+  the amendment reads, never the whole state), ``episode`` the 1-based number of the episode
+  being played (docs/training.md), ``params`` its :class:`~apaa_jax.env.params.EnvParams`
+  (the rank-keyed amendment reads the targets' ranks).
 - ``learn(agent_state, key, batch: EpisodeBatch) -> agent_state``: after the ``E`` episodes.
-- ``greedy(agent_state, obs, env_state, params=None) -> actions``: evaluation policy
-  (``eps = 0``).
+- ``greedy(agent_state, view, params=None) -> actions``: evaluation policy (``eps = 0``).
 - ``epsilon(agent_state) -> scalar``: for logging.
+- ``records_tasks``: the loop keeps each episode's task sequences
+  (:class:`~apaa_jax.amendment.sequences.TaskSequences`) from what ``step`` reports, for the
+  amendment (APAA only).
 """
 
 from __future__ import annotations
@@ -25,7 +29,9 @@ from apaa_jax.amendment.action import amended_distributions
 from apaa_jax.amendment.apam import apam_for_episode
 from apaa_jax.amendment.config import AmendmentConfig, amendment_config
 from apaa_jax.amendment.keys import apam_by_target, sequences_to_ranks, target_ranks
+from apaa_jax.amendment.sequences import TaskSequences
 from apaa_jax.amendment.state import AmendmentState, init_amendment, observe_episodes
+from apaa_jax.env.observation import AgentView
 from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.ddqn import DDQN, DQNState, make_ddqn
 from apaa_jax.learners.ppo import PPO, PPOState, make_ppo
@@ -48,6 +54,9 @@ class EpisodeBatch:
     """``(E, 2)`` keys of the random scenarios played (``random_scenarios``), else None."""
     target_rank: jnp.ndarray | None = None
     """``(E, N_m)`` each target's rank under the amendment's key (APAA), else None."""
+    sequences: TaskSequences | None = None
+    """Leading axis ``E``: each episode's task sequences and subtask rewards, for the
+    amendment (agents with ``records_tasks``), else None."""
 
 
 def flatten_valid(batch: EpisodeBatch):
@@ -65,18 +74,20 @@ class DQNAgent:
 
     learner: DDQN
     rounds_per_iteration: int
+    records_tasks = False
 
     def init(self, key) -> DQNState:
         return self.learner.init(key)
 
-    def act(self, state: DQNState, key, obs, env_state, episode, params=None):
-        del env_state, episode, params
-        q = self.learner.q_values(state.params, obs)
+    def act(self, state: DQNState, key, view: AgentView, episode, params=None):
+        del episode, params
+        q = self.learner.q_values(state.params, view.obs)
         return self.learner.epsilon_greedy(key, q, state.epsilon)
 
-    def greedy(self, state: DQNState, obs, env_state, params=None):
-        del env_state, params
-        return jnp.argmax(self.learner.q_values(state.params, obs), axis=-1).astype(jnp.int32)
+    def greedy(self, state: DQNState, view: AgentView, params=None):
+        del params
+        q = self.learner.q_values(state.params, view.obs)
+        return jnp.argmax(q, axis=-1).astype(jnp.int32)
 
     def store(self, state: DQNState, batch: EpisodeBatch) -> DQNState:
         flat, mask = flatten_valid(batch)
@@ -113,6 +124,7 @@ class APAAAgent:
     amendment: AmendmentConfig
     num_auvs: int
     num_targets: int
+    records_tasks = True
 
     def init(self, key) -> APAAState:
         return APAAState(dqn=self.dqn.init(key),
@@ -127,40 +139,41 @@ class APAAAgent:
                              "the targets")
         return target_ranks(params.scenario, self.amendment.key)
 
-    def distribution(self, state: APAAState, obs, env_state, episode, amend: bool = True,
+    def distribution(self, state: APAAState, view: AgentView, episode, amend: bool = True,
                      params=None):
-        """The amended action distribution of every AUV, ``(N_u, 17)``."""
-        q = self.dqn.learner.q_values(state.dqn.params, obs)
+        """The amended action distribution of every AUV, ``(N_u, 17)`` (Eqs. 32-33)."""
+        q = self.dqn.learner.q_values(state.dqn.params, view.obs)
         apam, active = apam_for_episode(state.amend.apam, state.amend.momentum, episode,
                                         self.amendment.amend_after, self.amendment.momentum)
         ranks = self.ranks(params)
         if ranks is not None:
             apam = apam_by_target(apam, ranks)
-        return amended_distributions(q, apam, env_state, active & amend)
+        return amended_distributions(q, apam, view, active & amend)
 
-    def act(self, state: APAAState, key, obs, env_state, episode, params=None):
-        p = self.distribution(state, obs, env_state, episode, params=params)
+    def act(self, state: APAAState, key, view: AgentView, episode, params=None):
+        p = self.distribution(state, view, episode, params=params)
         return self.dqn.learner.epsilon_greedy(key, p, state.dqn.epsilon)
 
-    def greedy(self, state: APAAState, obs, env_state, params=None):
+    def greedy(self, state: APAAState, view: AgentView, params=None):
         """The APAA policy at eps = 0: argmax of the amended distribution (APAM without the
         momentum term, i.e. an odd episode past ``M``)."""
         m = self.amendment.amend_after
         episode = jnp.asarray(m + 1 if (m + 1) % 2 else m + 2, jnp.int32)
-        p = self.distribution(state, obs, env_state, episode, params=params)
+        p = self.distribution(state, view, episode, params=params)
         return jnp.argmax(p, axis=-1).astype(jnp.int32)
 
-    def plain_greedy(self, state: APAAState, obs, env_state, params=None):
+    def plain_greedy(self, state: APAAState, view: AgentView, params=None):
         """The plain Q argmax, without amendment."""
-        return self.dqn.greedy(state.dqn, obs, env_state)
+        return self.dqn.greedy(state.dqn, view)
 
     def learn(self, state: APAAState, key, batch: EpisodeBatch) -> APAAState:
-        fs = batch.final_state
-        seq = fs.task_seq
+        """Eq. 19-31 on the ``E`` episodes (their task sequences from ``batch.sequences``),
+        then the DDQN rounds."""
+        seq = batch.sequences.seq
         if self.amendment.key != "index":
             seq = sequences_to_ranks(seq, batch.target_rank)
-        amend = observe_episodes(self.amendment, state.amend, seq, fs.metrics.tcr,
-                                 fs.subtask_reward)
+        amend = observe_episodes(self.amendment, state.amend, seq,
+                                 batch.final_state.metrics.tcr, batch.sequences.subtask_reward)
         return APAAState(dqn=self.dqn.learn(state.dqn, key, batch), amend=amend)
 
     def epsilon(self, state: APAAState):
@@ -173,17 +186,18 @@ class PPOAgent:
     iteration's ``E`` episodes (GAE, clipped surrogate, ``epochs`` x ``minibatches``)."""
 
     learner: PPO
+    records_tasks = False
 
     def init(self, key) -> PPOState:
         return self.learner.init(key)
 
-    def act(self, state: PPOState, key, obs, env_state, episode, params=None):
-        del env_state, episode, params
-        return self.learner.act(state, key, obs)
+    def act(self, state: PPOState, key, view: AgentView, episode, params=None):
+        del episode, params
+        return self.learner.act(state, key, view.obs)
 
-    def greedy(self, state: PPOState, obs, env_state, params=None):
-        del env_state, params
-        return self.learner.greedy(state, obs)
+    def greedy(self, state: PPOState, view: AgentView, params=None):
+        del params
+        return self.learner.greedy(state, view.obs)
 
     def learn(self, state: PPOState, key, batch: EpisodeBatch) -> PPOState:
         return self.learner.update(state, key, batch.transitions, batch.valid)[0]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from apaa_jax.env.observation import observe
+from apaa_jax.env.observation import observe_view
 from apaa_jax.env.scenarios import random_params_like
 from apaa_jax.training.rollout import rollout
 
@@ -38,7 +38,7 @@ def agent_policy(agent, agent_state, greedy=None):
 
     def policy(key, state, params):
         del key
-        return greedy(agent_state, observe(state, params), state, params)
+        return greedy(agent_state, observe_view(state, params), params)
 
     return policy
 

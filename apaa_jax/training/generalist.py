@@ -25,6 +25,7 @@ from flax import struct
 
 from apaa_jax.env.entities import EntityObs, entity_observation
 from apaa_jax.env.environment import reset, step
+from apaa_jax.env.observation import agent_view
 from apaa_jax.env.params import EnvParams, EnvState
 from apaa_jax.env.scenarios import RandomScenarioConfig, random_params, random_params_like
 from apaa_jax.learners.attention import AllocationNet
@@ -173,7 +174,8 @@ class GeneralistTrain:
             k_act, k_mix, k_new = jax.random.split(k, 3)
             params, state = envs.params, envs.state
             obs = jax.vmap(entity_observation)(state, params)
-            own, aux = learner.act(shared, size_state, net_params, k_act, obs, state, params)
+            view = jax.vmap(agent_view)(state, obs)
+            own, aux = learner.act(shared, size_state, net_params, k_act, view, params)
             if imitation:
                 teacher = jax.vmap(lambda s, p: macro_from_targets(coalition_plan(s, p)))(
                     state, params)
@@ -186,10 +188,10 @@ class GeneralistTrain:
                 motion = jax.vmap(macro_to_motion)(state, params, action)
             else:
                 motion = action
-            _, nstate, _, done, info = jax.vmap(step, in_axes=(None, 0, 0, 0))(
+            _, nstate, env_reward, done, info = jax.vmap(step, in_axes=(None, 0, 0, 0))(
                 None, state, motion, params)
             reward = self._reward(info)
-            size_state = learner.observe(size_state, nstate, params, done)
+            size_state = learner.observe(size_state, nstate, env_reward, info, params, done)
             next_obs = (jax.vmap(entity_observation)(nstate, params)
                         if learner.needs_next_obs else None)
             m = nstate.metrics

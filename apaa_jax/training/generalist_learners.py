@@ -5,10 +5,13 @@ A learner provides
 
 - ``init(net_params, examples) -> LearnerState``: its own state, ``shared`` across sizes and
   one entry per size in ``sizes`` (``examples``: one observation of each size);
-- ``act(shared, size_state, net_params, key, obs, state, params) -> (action, aux)``: the
-  actions of a batch of ``E`` episodes, and what the update needs of them (``aux``);
-- ``observe(size_state, final_state, params, done) -> size_state``: after every step, the
-  episodes that just ended (the amendment learns from them);
+- ``act(shared, size_state, net_params, key, view, params) -> (action, aux)``: the
+  actions of a batch of ``E`` episodes from their
+  :class:`~apaa_jax.env.observation.AgentView` (``view.obs``: the entity observations), and
+  what the update needs of them (``aux``);
+- ``observe(size_state, state, reward, info, params, done) -> size_state``: after every step,
+  what ``step`` returned (the amendment keeps its task sequences from ``info`` and learns
+  from the episodes that just ended);
 - ``update(net_params, opt_state, learner, key, rollouts, last_obs, imitation)``: the
   iteration's learning step, returning ``(net_params, opt_state, learner, metrics)``;
 - ``log_fields``: the names of ``metrics``.
@@ -34,8 +37,10 @@ from apaa_jax.amendment.action import amended_distributions
 from apaa_jax.amendment.apam import apam_for_episode
 from apaa_jax.amendment.keys import apam_by_target, target_ranks
 from apaa_jax.amendment.macro import amended_macro_distributions, observe_finished
+from apaa_jax.amendment.sequences import TaskSequences, init_sequences, record_step
 from apaa_jax.amendment.state import AmendmentConfig, AmendmentState, init_amendment
 from apaa_jax.env.entities import EntityObs, entity_observation
+from apaa_jax.env.observation import agent_view
 from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.attention import NEG_INF, AllocationNet
 from apaa_jax.learners.losses import batched_double_q_td_error, l2_loss, large_margin_loss
@@ -77,14 +82,14 @@ class PPOLearner:
         del net_params
         return LearnerState(shared=(), sizes=tuple(() for _ in examples))
 
-    def act(self, shared, size_state, net_params, key, obs, state, params):
-        del shared, size_state, state, params
-        logits, value = jax.vmap(self.network.apply, in_axes=(None, 0))(net_params, obs)
+    def act(self, shared, size_state, net_params, key, view, params):
+        del shared, size_state, params
+        logits, value = jax.vmap(self.network.apply, in_axes=(None, 0))(net_params, view.obs)
         action = jax.random.categorical(key, logits).astype(jnp.int32)
         return action, {"logits": logits, "value": value}
 
-    def observe(self, size_state, final_state, params, done):
-        del final_state, params, done
+    def observe(self, size_state, state, reward, info, params, done):
+        del state, reward, info, params, done
         return size_state
 
     def _targets(self, rec, last_value):
@@ -244,19 +249,19 @@ class DQNLearner:
         del size_state
         return pool
 
-    def preference(self, size_state, q, state, params):
+    def preference(self, size_state, q, view, params):
         """What epsilon-greedy maximises: the Q-values (DDQN)."""
-        del size_state, state, params
+        del size_state, view, params
         return q
 
-    def act(self, shared, size_state, net_params, key, obs, state, params):
-        q, _ = jax.vmap(self.network.apply, in_axes=(None, 0))(net_params, obs)
-        pref = self.preference(size_state, q, state, params)
+    def act(self, shared, size_state, net_params, key, view, params):
+        q, _ = jax.vmap(self.network.apply, in_axes=(None, 0))(net_params, view.obs)
+        pref = self.preference(size_state, q, view, params)
         action = epsilon_greedy_masked(key, pref, _valid(q), shared.epsilon)
         return action, {}
 
-    def observe(self, size_state, final_state, params, done):
-        del final_state, params, done
+    def observe(self, size_state, state, reward, info, params, done):
+        del state, reward, info, params, done
         return size_state
 
     def _loss(self, net_params, target_params, batches, imitation: bool):
@@ -332,6 +337,9 @@ class APAASize:
     episodes: jnp.ndarray
     """Episodes of this size observed so far (int32): the amendment starts after
     ``amend_after`` of them, and the APAM's momentum term alternates with their parity."""
+    sequences: TaskSequences
+    """Leading axis ``E``: the task sequences of the episodes in flight, kept from what
+    ``step`` reports and restarted when an episode ends (auto-reset)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -349,9 +357,15 @@ class APAALearner(DQNLearner):
         base = super().init(net_params, examples)
         sizes = tuple(APAASize(pool=pool, amend=init_amendment(self.amendment, e.auv.shape[0],
                                                                e.target.shape[1]),
-                               episodes=jnp.zeros((), jnp.int32))
+                               episodes=jnp.zeros((), jnp.int32),
+                               sequences=self._fresh_sequences(e.auv.shape[0], e.target.shape[1]))
                       for pool, e in zip(base.sizes, examples))
         return LearnerState(shared=base.shared, sizes=sizes)
+
+    def _fresh_sequences(self, num_auvs: int, num_targets: int) -> TaskSequences:
+        """Empty task sequences of the ``E`` episodes of one size."""
+        return jax.tree.map(lambda x: jnp.broadcast_to(x, (self.config.num_envs, *x.shape)),
+                            init_sequences(num_auvs, num_targets))
 
     def _pool_of(self, size_state):
         return size_state.pool
@@ -359,7 +373,7 @@ class APAALearner(DQNLearner):
     def _with_pool(self, size_state, pool):
         return size_state.replace(pool=pool)
 
-    def amended(self, size_state: APAASize, q, state, params, amend: bool = True):
+    def amended(self, size_state: APAASize, q, view, params, amend: bool = True):
         """``(E, N_u, A)`` amended distributions of a batch of episodes."""
         cfg = self.amendment
         apam, active = apam_for_episode(size_state.amend.apam, size_state.amend.momentum,
@@ -367,21 +381,31 @@ class APAALearner(DQNLearner):
         active = active & amend
         interface = self.config.interface
 
-        def one(q1, s, p):
+        def one(q1, v, p):
             ranks = target_ranks(p.scenario, cfg.key)
             if interface == "macro":
-                return amended_macro_distributions(q1, apam, ranks, s.task_count,
-                                                   s.open_targets(), active)
-            return amended_distributions(q1, apam_by_target(apam, ranks), s, active)
+                return amended_macro_distributions(q1, apam, ranks, v.salvages, v.target_open,
+                                                   active)
+            return amended_distributions(q1, apam_by_target(apam, ranks), v, active)
 
-        return jax.vmap(one)(q, state, params)
+        return jax.vmap(one)(q, view, params)
 
-    def preference(self, size_state, q, state, params):
-        return self.amended(size_state, q, state, params)
+    def preference(self, size_state, q, view, params):
+        return self.amended(size_state, q, view, params)
 
-    def observe(self, size_state: APAASize, final_state, params, done):
-        amend = observe_finished(self.amendment, size_state.amend, final_state, params, done)
-        return size_state.replace(amend=amend,
+    def observe(self, size_state: APAASize, state, reward, info, params, done):
+        """Extend the task sequences by this step (``info["salvagers"]``, ``reward``), feed
+        the episodes that ended to the amendment (Eqs. 19-31), and restart their sequences."""
+        seqs = jax.vmap(record_step)(size_state.sequences, info["salvagers"], reward,
+                                     info["valid"])
+        amend = observe_finished(self.amendment, size_state.amend, state.metrics.tcr, seqs,
+                                 params, done)
+        n_u, n_m = seqs.seq.shape[-2:]
+        fresh = self._fresh_sequences(n_u, n_m)
+        seqs = jax.tree.map(
+            lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b),
+            fresh, seqs)
+        return size_state.replace(amend=amend, sequences=seqs,
                                   episodes=size_state.episodes + jnp.sum(done.astype(jnp.int32)))
 
     def update(self, net_params, opt_state, learner, key, rollouts, last_obs, imitation):
@@ -402,7 +426,7 @@ def amended_policy(learner: APAALearner, net_params, size_state: APAASize):
         q, _ = learner.network.apply(net_params, obs)
         frozen = size_state.replace(
             episodes=jnp.asarray(max(learner.amendment.amend_after + 1, 2) | 1, jnp.int32) - 1)
-        batch = jax.tree.map(lambda x: x[None], (q, state, params))
+        batch = jax.tree.map(lambda x: x[None], (q, agent_view(state, obs), params))
         p = learner.amended(frozen, *batch)[0]
         choice = jnp.argmax(jnp.where(_valid(q), p, -1.0), axis=-1).astype(jnp.int32)
         if learner.config.interface == "macro":

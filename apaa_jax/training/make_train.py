@@ -15,9 +15,10 @@ import jax.numpy as jnp
 from flax import struct
 
 from apaa_jax.amendment.keys import target_ranks
+from apaa_jax.amendment.sequences import init_sequences, record_step
 from apaa_jax.env.actions import NUM_ACTIONS
 from apaa_jax.env.environment import reset, step
-from apaa_jax.env.observation import obs_dim, observe
+from apaa_jax.env.observation import agent_view, obs_dim, observe_view
 from apaa_jax.env.scenarios import random_params_like
 from apaa_jax.learners.replay_buffer import Transition
 from apaa_jax.training.agents import EpisodeBatch, make_agent
@@ -51,7 +52,10 @@ class Train:
         """Play ``E`` episodes side by side; returns an :class:`EpisodeBatch`.
 
         The step loop is a ``lax.while_loop`` that ends when every episode is done (at most
-        ``max_steps``); rows past an episode's end stay zero with ``valid`` False.
+        ``max_steps``); rows past an episode's end stay zero with ``valid`` False. The agent
+        sees each step through an :class:`~apaa_jax.env.observation.AgentView`; for an agent
+        that ``records_tasks`` (APAA) the loop also keeps every episode's task sequences from
+        what ``step`` reports (``info["salvagers"]`` and the rewards).
         """
         num_envs = self.config.num_envs
         gamma = self.config.gamma
@@ -66,38 +70,45 @@ class Train:
             scenario_keys = None
             params, p_axis = self.env_params, None
         obs, state = jax.vmap(reset, in_axes=(0, p_axis))(jax.random.split(k_reset, num_envs), params)
+        n_u, n_m = self.env_params.num_auvs, self.env_params.num_targets
+        seqs = None
+        if self.agent.records_tasks:
+            seqs = jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs, *x.shape)),
+                                init_sequences(n_u, n_m))
 
-        def env_step(obs, state, k, ep, params):
+        def env_step(obs, state, seqs, k, ep, params):
             k_act, k_env = jax.random.split(k)
-            actions = self.agent.act(agent_state, k_act, obs, state, ep, params)
+            actions = self.agent.act(agent_state, k_act, agent_view(state, obs), ep, params)
             nobs, nstate, rew, _, info = step(k_env, state, actions, params)
+            if seqs is not None:
+                seqs = record_step(seqs, info["salvagers"], rew, info["valid"])
             discount = jnp.where(info["terminated"], 0.0, gamma) * jnp.ones_like(rew)
             tr = Transition(obs=obs, action=actions, reward=rew, next_obs=nobs, discount=discount)
-            return nobs, nstate, tr, info["valid"]
+            return nobs, nstate, seqs, tr, info["valid"]
 
         # Shapes of one step's outputs, to preallocate the (T, E, ...) record.
-        vstep = jax.vmap(env_step, in_axes=(0, 0, 0, 0, p_axis))
+        vstep = jax.vmap(env_step, in_axes=(0, 0, 0, 0, 0, p_axis))
         proto = jax.eval_shape(
-            lambda: vstep(obs, state, jax.random.split(k_steps, num_envs), episode, params)
+            lambda: vstep(obs, state, seqs, jax.random.split(k_steps, num_envs), episode, params)
         )
         horizon = self.env_params.max_steps
-        record = jax.tree.map(lambda x: jnp.zeros((horizon, *x.shape), x.dtype), proto[2:])
+        record = jax.tree.map(lambda x: jnp.zeros((horizon, *x.shape), x.dtype), proto[3:])
 
         def cond(carry):
-            t, _, state, _ = carry
+            t, _, state, _, _ = carry
             # Episodes are synchronous: stop once every one of them is done.
             return (t < horizon) & ~jnp.all(state.done)
 
         def body(carry):
-            t, obs, state, rec = carry
+            t, obs, state, seqs, rec = carry
             keys = jax.random.split(jax.random.fold_in(k_steps, t), num_envs)
-            nobs, nstate, tr, valid = vstep(obs, state, keys, episode, params)
+            nobs, nstate, nseqs, tr, valid = vstep(obs, state, seqs, keys, episode, params)
             rec = jax.tree.map(lambda r, x: jax.lax.dynamic_update_index_in_dim(r, x, t, 0),
                                rec, (tr, valid))
-            return t + 1, nobs, nstate, rec
+            return t + 1, nobs, nstate, nseqs, rec
 
-        _, _, final, (tr, valid) = jax.lax.while_loop(
-            cond, body, (jnp.zeros((), jnp.int32), obs, state, record)
+        _, _, final, seqs, (tr, valid) = jax.lax.while_loop(
+            cond, body, (jnp.zeros((), jnp.int32), obs, state, seqs, record)
         )
         # Time-major record -> each episode's steps together, as the pool wants them.
         tr = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), tr)
@@ -106,7 +117,7 @@ class Train:
             ranks = target_ranks(params.scenario, self.agent.amendment.key)
             ranks = jnp.broadcast_to(ranks, (num_envs, ranks.shape[-1]))
         return EpisodeBatch(transitions=tr, valid=valid.T, final_state=final, episode=episode,
-                            scenario_key=scenario_keys, target_rank=ranks)
+                            scenario_key=scenario_keys, target_rank=ranks, sequences=seqs)
 
     def scenario_params(self, key):
         """The random scenario that ``key`` draws (``random_scenarios``): the run scenario's
@@ -140,7 +151,7 @@ class Train:
 
         def policy(key, state, p):
             del key
-            return greedy(agent_state, observe(state, p), state, p)
+            return greedy(agent_state, observe_view(state, p), p)
 
         _, final, _ = rollout(jax.random.PRNGKey(0), params, policy)
         return final
