@@ -218,15 +218,20 @@ def test_gymnax_logwrapper_returns_equal_native_tcr(params, gymnax_rollout):
 
 
 def test_docs_examples_run():
-    """The code blocks of docs/ecosystem.md run as written."""
+    """The code blocks of docs/ecosystem.md and of the README's adapter section run as
+    written."""
     import re
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "ecosystem.md").read_text()
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "docs" / "ecosystem.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     assert len(blocks) == 2
-    for code in blocks:
-        exec(compile(code, "docs/ecosystem.md", "exec"), {"__name__": "docs_example"})
+    readme = (root / "README.md").read_text().split("## Ecosystem adapters", 1)[1]
+    readme_blocks = re.findall(r"```python\n(.*?)```", readme.split("\n## ", 1)[0], flags=re.S)
+    assert len(readme_blocks) == 1
+    for code, where in [(b, "docs/ecosystem.md") for b in blocks] + [(readme_blocks[0], "README.md")]:
+        exec(compile(code, where, "exec"), {"__name__": "docs_example"})
 
 
 @pytest.mark.parametrize("module, library", [("apaa_jax.adapters.jaxmarl", "jaxmarl"),
