@@ -130,7 +130,9 @@ def test_jaxmarl_interface(params):
         assert env.action_space(a).n == NUM_ACTIONS == 17
     avail = env.get_avail_actions(state)
     assert all(bool(avail[a].all()) and avail[a].shape == (NUM_ACTIONS,) for a in env.agents)
-    np.testing.assert_array_equal(jax.jit(env.get_obs)(state)["auv_1"], obs["auv_1"])
+    # A separately compiled observation may round an ulp differently from reset's.
+    np.testing.assert_allclose(jax.jit(env.get_obs)(state)["auv_1"], obs["auv_1"], rtol=0,
+                               atol=1e-6)
     with pytest.raises(ValueError, match="individual"):
         AUVSalvageMARL(params, reward="shared")
 
@@ -203,7 +205,7 @@ def test_gymnax_interface(params):
     samples = jax.vmap(act.sample)(jax.random.split(jax.random.PRNGKey(0), 400))
     assert samples.dtype == jnp.int32 and set(np.unique(samples)) == set(range(NUM_ACTIONS))
     assert bool(act.contains(jnp.array([0, 16]))) and not bool(act.contains(jnp.array([0, 17])))
-    np.testing.assert_array_equal(jax.jit(env.get_obs)(state), obs)
+    np.testing.assert_allclose(jax.jit(env.get_obs)(state), obs, rtol=0, atol=1e-6)
 
 
 def test_gymnax_logwrapper_returns_equal_native_tcr(params, gymnax_rollout):
