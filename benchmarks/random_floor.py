@@ -12,7 +12,6 @@ not, so the results pages quote this file for their ``random`` row.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import jax
@@ -22,6 +21,7 @@ from apaa_jax.analysis.intervals import feasible_range, summarize
 from apaa_jax.env.scenario_io import resolve_scenario
 from apaa_jax.env.trajectory import METRIC_NAMES
 from apaa_jax.policies import random_policy
+from apaa_jax.reports.files import write_json
 from apaa_jax.training.evaluation import max_task_reward
 from apaa_jax.training.rollout import rollout
 
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> dict:
         if out.exists():
             raise SystemExit(f"{out} exists; remove it first")
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=1))
+        write_json(out, result)
         print(f"wrote {out}")
     return result
 
