@@ -16,6 +16,8 @@ from apaa_jax.reports.plots import plot_comparison, plot_trajectories
 from apaa_jax.reports.text import short_metrics
 from apaa_jax.reports.training import greedy_evaluation, metric_bounds, write_evaluation
 from apaa_jax.training.config import ALGOS
+from apaa_jax.training.fingerprint import run_record
+from apaa_jax.training.provenance import provenance
 from apaa_jax.training.rollout import rollout
 from apaa_jax.training.runs import policy_from_spec
 from experiments.common import UsageError, scenario_from_args, write_json
@@ -109,7 +111,12 @@ def run_compare(args) -> dict:
               "best_algo": stats["best_algo"], "best_final_tcr": stats["best_final_tcr"],
               "eval_tcr": stats["eval_tcr"], "allocators": allocators,
               "best_allocator": best_alloc, "plan": plan, "windows": stats["windows"],
-              "episodes": args.episodes, "seeds": S}
+              "episodes": args.episodes, "seeds": S,
+              # What `reproduce` re-runs and checks seed by seed (docs/reproducibility.md).
+              "command": list(getattr(args, "_argv", None) or []),
+              "provenance": provenance(),
+              "runs": {a: run_record(results[a], stats["windows"]["final_episodes"])
+                       for a in algos}}
     write_json(out / "compare_results.json", result)
     (out / "report.md").write_text(report.render_report(_settings(args), result))
     print(f"wrote {out}/report.md, fig7_tcr.png, fig8_task_reward.png, fig9_energy_collisions.png, "

@@ -7,6 +7,7 @@
     python experiments/run.py plot --run DIR
     python experiments/run.py rollout --scenario paper --policy greedy --out DIR
     python experiments/run.py replay --scenario S.json --actions A.json --out T.json
+    python experiments/run.py reproduce docs/results/compare_results.json --seeds 0
 
 Run any command with ``--help`` for its options.
 """
@@ -251,6 +252,22 @@ def build_parser() -> argparse.ArgumentParser:
                    "learning_curves-w<window>.png if that exists)")
     p.add_argument("--overwrite", action="store_true", help="replace the image if it exists")
 
+    p = add("reproduce", help="re-run recorded seeds alone; bit-identical or by how much not",
+            description="Re-run the config recorded in FILE for each chosen seed alone "
+            "(seed_offset = s, one seed) and compare every logged number with the record: "
+            "per seed, 'bit-identical' or the largest difference of the final levels and "
+            "the last evaluation. Exit status 0 if all are bit-identical, 1 if not.")
+    p.add_argument("file", metavar="FILE",
+                   help="a compare_results.json, or a train/sweep run directory (or its "
+                   "summary.json)")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
+                   help="global seed indices to re-run (default: every recorded seed)")
+    p.add_argument("--algos", nargs="+", default=None,
+                   help="recorded algorithms to re-run (default: all)")
+    p.add_argument("--out", default=None,
+                   help="folder for the re-runs, <algo>-seed<s> each (default: a temporary one)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     p = add("rollout", help="run a non-learning policy for one episode and draw it",
             description="One episode of a policy on one scenario: trajectory.json, "
             "actions.json (replayable), scenario.json and rollout.png.")
@@ -282,6 +299,7 @@ COMMANDS = {
     "plan": ("experiments.plan_cmd", "run_plan"),
     "rollout": ("experiments.rollout_cmd", "run_rollout"),
     "replay": ("experiments.rollout_cmd", "run_replay"),
+    "reproduce": ("experiments.reproduce_cmd", "run_reproduce"),
 }
 """Command -> (module, function); modules load lazily so ``--help`` stays quick."""
 
@@ -316,11 +334,11 @@ def _dispatch(args) -> int:
 
     module, function = COMMANDS[args.command]
     try:
-        getattr(importlib.import_module(module), function)(args)
+        status = getattr(importlib.import_module(module), function)(args)
     except (UsageError, ScenarioError, CheckpointError, RunDirError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    return 0
+    return status if type(status) is int else 0  # reproduce: 1 when a seed differs
 
 
 def interrupted_line(args, err: BaseException) -> str:

@@ -1,0 +1,219 @@
+"""Re-run recorded results seed by seed and say whether they come out bit-identical
+(``python experiments/run.py reproduce``).
+
+A record (:func:`load_record`) comes from either
+
+* a ``compare_results.json``, whose ``runs`` hold per algorithm the config, the scenario
+  and each seed's fingerprint (:func:`~apaa_jax.training.fingerprint.run_record`), or
+* a run directory of ``train`` or ``sweep`` (or its ``summary.json`` or ``config.json``):
+  its ``config.json`` gives config and scenario, and its ``metrics.csv`` and ``eval.csv``
+  the fingerprints.
+
+:func:`reproduce` trains each chosen seed ``s`` alone (the config with ``seed_offset = s``
+and ``num_seeds = 1``) and compares its fingerprint with the recorded one
+(:func:`~apaa_jax.training.fingerprint.compare_fingerprints`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import tempfile
+from pathlib import Path
+
+from apaa_jax.training.fingerprint import compare_fingerprints, seed_fingerprints
+
+
+class RecordError(ValueError):
+    """A file is no record that :func:`reproduce` can re-run (names the file and what it
+    lacks)."""
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except OSError as err:
+        raise RecordError(f"cannot read '{path}': {err.strerror or err}") from None
+    except json.JSONDecodeError as err:
+        raise RecordError(f"'{path}' is not JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise RecordError(f"'{path}' holds no JSON object")
+    return data
+
+
+def _need(data: dict, key: str, path: Path, hint: str = ""):
+    if not isinstance(data, dict) or key not in data:
+        raise RecordError(f"'{path}' has no '{key}' key" + (f": {hint}" if hint else ""))
+    return data[key]
+
+
+OLD_COMPARE = ("it was written before compare recorded its runs; run its compare command "
+               "again to record them")
+
+
+def _compare_record(path: Path, data: dict) -> dict:
+    runs = _need(data, "runs", path, OLD_COMPARE if "algos" in data else
+                 "not a compare_results.json with its runs recorded, nor a run's "
+                 "summary.json or config.json")
+    if not isinstance(runs, dict) or not runs:
+        raise RecordError(f"'{path}': 'runs' holds no algorithm")
+    for algo, run in runs.items():
+        for key in ("config", "scenario", "seeds"):
+            _need(run, key, path, f"in runs.{algo}")
+        for i, fp in enumerate(run["seeds"]):
+            for key in ("seed", "metrics_sha256", "eval_sha256", "final", "last_eval"):
+                _need(fp, key, path, f"in runs.{algo}.seeds[{i}]")
+    return {"source": str(path), "command": data.get("command"), "runs": runs}
+
+
+def _run_record(run: Path) -> dict:
+    """The record of a run directory, its fingerprints read from its logs."""
+    from apaa_jax.analysis.windows import final_window
+    from apaa_jax.training import metrics_log
+
+    cfg_path = run / "config.json"
+    stored = _read_json(cfg_path)
+    config = _need(stored, "config", cfg_path, "not a training run's config")
+    scenario = _need(stored, "scenario", cfg_path, "not a training run's config")
+    if not isinstance(config, dict) or config.get("network", "mlp") != "mlp":
+        raise RecordError(f"'{run}' is a network={config.get('network')} (generalist) run: "
+                          "reproduce re-runs runs of the paper network (network=mlp)")
+    summary = run / "summary.json"
+    if not summary.exists():
+        raise RecordError(f"'{run}' holds no summary.json: the run is not finished (resume it "
+                          "first)")
+    episodes = _need(_read_json(summary), "episodes", summary)
+    if (run / "metrics.csv").exists():
+        metrics = metrics_log.read_csv(run / "metrics.csv")
+    else:
+        raise RecordError(f"'{run}' holds no metrics.csv")
+    evals = metrics_log.read_csv(run / "eval.csv") if (run / "eval.csv").exists() else {}
+    window = final_window(int(episodes))
+    algo = config.get("algo", "run")
+    entry = {"config": config, "scenario": scenario, "final_episodes": window,
+             "seeds": seed_fingerprints(metrics, evals, window, int(config.get("seed_offset", 0)))}
+    if "provenance" in stored:
+        entry["provenance"] = stored["provenance"]
+    return {"source": str(run), "command": None, "runs": {algo: entry}}
+
+
+def load_record(path) -> dict:
+    """The record in ``path``: a ``compare_results.json`` (or a folder holding one), or a
+    run directory, its ``summary.json`` or its ``config.json``.
+
+    Returns ``{"source", "command", "runs": {algo: {"config", "scenario", "seeds",
+    "final_episodes"?, "provenance"?}}}``. Raises :class:`RecordError` naming the file and
+    the missing key for anything else (e.g. a ``compare_results.json`` written before the
+    record was kept)."""
+    path = Path(path)
+    if path.is_dir():
+        if (path / "config.json").exists():
+            return _run_record(path)
+        if (path / "compare_results.json").exists():
+            return _compare_record(path / "compare_results.json",
+                                   _read_json(path / "compare_results.json"))
+        raise RecordError(f"'{path}' holds neither config.json (a run) nor compare_results.json")
+    if not path.exists():
+        raise RecordError(f"'{path}' does not exist")
+    if path.name in ("summary.json", "config.json"):
+        return _run_record(path.parent)
+    return _compare_record(path, _read_json(path))
+
+
+def _pick(record: dict, seeds, algos) -> list[tuple[str, dict]]:
+    """``(algo, recorded fingerprint)`` of every chosen seed, refusing unknown choices."""
+    runs = record["runs"]
+    if algos:
+        unknown = [a for a in algos if a not in runs]
+        if unknown:
+            raise RecordError(f"'{record['source']}' records no run of {unknown} (has "
+                              f"{sorted(runs)})")
+    chosen = []
+    for algo in algos or list(runs):
+        have = {int(fp["seed"]): fp for fp in runs[algo]["seeds"]}
+        wanted = sorted(have) if seeds is None else [int(s) for s in seeds]
+        missing = [s for s in wanted if s not in have]
+        if missing:
+            raise RecordError(f"'{record['source']}' records no seed {missing} of {algo} (has "
+                              f"seeds {sorted(have)})")
+        chosen += [(algo, have[s]) for s in wanted]
+    return chosen
+
+
+def reproduce(record: dict, seeds=None, algos=None, out_dir=None, *, progress: bool = True,
+              log=print) -> list[dict]:
+    """Train every chosen seed of ``record`` (:func:`load_record`) alone and compare it with
+    the recorded fingerprint.
+
+    ``seeds``: global seed indices (default: every recorded one); ``algos``: the recorded
+    runs to re-run (default: all). Each seed ``s`` trains with the recorded config,
+    ``seed_offset = s``, ``num_seeds = 1`` (and ``log = "none"``) into
+    ``out_dir/<algo>-seed<s>`` (default: a temporary folder, removed after).
+
+    Returns one row per (algo, seed): ``{"algo", "seed", "recorded", "now", **comparison}``
+    (:func:`~apaa_jax.training.fingerprint.compare_fingerprints`), plus
+    ``"provenance_differences"`` where the record holds a provenance."""
+    from apaa_jax.env.scenario_io import params_from_dict
+    from apaa_jax.training.config import TrainConfig
+    from apaa_jax.training.loop import run_training
+    from apaa_jax.training.provenance import provenance, provenance_differences
+
+    chosen = _pick(record, seeds, algos)
+    here = None
+    rows = []
+    with contextlib.ExitStack() as stack:
+        base = Path(out_dir) if out_dir is not None else Path(
+            stack.enter_context(tempfile.TemporaryDirectory(prefix="apaa-reproduce-")))
+        for n, (algo, fp) in enumerate(chosen, 1):
+            run = record["runs"][algo]
+            s = int(fp["seed"])
+            try:
+                config = TrainConfig.from_dict({**run["config"], "seed_offset": s,
+                                                "num_seeds": 1, "log": "none"})
+                params = params_from_dict(run["scenario"])
+            except (TypeError, ValueError) as err:
+                raise RecordError(f"'{record['source']}': the recorded config or scenario of "
+                                  f"{algo} cannot be used: {err}") from None
+            window = int(run.get("final_episodes") or _default_window(config))
+            log(f"[{algo} seed {s}] {n}/{len(chosen)}: training {config.episodes} episodes alone")
+            result = run_training(config, params, base / f"{algo}-seed{s}", overwrite=True,
+                                  progress=progress, log=log)
+            now = seed_fingerprints(result.metrics, result.evaluations, window, s)[0]
+            row = {"algo": algo, "seed": s, "recorded": fp, "now": now,
+                   **compare_fingerprints(fp, now)}
+            if "provenance" in run:
+                here = here or provenance()
+                row["provenance_differences"] = provenance_differences(run["provenance"], here)
+            rows.append(row)
+    return rows
+
+
+def _default_window(config) -> int:
+    from apaa_jax.analysis.windows import final_window
+
+    return final_window(config.episodes)
+
+
+def format_table(rows: list[dict]) -> str:
+    """The table ``reproduce`` prints: one line per (algo, seed), "bit-identical" or the
+    largest difference and its field."""
+    lines = ["| algo | seed | result |", "|---|---:|---|"]
+    for r in rows:
+        if r["identical"]:
+            verdict = "bit-identical"
+        elif r["field"] is None:
+            logs = [n for n, same in (("metrics.csv", r["metrics_identical"]),
+                                      ("eval.csv", r["eval_identical"])) if not same]
+            verdict = ("differs in " + " and ".join(logs) + " rows; the final levels and "
+                       "last evaluation agree")
+        else:
+            verdict = f"differs: largest |difference| {r['max_abs_diff']:.6g} in {r['field']}"
+            if not r["metrics_identical"] or not r["eval_identical"]:
+                logs = [n for n, same in (("metrics.csv", r["metrics_identical"]),
+                                          ("eval.csv", r["eval_identical"])) if not same]
+                verdict += " (" + ", ".join(logs) + " differ)"
+        lines.append(f"| {r['algo']} | {r['seed']} | {verdict} |")
+    notes = sorted({d for r in rows for d in r.get("provenance_differences", [])})
+    if notes:
+        lines += ["", "recorded on another setup: " + "; ".join(notes)]
+    return "\n".join(lines)

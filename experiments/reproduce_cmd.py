@@ -1,0 +1,24 @@
+"""``reproduce``: re-run the seeds of a recorded result alone and say, per seed, whether
+they come out bit-identical (:mod:`apaa_jax.training.reproduce`)."""
+
+from __future__ import annotations
+
+from apaa_jax.training.reproduce import RecordError, format_table, load_record, reproduce
+from experiments.common import UsageError
+
+
+def run_reproduce(args) -> int:
+    """Exit status 0 if every chosen seed is bit-identical, 1 if one is not; a file without
+    the record is a usage error (status 2)."""
+    try:
+        record = load_record(args.file)
+        rows = reproduce(record, seeds=args.seeds, algos=args.algos, out_dir=args.out,
+                         progress=not args.no_progress)
+    except RecordError as err:
+        raise UsageError(str(err)) from None
+    if record.get("command"):
+        print("recorded command: python experiments/run.py " + " ".join(record["command"]))
+    print(format_table(rows))
+    same = sum(r["identical"] for r in rows)
+    print(f"{same} of {len(rows)} seed runs bit-identical to '{record['source']}'")
+    return 0 if same == len(rows) else 1

@@ -1,0 +1,193 @@
+"""Seed fingerprints (:mod:`apaa_jax.training.fingerprint`) and ``reproduce``
+(:mod:`apaa_jax.training.reproduce`): exact digests, the largest difference, and a recorded
+run re-run seed by seed."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from apaa_jax.training.fingerprint import (
+    compare_fingerprints,
+    rows_digest,
+    run_record,
+    seed_fingerprints,
+)
+from apaa_jax.training.reproduce import RecordError, format_table, load_record
+from experiments.run import main
+from tests.tiny import tiny_scenario
+
+
+def _columns(seeds, episodes=4, shift=0.0):
+    """Hand-made log columns: seed ``s`` episode ``e`` has tcr ``10 s + e`` (+ ``shift``)."""
+    rows = [(s, e) for s in seeds for e in range(1, episodes + 1)]
+    seed = np.array([r[0] for r in rows])
+    ep = np.array([r[1] for r in rows])
+    tcr = 10.0 * (seed % 100) + ep + shift
+    return {"seed": seed, "episode": ep, "tcr": tcr, "energy_used": 0.5 * ep,
+            "epsilon": 0.8 * 0.995 ** ep}
+
+
+def _evals(seeds):
+    return {"seed": np.array(list(seeds) * 2), "episode": np.repeat([2, 4], len(seeds)),
+            "tcr": np.arange(2.0 * len(seeds)), "energy_used": np.ones(2 * len(seeds))}
+
+
+def test_digest_ignores_the_seed_column_and_row_order():
+    sweep = _columns([0, 1, 2])
+    alone = {c: v[sweep["seed"] == 1] for c, v in sweep.items()}
+    alone["seed"] = np.zeros_like(alone["seed"])  # seed 1 alone is position 0 of its run
+    assert rows_digest(sweep, 1) == rows_digest(alone, 0)
+    assert rows_digest(sweep, 1) != rows_digest(sweep, 2)
+    rev = {c: v[::-1] for c, v in alone.items()}
+    assert rows_digest(rev, 0) == rows_digest(alone, 0)
+    fp_sweep = seed_fingerprints(sweep, _evals([0, 1, 2]), window=2)
+    ev1 = {c: v[_evals([0, 1, 2])["seed"] == 1] for c, v in _evals([0, 1, 2]).items()}
+    fp_alone = seed_fingerprints(alone, {**ev1, "seed": np.zeros(2, int)}, window=2,
+                                 seed_offset=1)
+    assert [f["seed"] for f in fp_sweep] == [0, 1, 2] and fp_alone[0]["seed"] == 1
+    assert fp_alone[0] == fp_sweep[1]
+    assert compare_fingerprints(fp_sweep[1], fp_alone[0])["identical"]
+
+
+def test_fingerprint_final_and_last_eval():
+    (fp,) = seed_fingerprints(_columns([3]), _evals([3]), window=2, seed_offset=4)
+    assert fp["seed"] == 7
+    assert fp["final"]["tcr"] == pytest.approx((33 + 34) / 2)
+    assert set(fp["final"]) == {"tcr", "energy_used", "epsilon"}
+    assert fp["last_eval"] == {"tcr": 1.0, "energy_used": 1.0}
+    assert len(fp["metrics_sha256"]) == 64
+    assert json.loads(json.dumps(fp)) == fp  # exact through JSON
+    (none,) = seed_fingerprints(_columns([0]), {}, window=2)
+    assert none["last_eval"] == {}
+    with pytest.raises(ValueError, match="window"):
+        seed_fingerprints(_columns([0]), {}, window=0)
+
+
+def test_one_ulp_anywhere_is_detected():
+    m = _columns([0, 1])
+    (a, _) = seed_fingerprints(m, _evals([0, 1]), window=2)
+    m2 = {c: v.copy() for c, v in m.items()}
+    m2["energy_used"][1] = np.nextafter(m2["energy_used"][1], np.inf)  # seed 0, episode 2
+    (b, other) = seed_fingerprints(m2, _evals([0, 1]), window=2)
+    assert a["metrics_sha256"] != b["metrics_sha256"] and a["eval_sha256"] == b["eval_sha256"]
+    c = compare_fingerprints(a, b)
+    # Not in the final window: the digest tells, the final numbers agree.
+    assert not c["identical"] and not c["metrics_identical"] and c["eval_identical"]
+    assert c["field"] is None and c["max_abs_diff"] == 0.0
+    assert "differs in metrics.csv rows" in format_table([{"algo": "ddqn", "seed": 0, **c}])
+    assert compare_fingerprints(seed_fingerprints(m, _evals([0, 1]), 2)[1], other)["identical"]
+
+
+def test_largest_difference_and_its_field():
+    (a,) = seed_fingerprints(_columns([0]), _evals([0]), window=2)
+    ev = _evals([0])
+    ev["energy_used"] = ev["energy_used"] + np.array([0.0, 0.25])
+    (b,) = seed_fingerprints(_columns([0], shift=0.125), ev, window=2)
+    c = compare_fingerprints(a, b)
+    assert not c["identical"]
+    assert c["field"] == "last_eval.energy_used" and c["max_abs_diff"] == 0.25
+    table = format_table([{"algo": "apaa", "seed": 0, **c}])
+    assert "largest |difference| 0.25 in last_eval.energy_used" in table
+    b["final"]["tcr"] = math.nan
+    c = compare_fingerprints(a, b)
+    assert c["field"] == "final.tcr" and c["max_abs_diff"] == math.inf
+    del b["final"]["tcr"]
+    assert compare_fingerprints(a, b)["field"] == "final.tcr"
+
+
+# ------------------------------------------------------------------ end to end, tiny
+
+TINY = ["--episodes", "4", "--no-progress", "--set", "hidden=16", "--set", "layers=1",
+        "--set", "batch_size=32", "--set", "buffer_size=2000"]
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A finished 2-seed tiny DDQN run."""
+    base = tmp_path_factory.mktemp("repro")
+    scenario = tiny_scenario(base / "tiny.json")
+    run = base / "run"
+    assert main(["train", "--algo", "ddqn", "--scenario", str(scenario), "--seeds", "2",
+                 *TINY, "--out", str(run)]) == 0
+    return run
+
+
+def test_reproduce_a_seed_of_a_run_bit_identical(recorded, tmp_path, capsys):
+    out = tmp_path / "again"
+    assert main(["reproduce", str(recorded / "summary.json"), "--seeds", "1", "--out",
+                 str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "| ddqn | 1 | bit-identical |" in text and "1 of 1 seed runs" in text
+    cfg = json.loads((out / "ddqn-seed1" / "config.json").read_text())["config"]
+    assert (cfg["seed_offset"], cfg["num_seeds"]) == (1, 1)
+
+
+def test_compare_record_from_memory_equals_the_logs(recorded):
+    from apaa_jax.training.runs import load_run
+
+    from_logs = load_record(recorded)["runs"]["ddqn"]
+    from_memory = run_record(load_run(recorded), from_logs["final_episodes"])
+    assert from_memory["seeds"] == from_logs["seeds"]
+    assert from_memory["config"] == from_logs["config"]
+    assert from_memory["scenario"] == from_logs["scenario"]
+
+
+def test_changed_record_exits_1(recorded, tmp_path, capsys):
+    # A compare_results.json with the runs recorded (as compare writes it), one digest and
+    # one final number of seed 1 changed: reproduce reports the difference.
+    entry = load_record(recorded)["runs"]["ddqn"]
+    fp = entry["seeds"][1]
+    fp["metrics_sha256"] = "0" * 64
+    fp["final"]["tcr"] += 0.5
+    path = tmp_path / "compare_results.json"
+    path.write_text(json.dumps({"algos": ["ddqn"], "command": ["compare", "--algos", "ddqn"],
+                                "runs": {"ddqn": entry}}))
+    assert main(["reproduce", str(path), "--seeds", "1", "--no-progress"]) == 1
+    text = capsys.readouterr().out
+    assert "recorded command: python experiments/run.py compare --algos ddqn" in text
+    assert "| ddqn | 1 | differs: largest |difference| 0.5 in final.tcr" in text
+
+
+def test_a_row_changed_in_the_logs_exits_1(recorded, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(recorded, run)
+    with (run / "eval.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    rows[-1]["energy_used"] = str(float(rows[-1]["energy_used"]) + 1.0)  # seed 1's last eval
+    with (run / "eval.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    assert main(["reproduce", str(run), "--seeds", "1", "--no-progress"]) == 1
+    text = capsys.readouterr().out
+    assert "in last_eval.energy_used (eval.csv differ)" in text
+
+
+def test_a_file_without_the_record_is_refused(recorded, tmp_path, capsys):
+    old = tmp_path / "compare_results.json"
+    old.write_text(json.dumps({"algos": ["ddqn"], "table10": {}}))
+    assert main(["reproduce", str(old)]) == 2
+    err = capsys.readouterr().err
+    assert str(old) in err and "'runs'" in err and "compare" in err
+    broken = tmp_path / "broken.json"
+    broken.write_text(json.dumps({"runs": {"ddqn": {"config": {}, "scenario": {}}}}))
+    assert main(["reproduce", str(broken)]) == 2
+    assert "'seeds'" in capsys.readouterr().err
+    assert main(["reproduce", str(tmp_path / "none.json")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["reproduce", str(recorded), "--seeds", "5"]) == 2
+    assert "no seed [5]" in capsys.readouterr().err
+    assert main(["reproduce", str(recorded), "--algos", "ppo"]) == 2
+    assert "no run of ['ppo']" in capsys.readouterr().err
+    with pytest.raises(RecordError, match="summary.json"):
+        (tmp_path / "unfinished").mkdir()
+        (tmp_path / "unfinished" / "config.json").write_text(
+            (recorded / "config.json").read_text())
+        load_record(tmp_path / "unfinished")
