@@ -1,0 +1,149 @@
+"""Allocator branches with several coverable targets and more AUVs than targets.
+
+No current anywhere (one eddy of strength 0), so the time-to-reach of AUV ``i`` to target
+``j`` is ``dist / vmax`` (``eta``) and every expected plan below is worked out by hand from
+the rules in ``apaa_jax/policies/coalition.py`` and ``assign.py``: a coalition's score is
+``emerg_j / max(T_j, dt)`` with ``T_j`` its slowest member's arrival, ties to the lower
+target index; a leftover AUV goes to the (allocated, for the coalition rule) target it
+reaches first.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import numpy as np
+import pytest
+
+from apaa_jax.env import EnvParams, make_scenario, reset
+from apaa_jax.policies.assign import assign_plan
+from apaa_jax.policies.coalition import coalition_plan
+
+KEY = jax.random.PRNGKey(0)
+RESET = jax.jit(reset)
+ASSIGN = jax.jit(assign_plan)
+COALITION = {m: jax.jit(functools.partial(coalition_plan, leftover=m))
+             for m in ("coalition", "nearest")}
+
+
+def params_for(auv_pos, target_pos, *, power=1.0, weight=1.0, emergency=8.0, speed=1.0):
+    n_u, n_m = len(auv_pos), len(target_pos)
+
+    def per(v, n):
+        return np.broadcast_to(np.asarray(v, np.float32), (n,)).copy()
+
+    sc = make_scenario(auv_pos=auv_pos, auv_speed=per(speed, n_u), auv_power=per(power, n_u),
+                       auv_energy=per(600.0, n_u), target_pos=target_pos,
+                       target_weight=per(weight, n_m), target_emergency=per(emergency, n_m),
+                       eddy_center=[[50.0, 50.0]], eddy_strength=[0.0])
+    return EnvParams(scenario=sc)
+
+
+def plan(fn, params):
+    return np.asarray(fn(RESET(KEY, params)[1], params)).tolist()
+
+
+# ------------------------------------------------------------------ coalition scoring
+
+
+# AUV 0 at (5, 5), AUV 1 at (2, 5), AUV 2 at (9, 5), powers 1. Target A at (3, 5) weighs 2
+# (two AUVs needed), target B at (6, 5) weighs 1.
+#   A: fastest free AUVs 1 (t = 1), 0 (t = 2): coalition {1, 0}, arrival T_A = 2.
+#   B: AUV 0 (t = 1) alone covers it: T_B = 1.
+# e = (5, 4): score A = 5 / 2 = 2.5 < score B = 4 / 1 = 4, so B goes first and takes AUV 0;
+#   then A's coalition is {1, 2} (t = 1, 6): plan (B, A, A) = [1, 0, 0]. Ranking by emergency
+#   alone, or by emerg * T, would give A first.
+# e = (9, 4): score A = 4.5 > 4: A takes {1, 0}, then B gets AUV 2 (t = 3): [0, 0, 1].
+SCORE_AUVS = [[5.0, 5.0], [2.0, 5.0], [9.0, 5.0]]
+SCORE_TARGETS = [[3.0, 5.0], [6.0, 5.0]]
+
+
+@pytest.mark.parametrize(("emergency", "expect"), [((5.0, 4.0), [1, 0, 0]),
+                                                   ((9.0, 4.0), [0, 0, 1])])
+@pytest.mark.parametrize("leftover", ["coalition", "nearest"])
+def test_coalition_score_is_emergency_per_arrival_time(emergency, expect, leftover):
+    p = params_for(SCORE_AUVS, SCORE_TARGETS, weight=[2.0, 1.0], emergency=emergency)
+    assert plan(COALITION[leftover], p) == expect
+
+
+def test_coalition_score_uses_the_current_emergency():
+    # The case above with w0 = (2, 2) and B's weight decayed to 1 (one AUV lifts it, T_B = 1
+    # as before): emerg_B = e0_B * 1 / 2. A scores 9 / 2 = 4.5.
+    # e0_B = 8: emerg_B = 4 < 4.5, A first: [0, 0, 1] (e0_B itself, 8, would put B first).
+    # e0_B = 10: emerg_B = 5 > 4.5, B first: [1, 0, 0].
+    for e_b, expect in ((8.0, [0, 0, 1]), (10.0, [1, 0, 0])):
+        p = params_for(SCORE_AUVS, SCORE_TARGETS, weight=[2.0, 2.0], emergency=[9.0, e_b])
+        s = RESET(KEY, p)[1]
+        s = s.replace(target_weight=s.target_weight.at[1].set(1.0))
+        assert np.asarray(COALITION["coalition"](s, p)).tolist() == expect, e_b
+
+
+def test_coalition_arrival_floor_is_one_step():
+    # One AUV at (5, 5); A at (5.3, 5) (t = 0.3), e = 3; B at (4.2, 5) (t = 0.8), e = 5.
+    # Without the floor A scores 3 / 0.3 = 10 > 5 / 0.8 = 6.25; with max(T, dt = 1) both
+    # count as one step and B's larger emergency wins (5 > 3).
+    p = params_for([[5.0, 5.0]], [[5.3, 5.0], [4.2, 5.0]], emergency=[3.0, 5.0])
+    assert plan(COALITION["coalition"], p) == [1]
+    # Past the floor time counts again: B at (1.5, 5) (t = 3.5) scores 5 / 3.5 = 1.43 < 3.
+    p = params_for([[5.0, 5.0]], [[5.3, 5.0], [1.5, 5.0]], emergency=[3.0, 5.0])
+    assert plan(COALITION["coalition"], p) == [0]
+
+
+def test_coalition_equal_scores_go_to_the_lower_target():
+    # Mirror image: AUV 0 1 m from A, AUV 1 1 m from B, equal emergencies: both score 8.
+    # A (index 0) goes first with AUV 0, then B with AUV 1; swapping the targets' order
+    # swaps the indices.
+    auvs = [[2.0, 4.0], [8.0, 4.0]]
+    assert plan(COALITION["coalition"], params_for(auvs, [[2.0, 5.0], [8.0, 5.0]])) == [0, 1]
+    assert plan(COALITION["coalition"], params_for(auvs, [[8.0, 5.0], [2.0, 5.0]])) == [1, 0]
+    # One AUV between two equally urgent targets at equal times: the lower index.
+    p = params_for([[5.0, 5.0]], [[7.0, 5.0], [3.0, 5.0]])
+    assert plan(COALITION["coalition"], p) == [0]
+
+
+# ------------------------------------------------------------------ leftover AUVs
+
+# Targets A (2, 5) and B (8, 5), weights 1, equal emergencies. AUV 0 at (2, 4) is 1 from A,
+# AUV 1 at (8, 4) is 1 from B (6.08 from the other). The leftover AUV 2 at (x, 5):
+# x = 5.5 is 3.5 from A and 2.5 from B (B first); x = 4.5 is 2.5 from A, 3.5 from B (A first).
+LEFT_TARGETS = [[2.0, 5.0], [8.0, 5.0]]
+
+
+@pytest.mark.parametrize(("x", "expect"), [(5.5, [0, 1, 1]), (4.5, [0, 1, 0])])
+def test_assign_leftover_goes_to_the_target_it_reaches_first(x, expect):
+    # Optimal one-to-one: 0 -> A, 1 -> B (total time 2; any use of AUV 2 costs more).
+    p = params_for([[2.0, 4.0], [8.0, 4.0], [x, 5.0]], LEFT_TARGETS)
+    assert plan(ASSIGN, p) == expect
+
+
+@pytest.mark.parametrize("leftover", ["coalition", "nearest"])
+@pytest.mark.parametrize(("x", "expect"), [(5.5, [0, 1, 1]), (4.5, [0, 1, 0])])
+def test_coalition_leftover_joins_the_target_it_reaches_first(x, expect, leftover):
+    # Round 1: A's coalition {0} and B's {1} both score 8 / 1: A first (lower index).
+    # Round 2: B with AUV 1. AUV 2 is in no coalition and joins the nearer one.
+    p = params_for([[2.0, 4.0], [8.0, 4.0], [x, 5.0]], LEFT_TARGETS)
+    assert plan(COALITION[leftover], p) == expect
+
+
+def test_leftover_rules_differ_on_an_uncoverable_target():
+    # A third target C at (5, 8) weighs 5: even all three AUVs (power 3) cannot lift it, so
+    # no coalition takes it. AUV 2 at (4.5, 7) is sqrt(6.25 + 4) = 3.20 from A,
+    # sqrt(12.25 + 4) = 4.03 from B and sqrt(0.25 + 1) = 1.12 from C.
+    # "coalition": the allocated target it reaches first, A. "nearest": any open one, C.
+    # The one-to-one assignment has 3 AUVs for 3 targets and gives C to AUV 2 as well.
+    p = params_for([[2.0, 4.0], [8.0, 4.0], [4.5, 7.0]], [*LEFT_TARGETS, [5.0, 8.0]],
+                   weight=[1.0, 1.0, 5.0])
+    assert plan(COALITION["coalition"], p) == [0, 1, 0]
+    assert plan(COALITION["nearest"], p) == [0, 1, 2]
+    assert plan(ASSIGN, p) == [0, 1, 2]
+
+
+def test_assign_leftover_ignores_closed_targets():
+    # Same as x = 5.5 but B already salvaged: the one open target A goes to AUV 0 (1 away),
+    # and both others go to A, the only open target, though B is nearer to AUV 2 and 1.
+    p = params_for([[2.0, 4.0], [8.0, 4.0], [5.5, 5.0]], LEFT_TARGETS)
+    s = RESET(KEY, p)[1]
+    s = s.replace(completed=s.completed.at[1].set(True))
+    assert np.asarray(ASSIGN(s, p)).tolist() == [0, 0, 0]
+    assert np.asarray(COALITION["coalition"](s, p)).tolist() == [0, 0, 0]
