@@ -12,9 +12,11 @@ Three parts, all in one run so ratios compare like with like:
 2. ``protocol``: for every algorithm, the paper protocol (``--protocol-episodes`` at
    ``E = 1``, one seed) through the real host loop (CSV logs and checkpoints included), wall
    time including compile, next to the paper's Table 9 hours.
-3. ``sweep``: for each ``S`` in ``--sweep-seeds``, ``S`` seeds of the protocol vmapped in one
-   process through the host loop for ``--sweep-episodes`` episodes: seed-episodes per second
-   (compile excluded), and the full protocol extrapolated linearly.
+3. ``sweep``: for each ``S`` in ``--sweep-seeds``, ``S`` seeds of the protocol in one process
+   through the host loop for ``--sweep-episodes`` episodes: seed-episodes per second (compile
+   excluded), and the full protocol extrapolated linearly. Each ``S`` runs at every seed block
+   of ``--sweep-blocks`` (``0`` = ``S``: all seeds in one vmapped program, the layout before
+   canonical seed blocks), so ``cost_vs_one_block`` is the price of the canonical layout.
 
 Writes ``--out`` (JSON) and prints a table.
 """
@@ -74,6 +76,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--sweep-algo", default="ddqn")
     ap.add_argument("--sweep-seeds", type=int, nargs="+", default=[1, 8, 64])
     ap.add_argument("--sweep-episodes", type=int, default=300)
+    ap.add_argument("--sweep-blocks", type=int, nargs="+", default=[1, 0],
+                    help="seed_block values per sweep size; 0 = S (one block of every seed)")
     ap.add_argument("--quick", action="store_true", help="tiny sizes, for tests")
     ap.add_argument("--out", default="benchmarks/results/train.json")
     args = ap.parse_args(argv)
@@ -83,6 +87,7 @@ def main(argv: list[str] | None = None) -> dict:
         args.envs, args.seeds = [1], [1]
         args.episodes_per_cell, args.protocol_episodes = 8, 20
         args.sweep_seeds, args.sweep_episodes = [1, 2], 20
+        args.sweep_blocks = [1, 0]
         args.protocol_algos = [a for a in args.protocol_algos if a in args.algos] or args.algos[:1]
 
     grid = []
@@ -119,20 +124,28 @@ def main(argv: list[str] | None = None) -> dict:
                              "speedup_vs_paper": hours * 3600 / wall if hours else None})
             print(f"protocol {algo}: {wall:.1f} s (paper {hours} h)", flush=True)
         for n in args.sweep_seeds:
-            cfg = TrainConfig(algo=args.sweep_algo, episodes=args.sweep_episodes, num_seeds=n)
-            t0 = time.perf_counter()
-            summ = run_training(cfg, paper_params(), Path(tmp) / f"sweep-{n}", progress=False,
-                                log=quiet).summary
-            wall = time.perf_counter() - t0
-            run_part = wall - summ["compile_s"]
-            sweep.append({"algo": args.sweep_algo, "seeds": n, "episodes_run": args.sweep_episodes,
-                          "wall_s": wall, "compile_s": summ["compile_s"],
-                          "seed_episodes_per_s": n * args.sweep_episodes / run_part,
-                          "extrapolated_full_protocol_s": summ["compile_s"]
-                          + run_part * args.protocol_episodes / args.sweep_episodes})
-            print(f"sweep S={n}: {sweep[-1]['seed_episodes_per_s']:.0f} seed-episodes/s", flush=True)
+            for block in dict.fromkeys(b or n for b in args.sweep_blocks):
+                cfg = TrainConfig(algo=args.sweep_algo, episodes=args.sweep_episodes, num_seeds=n,
+                                  seed_block=block)
+                t0 = time.perf_counter()
+                summ = run_training(cfg, paper_params(), Path(tmp) / f"sweep-{n}-{block}",
+                                    progress=False, log=quiet).summary
+                wall = time.perf_counter() - t0
+                run_part = wall - summ["compile_s"]
+                sweep.append({"algo": args.sweep_algo, "seeds": n, "seed_block": block,
+                              "episodes_run": args.sweep_episodes, "wall_s": wall,
+                              "compile_s": summ["compile_s"],
+                              "seed_episodes_per_s": n * args.sweep_episodes / run_part,
+                              "extrapolated_full_protocol_s": summ["compile_s"]
+                              + run_part * args.protocol_episodes / args.sweep_episodes})
+                print(f"sweep S={n} seed_block={block}: "
+                      f"{sweep[-1]['seed_episodes_per_s']:.0f} seed-episodes/s", flush=True)
+    first = sweep[0]["seed_episodes_per_s"]
+    one_block = {r["seeds"]: r["seed_episodes_per_s"] for r in sweep if r["seed_block"] == r["seeds"]}
     for r in sweep:
-        r["ratio_to_S1"] = r["seed_episodes_per_s"] / sweep[0]["seed_episodes_per_s"]
+        r["ratio_to_S1"] = r["seed_episodes_per_s"] / first
+        if r["seeds"] in one_block:
+            r["cost_vs_one_block"] = one_block[r["seeds"]] / r["seed_episodes_per_s"]
 
     print()
     cost = "cost_vs_" + args.algos[0]
@@ -147,10 +160,12 @@ def main(argv: list[str] | None = None) -> dict:
     for r in protocol:
         print(f"{r['algo']:>5} {r['wall_s']:>8.1f} {r['compile_s']:>10.1f} "
               f"{r['paper_table9_h'] or float('nan'):>8.2f} {r['speedup_vs_paper'] or float('nan'):>8.0f}")
-    print(f"\nsweep throughput ({args.sweep_algo}, E=1, seeds vmapped in one process):")
-    print(f"{'S':>4} {'seed-episodes/s':>16} {'x S=1':>6} {'full protocol (extrap.)':>24}")
+    print(f"\nsweep throughput ({args.sweep_algo}, E=1, one process; B = seed block):")
+    print(f"{'S':>4} {'B':>4} {'seed-episodes/s':>16} {'x first':>8} {'cost/B=S':>9} "
+          f"{'full protocol (extrap.)':>24}")
     for r in sweep:
-        print(f"{r['seeds']:>4} {r['seed_episodes_per_s']:>16.0f} {r['ratio_to_S1']:>6.2f} "
+        print(f"{r['seeds']:>4} {r['seed_block']:>4} {r['seed_episodes_per_s']:>16.0f} "
+              f"{r['ratio_to_S1']:>8.2f} {r.get('cost_vs_one_block', float('nan')):>9.2f} "
               f"{r['extrapolated_full_protocol_s'] / 60:>20.1f} min")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

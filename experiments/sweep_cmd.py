@@ -57,10 +57,8 @@ def launch_distributed(args) -> dict:
     """Start ``--workers`` local processes of a ``jax.distributed`` sweep (coordinator on
     localhost), each pinned to its own core, and wait for them."""
     out = Path(args.out) if args.resume else prepare_out_dir(args.out, args.overwrite)
+    # Any --seeds: each process holds whole seed blocks, the last ones padded (seed_blocks).
     workers = args.workers
-    if args.seeds % workers:
-        raise UsageError(f"--seeds ({args.seeds}) must be a multiple of --workers ({workers}) "
-                         "with --runtime distributed")
     port = free_port()
     failed, wall = run_processes(
         [[sys.executable, str(RUN_PY), "sweep", "--runtime", "distributed", "--coordinator",
@@ -101,7 +99,7 @@ def run_sweep(args) -> dict:
     options.check_conflicts(args, OWNED)
     config = options.train_config(args)
     params = scenario_from_args(args)
-    blocks = split_seeds(args.seeds, min(args.workers, args.seeds))
+    blocks = split_seeds(args.seeds, min(args.workers, args.seeds), config.seed_block)
     out = Path(args.out)
     if args.resume:
         check_resume(out, config, params, len(blocks), args.workers)  # a ValueError: exit 2

@@ -138,9 +138,12 @@ def test_bench_train_quick_writes_every_field(tmp_path):
     for r in data["protocol"]:
         assert r["wall_s"] > r["compile_s"] > 0
         assert r["speedup_vs_paper"] == pytest.approx(r["paper_table9_h"] * 3600 / r["wall_s"])
-    # Sweep throughput for each S, relative to S = 1.
-    assert [r["seeds"] for r in data["sweep"]] == [1, 2]
+    # Sweep throughput for each S and seed block (S = 1 has one layout), relative to the first.
+    assert [(r["seeds"], r["seed_block"]) for r in data["sweep"]] == [(1, 1), (2, 1), (2, 2)]
     assert data["sweep"][0]["ratio_to_S1"] == 1.0
+    two = {r["seed_block"]: r["seed_episodes_per_s"] for r in data["sweep"] if r["seeds"] == 2}
+    assert data["sweep"][1]["cost_vs_one_block"] == pytest.approx(two[2] / two[1])
+    assert data["sweep"][2]["cost_vs_one_block"] == 1.0
     for r in data["sweep"]:
         assert r["seed_episodes_per_s"] > 0 and r["extrapolated_full_protocol_s"] > r["compile_s"]
 

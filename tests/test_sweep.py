@@ -20,6 +20,10 @@ def test_split_seeds_blocks():
     assert split_seeds(8, 2) == [(0, 4), (4, 4)]
     assert split_seeds(5, 2) == [(0, 3), (3, 2)]
     assert split_seeds(2, 4) == [(0, 1), (1, 1)]
+    # On seed-block boundaries: 10 seeds in blocks of 4 are blocks [0,4) [4,8) [8,10).
+    assert split_seeds(10, 2, block=4) == [(0, 8), (8, 2)]
+    assert split_seeds(10, 3, block=4) == [(0, 4), (4, 4), (8, 2)]
+    assert split_seeds(3, 2, block=4) == [(0, 3)]
 
 
 def _rows(path):
@@ -53,39 +57,37 @@ def test_two_worker_sweep_equals_one_process(tmp_path, one_process):
     sweep = tmp_path / "sweep"
     assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--out", str(sweep),
                  *TINY]) == 0
-    _same_runs(one_process / "metrics.csv", sweep / "metrics.csv", 4 * 12)
+    _same_runs(one_process / "metrics.csv", sweep / "metrics.csv", 4 * 12, exact=True)
     info = json.loads((sweep / "sweep.json").read_text())
     assert info["workers"] == 2 and info["rows"] == 48
     assert sorted({int(r["seed"]) for r in _rows(sweep / "eval.csv")}) == [0, 1, 2, 3]
 
 
 def test_two_process_distributed_sweep_equals_one_process(tmp_path, one_process):
-    """jax.distributed on localhost (gloo), seeds sharded 2 + 2, stopped after 8 episodes and
-    resumed to 12: the same numbers, bit for bit, as one uninterrupted process, and one run
-    directory in ``train``'s format. (Two distributed runs, not three: the uninterrupted
-    distributed run would only repeat the reference.)"""
+    """jax.distributed on localhost (gloo), 3 seeds on 2 processes (the seed axis padded to
+    two whole blocks each: seeds 0-1 and 2 + a padding seed), stopped after 8 episodes and
+    resumed to 12: the same numbers, bit for bit, as seeds 0-2 of one uninterrupted process,
+    and one run directory in ``train``'s format. (Two distributed runs, not three: the
+    uninterrupted distributed run would only repeat the reference.)"""
     out = tmp_path / "dist"
     short = [x if x != "12" else "8" for x in TINY]
-    assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--runtime",
+    first3 = lambda r: int(r["seed"]) < 3  # noqa: E731
+    assert main(["sweep", "--algo", "ddqn", "--seeds", "3", "--workers", "2", "--runtime",
                  "distributed", "--out", str(out), *short]) == 0
-    _same_runs(one_process / "metrics.csv", out / "metrics.csv", 4 * 8, exact=True,
-               keep=lambda r: int(r["episode"]) <= 8)  # episodes count from 1
-    assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--runtime",
+    _same_runs(one_process / "metrics.csv", out / "metrics.csv", 3 * 8, exact=True,
+               keep=lambda r: int(r["episode"]) <= 8 and first3(r))  # episodes count from 1
+    assert main(["sweep", "--algo", "ddqn", "--seeds", "3", "--workers", "2", "--runtime",
                  "distributed", "--out", str(out), "--resume", *TINY]) == 0
-    _same_runs(one_process / "metrics.csv", out / "metrics.csv", 4 * 12, exact=True)
-    _same_runs(one_process / "eval.csv", out / "eval.csv", 4 * 2, columns=("tcr", "task_reward"),
-               exact=True)
+    _same_runs(one_process / "metrics.csv", out / "metrics.csv", 3 * 12, exact=True, keep=first3)
+    _same_runs(one_process / "eval.csv", out / "eval.csv", 3 * 2, columns=("tcr", "task_reward"),
+               exact=True, keep=first3)
     info = json.loads((out / "sweep.json").read_text())
     assert info["processes"] == 2 and info["devices"] == 2 and info["runtime"] == "distributed"
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["seeds"] == 4 and summary["episodes"] == 12
+    assert summary["seeds"] == 3 and summary["episodes"] == 12
+    layout = json.loads((out / "config.json").read_text())["layout"]
+    assert layout["computed_seeds"] == [0, 4] and layout["processes"] == 2
     assert (out / "learning_curves.png").stat().st_size > 0
-
-
-def test_distributed_sweep_refuses_seeds_not_divisible(tmp_path, capsys):
-    assert main(["sweep", "--seeds", "3", "--workers", "2", "--runtime", "distributed",
-                 "--out", str(tmp_path / "d"), *TINY]) == 2
-    assert "multiple of --workers" in capsys.readouterr().err
 
 
 def test_sweep_refuses_an_existing_directory(tmp_path, capsys):

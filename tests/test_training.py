@@ -20,6 +20,7 @@ from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import RunDirError, run_training
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.rollout import rollout
+from apaa_jax.training.seed_blocks import blocked
 from experiments.run import main
 
 N_U = 2
@@ -78,12 +79,14 @@ def checkpoint_steps(run):
 
 @pytest.fixture(scope="module")
 def chunked():
-    """S = 3 seeds vmapped: 4 calls of one jitted K = 25 chunk (= the 100 iterations of CFG)."""
+    """S = 3 seeds: 4 calls of one jitted K = 25 chunk (= the 100 iterations of CFG), each
+    call the seed-block program that ``run_training`` runs (one width-``seed_block`` program
+    per block)."""
     train = make_train(CFG, PARAMS)
     rs0 = jax.vmap(train.init)(seed_keys(CFG))
-    lowered = jax.jit(jax.vmap(lambda r: train.chunk(r, 25))).lower(rs0)
-    text = lowered.as_text()
-    fn = lowered.compile()
+    one_block = jax.tree.map(lambda x: x[:CFG.seed_block], rs0)
+    text = jax.jit(jax.vmap(lambda r: train.chunk(r, 25))).lower(one_block).as_text()
+    fn = blocked(lambda r: train.chunk(r, 25), CFG.seed_block).lower(rs0).compile()
     rs, outs, states = rs0, [], []
     for _ in range(4):
         rs, out = fn(rs)

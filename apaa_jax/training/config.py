@@ -32,7 +32,7 @@ class TrainConfig:
     num_envs: int = 1
     """``E``: episodes played side by side per iteration (docs/training.md; 1 = Algorithm 1)."""
     num_seeds: int = 1
-    """``S``: independent runs, vmapped into one program."""
+    """``S``: independent runs (seeds), run in seed blocks of ``seed_block``."""
     seed: int = 0
     """Base random seed; seed ``s`` of a sweep uses ``fold_in(PRNGKey(seed), s)``."""
     hidden: int = 64
@@ -72,6 +72,13 @@ class TrainConfig:
     seed_offset: int = 0
     """Index of this run's first seed: a sweep worker training seeds ``o..o+S-1`` of a larger
     sweep sets it to ``o``, so each seed is the same run wherever it trains."""
+    seed_block: int = 1
+    """``B``: seeds per compiled program. Seeds run in canonical blocks ``[kB, (k+1)B)`` of
+    global seed indices, each block one call of the same width-``B`` program, so seed ``s``
+    gives the same numbers in every run with this ``B`` (alone, in any sweep, on any worker;
+    docs/training.md). A run computes whole blocks: with ``B > 1`` a lone seed costs a block."""
+    seed_threads: int = 0
+    """Threads that run seed blocks side by side (0: one per CPU core). Never changes a number."""
     random_scenarios: bool = False
     """Draw a fresh random scenario (Sec. 6.1, docs/model.md) at every episode reset, of the
     run scenario's size and region, instead of replaying the run scenario; greedy evaluation
@@ -182,6 +189,10 @@ class TrainConfig:
             need(isinstance(getattr(self, name), int) and getattr(self, name) >= 1, name, "an integer >= 1")
         need(isinstance(self.seed_offset, int) and self.seed_offset >= 0, "seed_offset",
              "an integer >= 0")
+        need(isinstance(self.seed_block, int) and self.seed_block >= 1, "seed_block",
+             "an integer >= 1")
+        need(isinstance(self.seed_threads, int) and self.seed_threads >= 0, "seed_threads",
+             "an integer >= 0 (0: one per CPU core)")
         need(isinstance(self.random_scenarios, bool), "random_scenarios", "true or false")
         need(self.log in LOG_MODES, "log", f"one of {list(LOG_MODES)}")
         need(isinstance(self.tsm_size, int) and self.tsm_size >= 1, "tsm_size", "an integer >= 1")

@@ -11,7 +11,6 @@ import shutil
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
 
 from apaa_jax.env.scenario_io import params_to_dict
@@ -21,9 +20,11 @@ from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.placement import LocalPlacement
 from apaa_jax.training.progress import Bar, train_fields
+from apaa_jax.training.provenance import provenance, provenance_differences
 from apaa_jax.training.result import RunResult
 from apaa_jax.training.resume import RESUMABLE as _RESUMABLE
 from apaa_jax.training.resume import config_differences
+from apaa_jax.training.seed_blocks import SeedLayout
 
 _OWN_FILES = ("config.json", "metrics.csv", "eval.csv", "summary.json", "timing.json")
 
@@ -33,9 +34,10 @@ class RunDirError(RuntimeError):
 
 
 def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite: bool,
-             placement, meta: dict | None = None) -> dict:
+             placement, layout: SeedLayout, meta: dict | None = None) -> dict:
     """Check ``out`` on every process, then (after a barrier) let the writer change it."""
-    record = {"config": config.to_dict(), "scenario": params_to_dict(env_params)}
+    record = {"config": config.to_dict(), "scenario": params_to_dict(env_params),
+              "layout": layout.to_dict(), "provenance": provenance()}
     if meta:
         record["meta"] = meta
     cfg_path = out / "config.json"
@@ -46,6 +48,11 @@ def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite
         problems = config_differences(stored.get("config", {}), record["config"], _RESUMABLE)
         if stored.get("scenario") != record["scenario"]:
             problems.append("the scenario differs from the one the run used")
+        if stored.get("layout") != record["layout"]:
+            problems.append(f"the seed layout {record['layout']} differs from the run's "
+                            f"{stored.get('layout')} (same seed_block, seeds and processes)")
+        stored["provenance_differences"] = provenance_differences(
+            stored.get("provenance") or {}, record["provenance"])
         if problems:
             raise CheckpointError(f"--resume: the run in '{out}' was made with other settings: "
                                   + "; ".join(problems)
@@ -120,7 +127,7 @@ def _agreed(pl, flag: bool) -> bool:
 def _run_training(config, env_params, out_dir, resume, overwrite, progress, log, placement,
                   meta) -> RunResult:
     pl = LocalPlacement() if placement is None else placement
-    pl.check_seeds(config.num_seeds)
+    layout = SeedLayout.of(config, groups=pl.groups)
     writer = pl.is_writer
     if not writer:
         progress, log = False, (lambda *_: None)
@@ -129,19 +136,16 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         from apaa_jax.training.tensorboard import check_available
 
         check_available()  # before anything is written
-    record = _prepare(out, config, env_params, resume, overwrite, pl, meta)
+    record = _prepare(out, config, env_params, resume, overwrite, pl, layout, meta)
     pl.sync("apaa_jax:prepared")
     train = make_train(config, env_params)
     E, S, K = config.num_envs, config.num_seeds, config.chunk_iterations
     total = config.iterations
     ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
 
-    if pl.distributed:
-        rs = pl.vmap_jit(train.init)(pl.put_keys(seed_keys(config)))
-    else:
-        # One compiled program (eager, each of init's many small ops compiles on its own);
-        # the distributed branch above already runs it this way, with the same numbers.
-        rs = jax.jit(jax.vmap(train.init))(seed_keys(config))
+    B, threads = config.seed_block, config.seed_threads
+    # Every computed seed (whole blocks, docs/training.md), through the block program.
+    rs = pl.vmap_jit(train.init, B, threads)(pl.put_keys(seed_keys(config, layout.indices())))
     done = 0
     episodes_done = 0
     if resume:
@@ -164,6 +168,11 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
                                                      and keep_last)
 
     if resume and writer:
+        changed = record.pop("provenance_differences", [])
+        if changed:
+            # Not refused: the run goes on, but its numbers may part from an uninterrupted run.
+            log(f"warning: '{out}' was started with another setup ({'; '.join(changed)}); the "
+                "resumed numbers may differ in the last bits from an uninterrupted run there")
         (out / "config.json").write_text(json.dumps(record, indent=1))
         metrics_log.truncate(out / "metrics.csv", keep_metrics)
         metrics_log.truncate(out / "eval.csv", keep_evals)
@@ -196,10 +205,10 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
 
     def chunk_fn(k):
         if k not in chunk_fns:
-            chunk_fns[k] = pl.vmap_jit(lambda r: train.chunk(r, k))
+            chunk_fns[k] = pl.vmap_jit(lambda r: train.chunk(r, k), B, threads)
         return chunk_fns[k]
 
-    eval_fn = pl.vmap_jit(train.evaluate)
+    eval_fn = pl.vmap_jit(train.evaluate, B, threads)
     last_eval = None
     if _agreed(pl, interrupt.requested()):  # Ctrl-C before the first chunk
         if ck.latest_step() is None:
@@ -225,7 +234,7 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
             compile_s += time.perf_counter() - t_c
             t0 = time.perf_counter()
         rs, outs = chunk_fns[k](rs)
-        outs = pl.to_host(outs)
+        outs = layout.select(pl.to_host(outs))
         dt = time.perf_counter() - t0
         rows = metrics_log.format_rows(
             metrics_log.training_rows(outs["metrics"], outs["epsilon"], done * E))
@@ -238,7 +247,7 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         done += k
         ep = done * E
         if _scheduled_eval(prev_ep, ep, config.eval_every):
-            ev = pl.to_host(eval_fn(rs.agent))
+            ev = layout.select(pl.to_host(eval_fn(rs.agent)))
             last_eval = ep
             _log_eval(ev, ep, eval_log, out if writer else None, board)
         ck.save(done, rs)
@@ -265,7 +274,7 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         logged = eval_log.arrays()
         last_eval = int(logged["episode"].max()) if len(logged) else None
     if last_eval != total * E:
-        ev = pl.to_host(eval_fn(rs.agent))
+        ev = layout.select(pl.to_host(eval_fn(rs.agent)))
         _log_eval(ev, total * E, eval_log, out if writer else None, board)
     if board is not None:
         board.close()
@@ -277,7 +286,7 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
     # A distributed run's state is spread over the processes: every process gathers it
     # (a collective), so the result holds every seed wherever it is read.
-    state = pl.to_host(rs) if pl.distributed else rs
+    state = layout.select(pl.to_host(rs) if pl.distributed else rs)
     pl.sync("apaa_jax:finished")
     return RunResult(config=config, env_params=env_params, state=state,
                      metrics=train_log.arrays(), evaluations=eval_log.arrays(),

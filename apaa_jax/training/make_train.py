@@ -3,7 +3,7 @@
 PureJaxRL-style: everything below is pure and jittable. One *iteration* plays ``E`` episodes
 side by side from reset to ``max_steps`` (done-masked, docs/training.md), then hands them to the
 agent's ``learn``. ``chunk`` scans ``K`` iterations; ``jax.vmap`` over the runner state makes
-``S`` seeds one program.
+one seed block (:mod:`apaa_jax.training.seed_blocks`) one program.
 """
 
 from __future__ import annotations
@@ -164,8 +164,11 @@ def make_train(config, env_params) -> Train:
     return Train(config=config, env_params=env_params, agent=agent)
 
 
-def seed_keys(config) -> jnp.ndarray:
-    """``(S, 2)`` keys: seed ``s`` uses ``fold_in(PRNGKey(config.seed), seed_offset + s)``."""
+def seed_keys(config, indices=None) -> jnp.ndarray:
+    """``(S, 2)`` keys: global seed ``g`` uses ``fold_in(PRNGKey(config.seed), g)``; ``indices``
+    (default ``seed_offset + arange(num_seeds)``) are the global seed indices, e.g. a
+    :class:`~apaa_jax.training.seed_blocks.SeedLayout`'s computed seeds."""
     base = jax.random.PRNGKey(config.seed)
-    index = config.seed_offset + jnp.arange(config.num_seeds)
-    return jax.vmap(lambda s: jax.random.fold_in(base, s))(index)
+    if indices is None:
+        indices = config.seed_offset + jnp.arange(config.num_seeds)
+    return jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.asarray(indices))

@@ -1,11 +1,12 @@
 """Where the seed axis of a run lives: one process, or sharded over JAX's multi-process runtime.
 
 The host loop (:mod:`apaa_jax.training.loop`) asks a placement to build its seed-vmapped
-programs and to bring results to the host. :class:`LocalPlacement` is plain ``jit(vmap(f))``.
-:class:`SeedSharded` splits the seed axis over every device of every process
-(``jax.distributed``; CPU collectives through gloo): each process runs ``jit(vmap(f))`` on its
-own block of seeds, so nothing crosses processes during training, and results are
-all-gathered for process 0, the only one that writes logs.
+programs and to bring results to the host. Either way a program is the width-``B`` seed-block
+program of :mod:`apaa_jax.training.seed_blocks`, called once per block.
+:class:`LocalPlacement` runs every block in this process. :class:`SeedSharded` splits the seed
+axis over every device of every process (``jax.distributed``; CPU collectives through gloo):
+each process runs its own whole blocks, so nothing crosses processes during training, and
+results are all-gathered for process 0, the only one that writes logs.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from apaa_jax.training.seed_blocks import blocked
+
 SEED_AXIS = "seeds"
 
 
@@ -25,13 +28,16 @@ class LocalPlacement:
     is_writer = True
     """This process writes the run directory."""
     distributed = False
+    groups = 1
+    """Processes the seed axis is split over."""
 
     def put_keys(self, keys):
         return keys
 
-    def vmap_jit(self, fn):
-        """``jit(vmap(fn))`` over the leading seed axis of every argument and result."""
-        return jax.jit(jax.vmap(fn))
+    def vmap_jit(self, fn, block: int = 1, threads: int = 0):
+        """``fn`` over the leading seed axis of every argument and result, one compiled
+        ``jit(vmap(fn))`` of width ``block`` per seed block, ``threads`` blocks at a time."""
+        return blocked(fn, block, threads)
 
     def to_host(self, tree):
         """``tree`` as NumPy arrays holding every seed."""
@@ -40,19 +46,17 @@ class LocalPlacement:
     def sync(self, name: str) -> None:
         del name
 
-    def check_seeds(self, num_seeds: int) -> None:
-        del num_seeds
-
 
 class SeedSharded:
     """The seed axis split over a 1-D mesh of all processes, one CPU device each.
 
-    Seed ``s`` lives on process ``s // (S / P)``. The runner state is a global ``jax.Array``
+    The computed seeds (whole seed blocks, their count a multiple of ``P`` blocks) are split
+    evenly: each process holds whole blocks. The runner state is a global ``jax.Array``
     sharded along the seed axis (``NamedSharding``), which is what Orbax checkpoints and what
-    the logs are all-gathered from; but each process runs *the same* ``jit(vmap(f))`` program
-    a single process would run on its block of seeds, fed with its own shard. (Running the
-    block inside ``shard_map`` instead compiles a different program, whose last-bit
-    differences made long runs drift apart from single-process ones.)
+    the logs are all-gathered from; but each process runs *the same* block program a single
+    process would run, fed with its own shard. (Running the shard inside ``shard_map``
+    instead compiles a different program, whose last-bit differences made long runs drift
+    apart from single-process ones.)
     """
 
     distributed = True
@@ -69,13 +73,6 @@ class SeedSharded:
     @property
     def num_devices(self) -> int:
         return self.mesh.devices.size
-
-    def check_seeds(self, num_seeds: int) -> None:
-        if num_seeds % self.num_devices:
-            raise ValueError(
-                f"--seeds must be a multiple of the number of processes ({self.num_devices}), "
-                f"got {num_seeds}"
-            )
 
     def put_keys(self, keys):
         """The global ``(S, 2)`` key array, each process holding its own rows."""
@@ -94,9 +91,15 @@ class SeedSharded:
 
         return jax.tree.map(one, tree)
 
-    def vmap_jit(self, fn):
-        """``jit(vmap(fn))`` on this process's seeds, from and to global seed-sharded arrays."""
-        return _LocalProgram(self, jax.jit(jax.vmap(fn)))
+    @property
+    def groups(self) -> int:
+        return self.num_devices
+
+    def vmap_jit(self, fn, block: int = 1, threads: int = 0):
+        """The block program on this process's seeds, from and to global seed-sharded arrays;
+        one block at a time unless ``threads`` asks for more (a process per core already
+        fills the machine)."""
+        return _LocalProgram(self, blocked(fn, block, threads or 1))
 
     def to_host(self, tree):
         """All-gather every seed's rows into NumPy arrays on every process."""

@@ -7,10 +7,10 @@ alter what was already computed) may change. Every difference is listed at once.
 
 from __future__ import annotations
 
-RESUMABLE = frozenset({"episodes", "keep_checkpoints", "log"})
+RESUMABLE = frozenset({"episodes", "keep_checkpoints", "log", "seed_threads"})
 """Fields of the paper-network trainer that a resume may change (``episodes`` extends or
 shortens the run; ``keep_checkpoints`` only prunes old checkpoints; ``log`` only adds or
-stops TensorBoard event files)."""
+stops TensorBoard event files; ``seed_threads`` only decides how many blocks run at once)."""
 RESUMABLE_GENERALIST = frozenset({"ppo_iterations", "keep_checkpoints", "log"})
 """The same for the generalist trainer (its length is ``ppo_iterations``)."""
 

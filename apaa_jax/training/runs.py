@@ -20,6 +20,7 @@ from apaa_jax.training.evaluation import agent_policy
 from apaa_jax.training.loop import RunDirError
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.result import RunResult
+from apaa_jax.training.seed_blocks import SeedLayout
 
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained" / "generalist"
 """The shipped generalist: ``config.json`` and ``params.msgpack`` of a ``train --preset
@@ -40,9 +41,10 @@ def _stored(run: Path) -> dict:
     return stored
 
 
-def load_train_run(run_dir):
+def load_train_run(run_dir, computed: bool = False):
     """``(config, env_params, train, runner_state)`` of the newest checkpoint of a run of the
-    paper-network trainer (``network=mlp``)."""
+    paper-network trainer (``network=mlp``): the run's seeds, or with ``computed`` every seed
+    its blocks computed (:mod:`apaa_jax.training.seed_blocks`)."""
     run = Path(run_dir)
     stored = _stored(run)
     config = TrainConfig.from_dict(stored["config"])
@@ -53,13 +55,16 @@ def load_train_run(run_dir):
     train = make_train(config, params)
     # Shapes only: the restore fills them (running init eagerly would compile each of its
     # small ops on its own, seconds of work for arrays that are overwritten).
-    template = jax.eval_shape(jax.vmap(train.init), seed_keys(config))
+    # The checkpoint holds every computed seed of the run's layout (whole seed blocks).
+    layout = (SeedLayout.from_dict(stored["layout"]) if "layout" in stored
+              else SeedLayout.of(config))
+    template = jax.eval_shape(jax.vmap(train.init), seed_keys(config, layout.indices()))
     ck = Checkpointer(run / "checkpoints", keep=config.keep_checkpoints)
     try:
         state = ck.restore(template)
     finally:
         ck.close()
-    return config, params, train, state
+    return config, params, train, state if computed else layout.select(state)
 
 
 def load_run(run_dir) -> RunResult:

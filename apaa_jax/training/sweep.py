@@ -72,16 +72,18 @@ def wait_all(procs, runs, total: int, progress: bool, desc: str) -> list[int]:
     return [p.returncode for p in procs]
 
 
-def split_seeds(num_seeds: int, workers: int) -> list[tuple[int, int]]:
-    """Contiguous ``(offset, count)`` blocks, sizes differing by at most one."""
-    base, extra = divmod(num_seeds, workers)
-    blocks, start = [], 0
+def split_seeds(num_seeds: int, workers: int, block: int = 1) -> list[tuple[int, int]]:
+    """Contiguous ``(offset, count)`` shares on seed-block boundaries (``block``), the numbers
+    of blocks differing by at most one, so that no block is computed by two workers."""
+    blocks_total = -(-num_seeds // block)
+    base, extra = divmod(blocks_total, workers)
+    shares, start = [], 0
     for w in range(workers):
-        n = base + (1 if w < extra else 0)
-        if n:
-            blocks.append((start, n))
-        start += n
-    return blocks
+        n = min((base + (1 if w < extra else 0)) * block, num_seeds - start)
+        if n > 0:
+            shares.append((start, n))
+        start += max(n, 0)
+    return shares
 
 
 def merge_csv(parts: list[tuple[Path, int]], out: Path) -> int:
@@ -147,7 +149,9 @@ def merge_checkpoints(parts: list[Path], out: Path, config) -> None:
     from apaa_jax.training.checkpoint import Checkpointer
     from apaa_jax.training.runs import load_train_run
 
-    states = [load_train_run(p)[3] for p in parts]
+    # Each worker's share starts on a seed-block boundary, so their computed seeds tile the
+    # sweep's own layout (whole blocks) exactly.
+    states = [load_train_run(p, computed=True)[3] for p in parts]
     merged = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *states)
     ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
     ck.save(config.iterations, merged)
@@ -238,7 +242,6 @@ def train_member(config, make_params, out: Path, scenario_label: str, *, coordin
     import jax
 
     placement = SeedSharded()
-    placement.check_seeds(config.num_seeds)
     params = make_params()
     t0 = time.perf_counter()
     summary = train_and_report(config, params, out, scenario_label=scenario_label,
@@ -264,9 +267,11 @@ def write_record(out: Path, config, params, scenario_label: str, blocks) -> None
     and (``meta.sweep``) how the seeds are split over the workers."""
     from apaa_jax.env.scenario_io import params_to_dict
     from apaa_jax.reports.files import write_json
+    from apaa_jax.training.seed_blocks import SeedLayout
 
     write_json(out / "config.json", {
         "config": config.to_dict(), "scenario": params_to_dict(params),
+        "layout": SeedLayout.of(config).to_dict(),
         "meta": {"scenario": scenario_label,
                  "sweep": {"runtime": "processes", "workers": len(blocks),
                            "blocks": [list(b) for b in blocks]}}})

@@ -1,0 +1,74 @@
+"""Seed-level invariance at real run lengths, on the paper scenario, bit for bit.
+
+One long test per learner (DDQN and APAA 1000 episodes, PER and PPO 500): three runs of one
+learner, compared on every ``metrics.csv`` and ``eval.csv`` number of the seeds they share:
+
+- ``sweep``: seeds 0-2 together, ``eval_every`` 250;
+- ``alone``: seed 1 alone, ``eval_every`` 500 (another chunk length: training rows and the
+  evaluations both runs make must agree);
+- ``extended``: seeds 1-2, trained to half the length, then extended by a resume.
+
+DDQN also runs a two-worker ``sweep`` (worker processes) of seeds 0-1. Short chaotic runs agree
+by luck more often than long ones; at these lengths a one-ulp difference has had time to grow
+into a different run (it did, at episode 57 to 211, before seed blocks).
+"""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from apaa_jax.env import paper_params
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.loop import run_training
+
+LENGTH = {"ddqn": 1000, "apaa": 1000, "per": 500, "ppo": 500}
+
+
+def _rows(path, seed_shift=0):
+    """``{(seed, episode): row}`` of a log, the seed column shifted to global seed indices."""
+    with open(path, newline="") as f:
+        return {(int(r["seed"]) + seed_shift, int(r["episode"])): r for r in csv.DictReader(f)}
+
+
+def _assert_shared_rows_equal(a: dict, b: dict, expect: int):
+    shared = sorted(set(a) & set(b))
+    assert len(shared) == expect, (len(shared), expect)
+    for k in shared:
+        ra, rb = dict(a[k]), dict(b[k])
+        ra.pop("seed"), rb.pop("seed")
+        assert ra == rb, (k, ra, rb)
+
+
+def _train(out, algo, episodes, **changes):
+    cfg = TrainConfig(algo=algo, episodes=episodes, **changes)
+    run_training(cfg, paper_params(), out, progress=False, log=lambda *a: None)
+    return out
+
+
+@pytest.mark.parametrize("algo", list(LENGTH))
+def test_seed_is_the_same_run_alone_in_sweeps_and_extended(tmp_path, algo):
+    n = LENGTH[algo]
+    sweep = _train(tmp_path / "sweep", algo, n, num_seeds=3, eval_every=250)
+    alone = _train(tmp_path / "alone", algo, n, num_seeds=1, seed_offset=1, eval_every=500)
+    ext = _train(tmp_path / "ext", algo, n // 2, num_seeds=2, seed_offset=1, eval_every=250)
+    cfg = TrainConfig(algo=algo, episodes=n, num_seeds=2, seed_offset=1, eval_every=250)
+    run_training(cfg, paper_params(), ext, resume=True, progress=False, log=lambda *a: None)
+
+    train = {name: _rows(d / "metrics.csv", off)
+             for name, d, off in (("sweep", sweep, 0), ("alone", alone, 1), ("ext", ext, 1))}
+    evals = {name: _rows(d / "eval.csv", off)
+             for name, d, off in (("sweep", sweep, 0), ("alone", alone, 1), ("ext", ext, 1))}
+    _assert_shared_rows_equal(train["sweep"], train["alone"], n)
+    _assert_shared_rows_equal(train["sweep"], train["ext"], 2 * n)
+    _assert_shared_rows_equal(evals["sweep"], evals["alone"], n // 500)
+    _assert_shared_rows_equal(evals["sweep"], evals["ext"], 2 * (n // 250))
+    if algo == "ddqn":
+        from experiments.run import main
+
+        out = tmp_path / "workers"
+        assert main(["sweep", "--algo", algo, "--scenario", "paper", "--episodes", str(n),
+                     "--seeds", "2", "--workers", "2", "--out", str(out), "--no-progress"]) == 0
+        _assert_shared_rows_equal(train["sweep"], _rows(out / "metrics.csv"), 2 * n)
+        _assert_shared_rows_equal(evals["sweep"], _rows(out / "eval.csv"), 2 * (n // 250))
