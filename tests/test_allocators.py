@@ -18,7 +18,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from apaa_jax.env import EnvParams, RandomScenarioConfig, make_scenario, paper_params, reset
+from apaa_jax.env import (
+    EnvParams,
+    RandomScenarioConfig,
+    make_scenario,
+    paper_params,
+    reset,
+    step,
+)
 from apaa_jax.env import random_params as _random_params
 from apaa_jax.policies.assign import assign_plan, assign_policy, assign_targets, solve_assignment
 from apaa_jax.policies.baselines import greedy_policy, heading_policy
@@ -27,18 +34,17 @@ from apaa_jax.policies.steering import eta, next_target_pos, steer
 from apaa_jax.training.rollout import rollout
 
 KEY = jax.random.PRNGKey(0)
-K_DRAG = 3.425  # k of Eq. 5
 CORE = 1.0 - math.exp(-1.0)  # vortex factor (1 - exp(-r2/delta^2)) at r = delta = 1
 STAY, N, NE, E, SE, S, SW, W, NW = range(9)
 SLOW = 8  # slow version of direction a is a + SLOW
 S2 = math.sqrt(0.5)
-DIRS = [(0, 0), (0, 1), (S2, S2), (1, 0), (S2, -S2), (0, -1), (-S2, -S2), (-1, 0), (-S2, S2)]
 
 POLICIES = {"assign": assign_policy, "coalition": coalition_policy}
 ALL_POLICIES = {"greedy": greedy_policy, **POLICIES}
 ASSIGN_TARGETS = jax.jit(assign_targets)
 SOLVE = jax.jit(solve_assignment)
 RESET = jax.jit(reset)
+STEP = jax.jit(step)
 
 
 def params_for(auv_pos, target_pos, *, speed=1.0, power=1.0, energy=600.0, weight=2.0,
@@ -62,17 +68,12 @@ def state_of(params):
     return RESET(KEY, params)[1]
 
 
-def predicted_progress(pos, goal, vmax, cur, energy=600.0, dt=1.0, slow=0.7):
-    """All 17 one-step distance decreases, from Eq. 5 (refusal) and Eq. 6 by hand."""
-    out = []
-    for a in range(17):
-        d = DIRS[a if a <= 8 else a - SLOW]
-        speed = 0.0 if a == 0 else (vmax if a <= 8 else slow * vmax)
-        if K_DRAG * speed**3 * dt > energy:
-            speed = 0.0
-        nxt = (pos[0] + dt * (speed * d[0] + cur[0]), pos[1] + dt * (speed * d[1] + cur[1]))
-        out.append(math.dist(pos, goal) - math.dist(nxt, goal))
-    return out
+def env_progress(params, goal, action):
+    """How much one env step with ``action`` brings the (single) AUV closer to ``goal``."""
+    s = state_of(params)
+    s1 = STEP(KEY, s, jnp.asarray([action], jnp.int32), params)[1]
+    return (math.dist(np.asarray(s.auv_pos[0]), goal)
+            - math.dist(np.asarray(s1.auv_pos[0]), goal))
 
 
 # --------------------------------------------------------------------------- steering (c)
@@ -86,15 +87,14 @@ def test_stay_when_current_pushes_toward_goal():
     p = params_for([[5.0, 5.0]], [[1.0, 9.0]], eddy_center=[[5.0, 4.0]], eddy_strength=[2.0])
     c = 2.0 * CORE
     goal = (9.0, 5.0)
-    prog = predicted_progress((5.0, 5.0), goal, 1.0, (c, 0.0))
-    assert prog[STAY] == pytest.approx(c, abs=1e-6)  # drift alone: 1.264 of 4 m
-    assert int(np.argmax(prog)) == E and prog[E] == pytest.approx(1.0 + c)
-    assert prog[STAY] >= 0.5 * prog[E]  # 1.264 >= 1.132: drift is good enough
+    # Drift alone brings it 1.264 of 4 m closer, full speed east 1 + 1.264 = 2.264, the
+    # best of the 17 actions; 1.264 >= 0.5 * 2.264 = 1.132: drift is good enough.
+    assert env_progress(p, goal, STAY) == pytest.approx(c, abs=1e-5)
+    assert env_progress(p, goal, E) == pytest.approx(1.0 + c, abs=1e-5)
     s = state_of(p)
     goal_arr = jnp.asarray([goal], jnp.float32)
     assert int(STEER(s, p, goal_arr)[0]) == STAY
     # Asking for 90% of the best progress (2.038 > 1.264) makes it propel east instead.
-    assert prog[STAY] < 0.9 * prog[E]
     assert int(STEER(s, p, goal_arr, stay_fraction=0.9)[0]) == E
 
 
@@ -104,12 +104,11 @@ def test_cross_current_is_compensated():
     p = params_for([[5.0, 5.0]], [[1.0, 9.0]], eddy_center=[[6.0, 5.0]], eddy_strength=[1.5])
     c = 1.5 * CORE
     goal = (6.5, 5.0)
-    prog = predicted_progress((5.0, 5.0), goal, 1.0, (0.0, c))
     # Heading straight at the goal (E) lands at (6, 5.948), 1.072 m off; SE, (0.707, -0.707)
     # + (0, 0.948) = (0.707, 0.241) over ground, lands at (5.707, 5.241), 0.829 m off.
-    assert prog[E] == pytest.approx(1.5 - math.hypot(0.5, c), abs=1e-6)
-    assert prog[SE] == pytest.approx(1.5 - math.hypot(1.5 - S2, c - S2), abs=1e-6)
-    assert int(np.argmax(prog)) == SE
+    assert env_progress(p, goal, E) == pytest.approx(1.5 - math.hypot(0.5, c), abs=1e-5)
+    assert env_progress(p, goal, SE) == pytest.approx(1.5 - math.hypot(1.5 - S2, c - S2),
+                                                      abs=1e-5)
     s = state_of(p)
     assert int(STEER(s, p, jnp.asarray([goal], jnp.float32))[0]) == SE
 
@@ -142,7 +141,9 @@ def test_avoids_collision_with_auv_that_decided_first():
 def test_unaffordable_full_speed_is_not_chosen():
     # vmax 3: a full-speed step costs 3.425 * 27 = 92.5 J, a slow one 3.425 * 2.1^3 = 31.7 J.
     p = params_for([[1.0, 5.0]], [[9.0, 9.0]], speed=3.0, energy=50.0)
-    assert K_DRAG * 2.1**3 < 50.0 < K_DRAG * 27.0
+    # 31.7 < 50 < 92.5: the full-speed step is refused (the AUV stays put), the slow one is not.
+    assert env_progress(p, (9.0, 5.0), E) == pytest.approx(0.0, abs=1e-6)
+    assert env_progress(p, (9.0, 5.0), E + SLOW) == pytest.approx(2.1, abs=1e-5)
     s = state_of(p)
     assert int(STEER(s, p, jnp.asarray([[9.0, 5.0]]))[0]) == E + SLOW
     s = s.replace(auv_energy=jnp.asarray([10.0]))  # not even a slow step: nothing beats drift

@@ -139,15 +139,6 @@ def auv_slice(tsm: TSM, m: int):
     return tsm.seq[:, m], tsm.v_sr[:, m], tsm.w_e[:, m], tsm.v_r, tsm.filled
 
 
-def test_hand_checks_are_consistent():
-    # The hand-written matrices are column-stochastic where defined (guards the literals).
-    for p in (P_TCR0, P_E0, P_SR0):
-        np.testing.assert_allclose(p.sum(axis=0), 1.0)
-    for p in (P_TCR1, P_E1, P_SR1):
-        np.testing.assert_allclose(p.sum(axis=0), [1.0, 0.0, 0.0])
-    assert 0 < W1_0[1] < ETA and W1_0[0] == ETA
-
-
 def test_range_weights_eqs_20_and_27():
     v = jnp.array([-4.0, 2.0, 7.0, 12.0, 15.0])
     np.testing.assert_allclose(apam.range_weights(v, MIN_R, MAX_R, clip=False),

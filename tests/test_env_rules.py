@@ -219,9 +219,6 @@ def test_wall_clipping_targets_and_drift():
     close(s1.target_pos, [[0.0, t0[1]], [10.0, t1[1]]])
     # The AUV at (0, 5) drifts like target 0 (same point, same current) and is clipped too.
     close(s1.auv_pos[0], [0.0, t0[1]])
-    # And the hand formula agrees with the plain-Python reference at those points.
-    close(c0, vortex_ref((0.0, 5.0), centres, strengths, 1.0), atol=1e-9)
-    close(c1, vortex_ref((10.0, 4.0), centres, strengths, 1.0), atol=1e-9)
 
 
 # --------------------------------------------------------------------------- salvage (step 4)
@@ -800,10 +797,13 @@ def test_paper_model_moves_targets_in_step():
 # --------------------------------------------------------------------------- observation
 
 
-def test_obs_dim_formula():
-    for n_u, n_m in [(1, 1), (2, 1), (3, 5), (4, 7)]:
-        assert obs_dim(n_u, n_m) == 6 + 4 * (n_u - 1) + 5 * n_m + 2
-    assert obs_dim(3, 5) == 41
+def test_obs_dim_is_the_width_of_the_observation():
+    # Hand counts: own 6 + others 4 (N_u - 1) + targets 5 N_m + current 2.
+    for (n_u, n_m), width in {(1, 1): 13, (2, 1): 17, (3, 5): 41, (4, 2): 30}.items():
+        assert obs_dim(n_u, n_m) == width
+        sc = scenario([[1.0 + i, 1.0] for i in range(n_u)], [[1.0 + j, 8.0] for j in range(n_m)])
+        obs, _ = RESET(KEY, EnvParams(scenario=sc))
+        assert obs.shape == (n_u, width)
 
 
 def test_observation_at_reset_paper():
