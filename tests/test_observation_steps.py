@@ -18,7 +18,7 @@ import pytest
 
 from apaa_jax.env import EnvParams, make_scenario, reset, step
 from apaa_jax.env.current import MovingEddies
-from apaa_jax.env.observation import observe
+from apaa_jax.env.observation import agent_view, obs_dim, observe, observe_view
 from benchmarks.numpy_env import _current_point, from_env_params, reset_single, step_single
 
 KEY = jax.random.PRNGKey(0)
@@ -149,3 +149,34 @@ def test_given_current_replaces_the_field():
     obs = np.asarray(jax.jit(observe)(state, params, c))
     np.testing.assert_allclose(obs[:, -2:], np.asarray(c) / SCALES["obs_current_scale"],
                                rtol=1e-6)
+
+
+def test_obs_dim_and_a_lone_auv():
+    # Hand counts: own 6 + others 4 (N_u - 1) + targets 5 N_m + current 2.
+    assert [obs_dim(1, 1), obs_dim(3, 3), obs_dim(2, 4), obs_dim(5, 2)] == [13, 31, 32, 34]
+    # One AUV sees no other: own block, then the target, then the current (no eddies: 0).
+    sc = make_scenario(auv_pos=[[2.0, 8.0]], auv_speed=[1.0], auv_power=[2.0],
+                       auv_energy=[300.0], target_pos=[[5.0, 5.0]], target_weight=[2.0],
+                       target_emergency=[7.0], eddy_center=np.zeros((0, 2)),
+                       eddy_strength=np.zeros((0,)))
+    params = EnvParams(scenario=sc, **SCALES)
+    obs, _ = reset(KEY, params)
+    np.testing.assert_allclose(
+        np.asarray(obs), [[-0.6, 0.6, 0.0, 0.0, 0.5, 300.0 / 450.0,
+                           0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0]], rtol=1e-6, atol=1e-7)
+
+
+def test_agent_view_carries_the_amendment_fields(episode):
+    # The view of a mid-episode state: its observation and the state fields Eq. 33 reads.
+    params = _params()
+    _, state = reset(KEY, params)
+    state = state.replace(completed=state.completed.at[1].set(True),
+                          target_weight=state.target_weight.at[2].set(0.0),
+                          salvages=jnp.asarray([1, 0, 2], jnp.int32))
+    obs = observe(state, params)
+    for view in (agent_view(state, obs), observe_view(state, params)):
+        np.testing.assert_array_equal(np.asarray(view.obs), np.asarray(obs))
+        np.testing.assert_array_equal(np.asarray(view.auv_pos), np.asarray(state.auv_pos))
+        np.testing.assert_array_equal(np.asarray(view.target_pos), np.asarray(state.target_pos))
+        np.testing.assert_array_equal(np.asarray(view.target_open), [True, False, False])
+        np.testing.assert_array_equal(np.asarray(view.salvages), [1, 0, 2])

@@ -61,6 +61,7 @@ def test_collision_reward_and_pairs():
     r_o, pairs = collision_reward(jnp.asarray(d), 0.1, 2.0)
     np.testing.assert_array_equal(r_o, [-2.0, -2.0, -2.0, 0.0])
     assert int(pairs) == 2
+    assert pairs.dtype == jnp.int32  # a count: the episode metrics add it to an int32
     r_o, pairs = collision_reward(jnp.asarray(d), 0.2, 3.0)
     np.testing.assert_array_equal(r_o, [-3.0, -3.0, -3.0, -3.0])
     assert int(pairs) == 4  # (0,1), (1,2), (2,3), (0,2)
