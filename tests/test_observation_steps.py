@@ -94,15 +94,16 @@ BLOCKS = {"own_pos": slice(0, 2), "own_vel": slice(2, 4), "own_power": slice(4, 
           "current": slice(29, 31)}
 
 
-@pytest.mark.parametrize("block", list(BLOCKS))
-def test_every_block_matches_numpy_at_every_step(episode, block):
+def test_every_block_matches_numpy_at_every_step(episode):
+    # One test for every block (not one per block): it is the test that builds the shared
+    # episode, which is what mutation testing credits with calling the observation.
     p, out = episode
-    cols = BLOCKS[block]
     for t, (obs, s) in enumerate(out):
         assert obs.shape == (3, 31)
         want = numpy_observation(s, p, SCALES)
-        np.testing.assert_allclose(obs[:, cols], want[:, cols], rtol=1e-5, atol=2e-5,
-                                   err_msg=f"block {block} at step {t}")
+        for block, cols in BLOCKS.items():
+            np.testing.assert_allclose(obs[:, cols], want[:, cols], rtol=1e-5, atol=2e-5,
+                                       err_msg=f"block {block} at step {t}")
 
 
 def test_the_episode_exercises_every_block(episode):
