@@ -40,6 +40,7 @@ from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training
 from apaa_jax.training.make_train import make_train, seed_keys
+from apaa_jax.training.seed_blocks import blocked
 from experiments.run import main
 
 ETA = 0.1
@@ -713,12 +714,13 @@ def restore(run, config=CFG):
 
 @pytest.fixture(scope="module")
 def direct(compile_cache):
-    """make_train's chunk program, the run_training way: 4 calls of K = 2, twice per seed set."""
+    """make_train's chunk program, the run_training way (one seed-block program per block):
+    4 calls of K = 2, twice per seed set."""
     train = make_train(CFG, PARAMS)
-    fn = jax.jit(jax.vmap(lambda r: train.chunk(r, 2)))
+    fn = blocked(lambda r: train.chunk(r, 2), CFG.seed_block)
 
     def run(config):
-        rs = jax.vmap(train.init)(seed_keys(config))
+        rs = blocked(train.init, CFG.seed_block)(seed_keys(config))
         outs = []
         for _ in range(4):
             rs, out = fn(rs)

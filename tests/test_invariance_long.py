@@ -6,7 +6,8 @@ learner, compared on every ``metrics.csv`` and ``eval.csv`` number of the seeds 
 - ``sweep``: seeds 0-2 together, ``eval_every`` 250;
 - ``alone``: seed 1 alone, ``eval_every`` 500 (another chunk length: training rows and the
   evaluations both runs make must agree);
-- ``extended``: seeds 1-2, trained to half the length, then extended by a resume.
+- ``extended``: seeds 1-2, trained to half the length, then extended by a resume (PER's beta
+  horizon fixed to the full length from the start, as docs/training.md asks).
 
 DDQN also runs a two-worker ``sweep`` (worker processes) of seeds 0-1. Short chaotic runs agree
 by luck more often than long ones; at these lengths a one-ulp difference has had time to grow
@@ -52,8 +53,12 @@ def test_seed_is_the_same_run_alone_in_sweeps_and_extended(tmp_path, algo):
     n = LENGTH[algo]
     sweep = _train(tmp_path / "sweep", algo, n, num_seeds=3, eval_every=250)
     alone = _train(tmp_path / "alone", algo, n, num_seeds=1, seed_offset=1, eval_every=500)
-    ext = _train(tmp_path / "ext", algo, n // 2, num_seeds=2, seed_offset=1, eval_every=250)
-    cfg = TrainConfig(algo=algo, episodes=n, num_seeds=2, seed_offset=1, eval_every=250)
+    # PER anneals beta over per_beta_episodes (0: the run's episodes): a run meant to be
+    # extended to n fixes that horizon from its start (other learners ignore the field).
+    ext = _train(tmp_path / "ext", algo, n // 2, num_seeds=2, seed_offset=1, eval_every=250,
+                 per_beta_episodes=n)
+    cfg = TrainConfig(algo=algo, episodes=n, num_seeds=2, seed_offset=1, eval_every=250,
+                      per_beta_episodes=n)
     run_training(cfg, paper_params(), ext, resume=True, progress=False, log=lambda *a: None)
 
     train = {name: _rows(d / "metrics.csv", off)

@@ -137,3 +137,34 @@ def test_resume_refuses_another_seed_block(tmp_path):
     with pytest.raises(Exception, match="seed_block"):
         run_training(cfg, _params(), tmp_path / "r", resume=True, progress=False,
                      log=lambda *a: None)
+
+
+def test_per_beta_horizon_by_hand():
+    from apaa_jax.learners.ddqn import make_ddqn
+
+    # ceil(10 / 4) = 3 iterations x 4 rounds (E / L) x G = 3 updates = 36; a 6-episode
+    # horizon is ceil(6 / 4) = 2 iterations: 24.
+    cfg = TrainConfig(algo="per", episodes=10, num_envs=4, updates_per_round=3)
+    assert make_ddqn(cfg, 8, 17).total_updates == 36
+    cfg = TrainConfig(algo="per", episodes=10, num_envs=4, updates_per_round=3,
+                      per_beta_episodes=6)
+    assert make_ddqn(cfg, 8, 17).total_updates == 24
+
+
+def test_extending_per_needs_its_beta_horizon_pinned():
+    from apaa_jax.training.resume import ResumeConflict, config_differences, reconcile
+
+    stored = TrainConfig(algo="per", episodes=250).to_dict()
+    longer = {**stored, "episodes": 500}
+    assert any("--set per_beta_episodes=250" in p for p in config_differences(stored, longer))
+    assert config_differences(stored, {**longer, "per_beta_episodes": 250}) == []
+    assert any("per_beta_episodes" in p for p in config_differences(
+        stored, {**stored, "per_beta_episodes": 400}))
+    with pytest.raises(ResumeConflict, match="per_beta_episodes=250"):
+        reconcile(stored, {"episodes": (500, "--set episodes=500", True)})
+    merged = reconcile(stored, {"episodes": (500, "--set episodes=500", True),
+                                "per_beta_episodes": (250, "--set per_beta_episodes=250", True)})
+    assert merged["episodes"] == 500 and merged["per_beta_episodes"] == 250
+    # DDQN has no run-length schedule: episodes alone may change.
+    ddqn = TrainConfig(algo="ddqn", episodes=250).to_dict()
+    assert config_differences(ddqn, {**ddqn, "episodes": 500}) == []

@@ -113,6 +113,10 @@ class TrainConfig:
     """PER: importance-sampling exponent at the end of the run (docs/training.md)."""
     per_eps: float = PERConfig.eps
     """PER: priority = ``|td| + per_eps`` (docs/training.md)."""
+    per_beta_episodes: int = 0
+    """PER: episodes over which ``beta`` anneals from ``per_beta0`` to ``per_beta1`` (0: the
+    run's ``episodes``). Set it to extend a PER run by ``--resume`` with the schedule it
+    started with (docs/training.md)."""
     ppo_lambda: float = PPOConfig.lam
     """PPO: GAE ``lambda`` (docs/training.md)."""
     ppo_clip: float = PPOConfig.clip
@@ -205,6 +209,8 @@ class TrainConfig:
         need(0 <= self.per_beta0 <= 1, "per_beta0", "in [0, 1]")
         need(0 <= self.per_beta1 <= 1, "per_beta1", "in [0, 1]")
         need(self.per_eps > 0, "per_eps", "> 0")
+        need(isinstance(self.per_beta_episodes, int) and self.per_beta_episodes >= 0,
+             "per_beta_episodes", "an integer >= 0 (0: the run's episodes)")
         need(0 <= self.ppo_lambda <= 1, "ppo_lambda", "in [0, 1]")
         need(0 < self.ppo_clip < 1, "ppo_clip", "in (0, 1)")
         need(isinstance(self.ppo_epochs, int) and self.ppo_epochs >= 1, "ppo_epochs", "an integer >= 1")

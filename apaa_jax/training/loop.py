@@ -58,7 +58,7 @@ def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite
                                   + "; ".join(problems)
                                   + "; resume with the same settings or start a new run")
         # config.json is brought up to date only once the checkpoint has been restored.
-        for name in _RESUMABLE:
+        for name in (*_RESUMABLE, "per_beta_episodes"):  # the latter only when pinned
             if name in record["config"]:
                 stored["config"][name] = record["config"][name]
         return stored

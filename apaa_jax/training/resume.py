@@ -24,15 +24,38 @@ class ResumeConflict(ValueError):
                          f"'{where}': " + "; ".join(problems))
 
 
+def beta_horizon(config: dict) -> int:
+    """Episodes over which PER's ``beta`` anneals: ``per_beta_episodes``, 0 meaning the run's."""
+    return config.get("per_beta_episodes") or config.get("episodes")
+
+
+def _pins_schedule(stored: dict, name: str, value) -> bool:
+    """Setting ``per_beta_episodes`` to the horizon the run already anneals over changes no
+    number: a resume may do it (and must, to extend a PER run)."""
+    return name == "per_beta_episodes" and value == beta_horizon(stored)
+
+
+def schedule_problems(stored: dict, merged: dict) -> list[str]:
+    """PER anneals ``beta`` over the run's length: extending a PER run without pinning the
+    horizon would change the schedule of the episodes already trained, so it is refused."""
+    if merged.get("algo") != "per" or beta_horizon(stored) == beta_horizon(merged):
+        return []
+    old = beta_horizon(stored)
+    return [f"PER anneals beta over per_beta_episodes (0: the run's episodes), {old} for this "
+            f"run; changing episodes would change that schedule from the first episode on, so "
+            f"keep it with --set per_beta_episodes={old}"]
+
+
 def config_differences(stored: dict, requested: dict, allowed=RESUMABLE) -> list[str]:
     """One line per field outside ``allowed`` whose requested value differs from the stored
-    one: ``"config field 'lr' is 0.002 but the run used 0.001"``."""
+    one: ``"config field 'lr' is 0.002 but the run used 0.001"``; and PER's schedule
+    (:func:`schedule_problems`)."""
     out = []
     for name, value in requested.items():
         old = stored.get(name)
-        if name not in allowed and old != value:
+        if name not in allowed and old != value and not _pins_schedule(stored, name, value):
             out.append(f"config field '{name}' is {value!r} but the run used {old!r}")
-    return out
+    return out + schedule_problems(stored, requested)
 
 
 def reconcile(stored: dict, given: dict, allowed=RESUMABLE, where: str = "the run") -> dict:
@@ -52,7 +75,7 @@ def reconcile(stored: dict, given: dict, allowed=RESUMABLE, where: str = "the ru
             continue
         if stored[name] == value:
             continue
-        if name in allowed and changeable:
+        if (name in allowed or _pins_schedule(stored, name, value)) and changeable:
             merged[name] = value
         elif name in allowed:
             problems.append(f"{source} differs from the run's {name}={stored[name]!r} (to "
@@ -60,6 +83,7 @@ def reconcile(stored: dict, given: dict, allowed=RESUMABLE, where: str = "the ru
         else:
             problems.append(f"{source} differs from the run's {name}={stored[name]!r} (only "
                             f"{', '.join(sorted(allowed))} may change on resume)")
+    problems += schedule_problems(stored, merged)
     if problems:
         raise ResumeConflict(where, problems)
     return merged
