@@ -149,8 +149,9 @@ def render_report(settings: dict, r: dict) -> str:
         lines.append(f"| {a.upper()} | " + " | ".join(cells) + " |")
     equal = args.episodes == PAPER_EPISODES
     lines += ["", "## Table 9: wall time to train", "",
-              "All seeds of an algorithm train together as one vmapped XLA program on this "
-              "machine's CPU; the paper trained one run at a time in MATLAB.", ""]
+              "All seeds of an algorithm train in one process on this machine's CPU, in seed "
+              "blocks (one compiled XLA program per block, blocks side by side on the cores); "
+              "the paper trained one run at a time in MATLAB.", ""]
     if equal:
         lines += ["| algorithm | wall [s] | of which compile [s] | per seed [s] | paper [h] | "
                   "paper / ours per seed |", "|---|---:|---:|---:|---:|---:|"]
