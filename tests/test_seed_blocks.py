@@ -168,3 +168,21 @@ def test_extending_per_needs_its_beta_horizon_pinned():
     # DDQN has no run-length schedule: episodes alone may change.
     ddqn = TrainConfig(algo="ddqn", episodes=250).to_dict()
     assert config_differences(ddqn, {**ddqn, "episodes": 500}) == []
+
+
+def test_resume_warns_when_the_setup_changed(tmp_path):
+    """config.json records the setup; a resume on another one goes on but says what changed."""
+    _train(tmp_path, "w", num_seeds=1, episodes=4)
+    path = tmp_path / "w" / "config.json"
+    record = json.loads(path.read_text())
+    assert {"jax", "jaxlib", "xla_flags", "cpu_model"} <= set(record["provenance"])
+    record["provenance"]["jaxlib"] = "0.0.1"
+    path.write_text(json.dumps(record))
+    said = []
+    cfg = TrainConfig(**{**TINY, "num_seeds": 1, "episodes": 8})
+    run_training(cfg, _params(), tmp_path / "w", resume=True, progress=False, log=said.append)
+    warning = [s for s in said if s.startswith("warning")]
+    assert len(warning) == 1 and "jaxlib" in warning[0] and "0.0.1" in warning[0]
+    # The record keeps the setup the run started on; the warning is not stored.
+    stored = json.loads(path.read_text())
+    assert stored["provenance"]["jaxlib"] == "0.0.1" and "provenance_differences" not in stored
