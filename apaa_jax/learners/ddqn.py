@@ -169,7 +169,6 @@ def make_ddqn(config, obs_dim: int, num_actions: int) -> DDQN:
         per_beta0=config.per_beta0,
         per_beta1=config.per_beta1,
         per_eps=config.per_eps,
-        # Updates over which PER's beta anneals: those of `per_beta_episodes` (0: the run).
-        total_updates=max(1, -(-(config.per_beta_episodes or config.episodes) // config.num_envs)
-                          * config.rounds_per_iteration * config.updates_per_round),
+        total_updates=max(1, config.per_beta_iterations * config.rounds_per_iteration
+                          * config.updates_per_round),
     )

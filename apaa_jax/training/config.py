@@ -263,6 +263,12 @@ class TrainConfig:
         return -(-self.episodes // self.num_envs)
 
     @property
+    def per_beta_iterations(self) -> int:
+        """PER: iterations over which ``beta`` anneals, ``ceil(per_beta_episodes / E)`` (0: the
+        run's ``episodes``)."""
+        return -(-(self.per_beta_episodes or self.episodes) // self.num_envs)
+
+    @property
     def rounds_per_iteration(self) -> int:
         """Training rounds after each iteration (``E / L``, docs/training.md)."""
         return self.num_envs // self.train_every

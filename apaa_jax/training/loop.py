@@ -1,7 +1,8 @@
 """The host loop: compiled chunks of iterations, progress, CSV logs, checkpoints, resume.
 
-Only this module talks to the file system during training; each chunk is one call of a
-jitted, seed-vmapped program, so no host round-trip happens inside an iteration.
+Only this module talks to the file system during training; each chunk is one call per seed
+block of a jitted program (:mod:`apaa_jax.training.seed_blocks`), so no host round-trip
+happens inside an iteration.
 """
 
 from __future__ import annotations
@@ -51,8 +52,6 @@ def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite
         if stored.get("layout") != record["layout"]:
             problems.append(f"the seed layout {record['layout']} differs from the run's "
                             f"{stored.get('layout')} (same seed_block, seeds and processes)")
-        stored["provenance_differences"] = provenance_differences(
-            stored.get("provenance") or {}, record["provenance"])
         if problems:
             raise CheckpointError(f"--resume: the run in '{out}' was made with other settings: "
                                   + "; ".join(problems)
@@ -168,7 +167,7 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
                                                      and keep_last)
 
     if resume and writer:
-        changed = record.pop("provenance_differences", [])
+        changed = provenance_differences(record.get("provenance") or {}, provenance())
         if changed:
             # Not refused: the run goes on, but its numbers may part from an uninterrupted run.
             log(f"warning: '{out}' was started with another setup ({'; '.join(changed)}); the "
