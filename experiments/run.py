@@ -31,7 +31,7 @@ from experiments.common import UsageError  # noqa: E402
 MAIN_JOB = ["train", "--algo", "apaa", "--scenario", "paper", "--episodes", "5000", "--seeds", "1"]
 """What ``python experiments/run.py`` runs with no command: a short run on the paper scenario."""
 
-LONG_COMMANDS = ("train", "compare", "sweep", "generalize")
+LONG_COMMANDS = ("train", "compare", "sweep", "generalize", "study")
 """Commands that train: Ctrl-C stops them at a checkpoint and prints how to resume."""
 
 
@@ -174,6 +174,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace results with other settings")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
+    p = add("study", help="sweep one config field over several values, same seeds each; "
+            "a table and a figure against the value",
+            description="Train one learner for every value of one config field (--param, "
+            "--values), S seeds vmapped per value, into DIR/<NAME>=<VALUE>/<algo>/; then "
+            "write study.json, report.md and study.png with final TCR, task reward and "
+            "convergence episode per value, beside the random policy and the best allocator "
+            "on the same scenario (docs/studies.md). Run the same command again to resume.")
+    p.add_argument("--algo", default="apaa", choices=list(ALGOS), help="the learner")
+    p.add_argument("--param", required=True, metavar="NAME",
+                   help="the config field to study, e.g. eta, tsm_size, lr")
+    p.add_argument("--values", nargs="+", required=True, metavar="V",
+                   help="at least 2 values of --param, each checked as --set NAME=V would be")
+    _add_scenario_args(p, "fixed", SEED_HELP)
+    _add_training_size(p, 5, "training episodes per seed of every value (Table 4: 5000); a "
+                       "multiple of --envs")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="override a config field for every value (repeatable; not algo or "
+                   "the studied field) (default: none)")
+    p.add_argument("--out", required=True, help="study directory (resumed if interrupted)")
+    p.add_argument("--overwrite", action="store_true", help="replace a study with other settings")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
     p = add("evaluate", help="several policies on the same random scenarios (or one "
             "scenario): a table and a JSON of means with 95 %% intervals",
             description="Play every --policy on the same N random scenarios (or on one "
@@ -295,6 +317,7 @@ COMMANDS = {
     "compare": ("experiments.compare_cmd", "run_compare"),
     "sweep": ("experiments.sweep_cmd", "run_sweep"),
     "generalize": ("experiments.generalize_cmd", "run_generalize"),
+    "study": ("experiments.study_cmd", "run_study"),
     "evaluate": ("experiments.evaluate_cmd", "run_evaluate"),
     "plan": ("experiments.plan_cmd", "run_plan"),
     "rollout": ("experiments.rollout_cmd", "run_rollout"),

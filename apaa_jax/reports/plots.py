@@ -244,3 +244,55 @@ def plot_generalist_curve(curve: dict, references: dict, path, title: str | None
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+STUDY_LOG_RATIO = 100.0
+"""A study's numeric values spanning this factor or more (all positive) get a log x axis."""
+
+
+def plot_study(param: str, labels, panels, path, references: dict | None = None,
+               title: str = "") -> None:
+    """A one-parameter study: one panel per quantity against the studied value, the mean
+    over seeds with its interval as error bars (``lo``/``hi`` of
+    :func:`apaa_jax.analysis.intervals.summarize`), reference policies as horizontal lines.
+
+    ``labels``: the values as typed; they are placed on a numeric axis when every one parses
+    as a number (log scale past :data:`STUDY_LOG_RATIO`), else side by side as categories.
+    ``panels``: ``[(ylabel, [stat per value], reference key or None), ...]``; a stat with no
+    finite mean (e.g. no seed converged) is left out of its panel. ``references``:
+    ``{name: {key: value}}``, drawn in each panel whose reference key it holds.
+    """
+    labels = [str(v) for v in labels]
+    try:
+        x = np.array([float(v) for v in labels])
+        numeric = bool(np.isfinite(x).all())
+    except ValueError:
+        numeric = False
+    if not numeric:
+        x = np.arange(len(labels), dtype=float)
+    order = np.argsort(x, kind="stable")  # a numeric line runs left to right
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.0), squeeze=False)
+    for ax, (ylabel, stats, ref_key) in zip(axes[0], panels):
+        mean, lo, hi = (np.array([s[k] for s in stats], float)[order]
+                        for k in ("mean", "lo", "hi"))
+        xs = x[order]
+        ok = np.isfinite(mean)
+        ax.errorbar(xs[ok], mean[ok], yerr=[(mean - lo)[ok], (hi - mean)[ok]], fmt="o-",
+                    color="tab:red", capsize=4, lw=1.2, label="mean over seeds [interval]")
+        for k, (name, ref) in enumerate((references or {}).items()):
+            if ref_key and ref_key in ref:
+                ax.axhline(ref[ref_key], color=_AUV_COLORS[(k + 1) % len(_AUV_COLORS)],
+                           ls="--", lw=1, label=name)
+        if numeric and (x > 0).all() and x.max() / x.min() >= STUDY_LOG_RATIO:
+            ax.set_xscale("log")
+        if not numeric:
+            ax.set_xticks(x)
+            ax.set_xticklabels(labels, rotation=30 if len(labels) > 4 else 0)
+        ax.set_xlabel(param)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(textwrap.fill(title or f"study of {param}", 60 * len(panels)), fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
