@@ -34,6 +34,27 @@ def _settings(args) -> dict:
             "plan_width": args.plan_width}
 
 
+def _apaa_tables(result, out: Path) -> dict:
+    """Tables 1-2 after the paper's episode (recomputed, :mod:`apaa_jax.training.snapshot`)
+    and at the end, written beside the report; what the report says of them."""
+    from apaa_jax.reports.apaa_tables import TOP_ROWS, distinct_rows, tsm_table, write_tables
+    from apaa_jax.training.snapshot import state_after
+
+    E = result.config.num_envs
+    episode = max(E, min(report.TABLES_EPISODE, result.episodes) // E * E)
+    early, matches = state_after(result, episode)
+    tables = {"episode": episode, "matches_run": matches, "seeds": {}}
+    for when, state, suffix in (("early", early, f"_ep{episode}"),
+                                ("final", result.state, "_final")):
+        amend = state.agent.amend
+        write_tables(amend, out, episode=episode if when == "early" else None, suffix=suffix)
+        tables["seeds"][when] = {"distinct": [distinct_rows(amend, s) for s in
+                                              range(result.config.num_seeds)],
+                                 "filled": [int(x) for x in amend.tsm.filled.sum(axis=-1)]}
+        tables[f"seed0_{when}"] = tsm_table(amend, 0, TOP_ROWS)  # the report shows seed 0
+    return tables
+
+
 def run_compare(args) -> dict:
     algos = [a for a in ORDER if a in args.algos]
     unknown = sorted(set(args.algos) - set(ORDER))
@@ -89,12 +110,19 @@ def run_compare(args) -> dict:
     # Fig. 10: every learner's best greedy seed and the best allocator, side by side.
     checkpoint_here(args, "Fig. 10 is not drawn")
     panels = []
+    evals = {}
     for a in algos:
-        ev = greedy_evaluation(results[a])
+        ev = evals[a] = greedy_evaluation(results[a], with_plain_trajectory=True)
         write_evaluation(results[a], ev)  # the run folder's eval files, as `eval` writes them
         data = ev["trajectory"]
-        panels.append((params, data, f"{a.upper()}: best of {plural(S, 'seed')} (seed "
+        name = "APAA amended" if a == "apaa" else a.upper()
+        panels.append((params, data, f"{name}: best of {plural(S, 'seed')} (seed "
                        f"{ev['best_seed']})\n{short_metrics(data['metrics'])}"))
+        if "plain_trajectory" in ev:
+            data = ev["plain_trajectory"]
+            panels.append((params, data, f"{a.upper()} plain argmax: best of "
+                           f"{plural(S, 'seed')} (seed {ev['plain_best_seed']})\n"
+                           f"{short_metrics(data['metrics'])}"))
     best_alloc = max(ALLOCATORS, key=lambda n: allocators[n]["task_reward"])
     panels.append((params, alloc_traj[best_alloc],
                    f"{best_alloc} (best allocator by task reward)\n"
@@ -104,13 +132,17 @@ def run_compare(args) -> dict:
                             + ("; APAA with the amendment" if "apaa" in algos else "")
                             + f") on '{args.scenario}' after {args.episodes} training episodes, "
                             "and the best allocator")
-    result = {"algos": algos, "table9": {a: {"wall_s": results[a].summary["wall_s"],
-                                             "compile_s": results[a].summary["compile_s"]}
-                                         for a in algos},
+    apaa = None
+    if "apaa" in algos:  # the amendment at test time, and Tables 1-2 as the paper shows them
+        checkpoint_here(args, "Tables 1-2 are not written")
+        apaa = report.amendment_statistics(evals["apaa"], bounds)
+        apaa["tables"] = _apaa_tables(results["apaa"], out)
+    result = {"algos": algos, "table9": stats["table9"],
               "table10": stats["table10"], "convergence": stats["convergence"],
               "best_algo": stats["best_algo"], "best_final_tcr": stats["best_final_tcr"],
               "eval_tcr": stats["eval_tcr"], "allocators": allocators,
               "best_allocator": best_alloc, "plan": plan, "windows": stats["windows"],
+              "apaa": apaa,
               "episodes": args.episodes, "seeds": S,
               # What `reproduce` re-runs and checks seed by seed (docs/reproducibility.md).
               "command": list(getattr(args, "_argv", None) or []),

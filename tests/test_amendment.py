@@ -129,7 +129,7 @@ HAND = make_tsm(SEQ, V_R, V_SR, W_E)
 compute_apam = jax.jit(apam.compute_apam, static_argnames=("terms", "renormalize"))
 auv_matrices = jax.jit(apam.auv_matrices)
 combine = jax.jit(apam.combine, static_argnames=("terms", "renormalize"))
-insert_episode = jax.jit(apam.insert_episode, static_argnames=("entropy_clip",))
+insert_episode = jax.jit(apam.insert_episode, static_argnames=("entropy_clip", "unique"))
 entropy = jax.jit(apam.entropy, static_argnums=2)
 observe = jax.jit(observe_episode, static_argnums=0)
 amended = jax.jit(amended_distribution)
@@ -335,6 +335,35 @@ def test_eq_19_choose_row_and_insert(v_r, filled, tcr, row, goes):
         np.testing.assert_array_equal(new.filled, want_f)
     else:
         assert_trees_equal(new, tsm)
+
+
+HELD = np.array([[[1, 0, -1], [2, -1, -1]],    # row 0
+                 [[0, -1, -1], [1, 2, -1]],    # row 1
+                 [[-1, -1, -1], [-1, -1, -1]]])  # row 2 (empty in the cases below)
+
+
+@pytest.mark.parametrize("seq, filled, tcr, unique, goes", [
+    ([[1, 0, -1], [2, -1, -1]], [True, True, False], 50.0, False, True),  # repeat admitted
+    ([[1, 0, -1], [2, -1, -1]], [True, True, False], 50.0, True, False),  # repeat of row 0
+    ([[0, -1, -1], [1, 2, -1]], [True, True, True], 50.0, True, False),  # of row 1, full TSM
+    ([[1, 0, -1], [2, -1, -1]], [False, True, False], 50.0, True, True),  # row 0 not filled
+    ([[1, 0, -1], [-1, -1, -1]], [True, True, False], 50.0, True, True),  # a prefix is new
+    ([[0, 1, -1], [2, -1, -1]], [True, True, True], 50.0, True, True),  # new order, beats 3
+    ([[0, 1, -1], [2, -1, -1]], [True, True, True], 1.0, True, False),  # new but not better
+    # Equal to the padding of row 2, which is not filled: only filled rows count as held.
+    ([[-1, -1, -1], [-1, -1, -1]], [True, True, False], 0.0, True, True),
+])
+def test_eq_19_unique_admits_only_new_sequences(seq, filled, tcr, unique, goes):
+    tsm = make_tsm(HELD, [4.0, 3.0, 5.0], np.zeros((3, 2, 3)), np.ones((3, 2)), filled)
+    seq = jnp.asarray(seq, jnp.int32)
+    _, ok = choose_row(tsm, jnp.float32(tcr), seq, unique)
+    assert bool(ok) == goes
+    new, changed = insert_episode(tsm, seq, jnp.float32(tcr), jnp.ones((2, 3)), unique=unique)
+    assert bool(changed) == goes
+    if not goes:
+        assert_trees_equal(new, tsm)
+    else:
+        assert int(jnp.sum(jnp.all(new.seq == seq, axis=(1, 2)) & new.filled)) >= 1
 
 
 CFG3 = AmendmentConfig(tsm_size=3)
@@ -849,3 +878,21 @@ def test_cli_train_writes_tables_and_eval_reports_both_policies(runs, capsys):
     assert main(["eval", "--run", str(out)]) == 0
     text = capsys.readouterr().out
     assert "APAA policy" in text and "plain Q argmax" in text
+
+
+def test_state_after_recomputes_the_runs_early_state(runs):
+    # Tables 1-2 after the paper's episode: the finished 16-episode run's state after 8
+    # episodes, recomputed, is the checkpoint the interrupted run wrote at episode 8.
+    from apaa_jax.training.runs import load_run
+    from apaa_jax.training.snapshot import state_after
+
+    result = load_run(runs["base"] / "full")
+    early, matches = state_after(result, 8)
+    assert matches
+    assert_trees_equal(early, runs["half"])
+    # A run whose log disagrees with its program is reported as such.
+    metrics = dict(result.metrics)
+    metrics["tcr"] = metrics["tcr"] + (metrics["episode"] == 3)
+    assert not state_after(dataclasses.replace(result, metrics=metrics), 8)[1]
+    with pytest.raises(ValueError, match="multiple of num_envs = 2 in 1..16"):
+        state_after(result, 7)

@@ -40,6 +40,32 @@ def test_compare_writes_every_file(comparison):
         assert set(res["table10"][algo]) == {"task_reward", "collisions", "energy_used", "time"}
         assert res["table9"][algo]["wall_s"] > res["table9"][algo]["compile_s"] > 0
         assert set(res["convergence"][algo]) >= {"final_tcr", "to_90pct_best", "auc"}
+    # Table 9 as convergence time: every settled seed's episode and the wall time at it,
+    # read off the run's own timeline (so within the run's wall time).
+    for algo in res["algos"]:
+        t9 = res["table9"][algo]
+        assert len(t9["per_seed_episode"]) == 2 and t9["settled"] == sum(
+            e is not None for e in t9["per_seed_episode"])
+        for e, w in zip(t9["per_seed_episode"], t9["per_seed_wall_s"]):
+            assert (e is None) == (w is None)
+            if e is not None:
+                assert 1 <= e <= 24 and 0 < w <= t9["wall_s"]
+    # APAA amended and plain, both from the final state's greedy episodes.
+    apaa = res["apaa"]
+    assert set(apaa) >= {"amended", "plain", "difference", "tables"}
+    for m in ("tcr", "task_reward"):
+        assert apaa["difference"][m]["mean"] == pytest.approx(
+            apaa["amended"][m]["mean"] - apaa["plain"][m]["mean"], abs=1e-6)
+    tables = apaa["tables"]
+    assert tables["episode"] == 24 and tables["matches_run"]  # min(50, 24 episodes)
+    for name in ("tsm_ep24", "apam_ep24", "tsm_final", "apam_final"):
+        for ext in ("md", "csv"):
+            assert (comparison / f"{name}.{ext}").stat().st_size > 0, name
+    # Here the early state is the final one: the same tables.
+    assert (comparison / "tsm_ep24.csv").read_text() == (comparison / "tsm_final.csv").read_text()
+    for when in ("early", "final"):
+        d, f = tables["seeds"][when]["distinct"], tables["seeds"][when]["filled"]
+        assert all(1 <= a <= b for a, b in zip(d, f))
     # Allocators and the optimality gaps against the best plan found.
     assert set(res["allocators"]) == {"greedy", "assign", "coalition"}
     plan = res["plan"]
@@ -53,7 +79,9 @@ def test_compare_writes_every_file(comparison):
     report = (comparison / "report.md").read_text()
     assert "share of plan task reward" in report and "| coalition |" in report
     for needle in ("Table 10", "Table 9", "Convergence", "where we agree", "fig7_tcr.png",
-                   "| APAA |", "| PPO |", "117", "3.77"):
+                   "| APAA |", "| PPO |", "117", "3.77", "convergence time",
+                   "| APAA plain argmax |", "with and without the amendment",
+                   "Tables 1 and 2", "after episode 24"):
         assert needle.lower() in report.lower(), needle
 
 

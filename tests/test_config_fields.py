@@ -272,7 +272,20 @@ def test_amendment_field_effects(base_amend):
 def test_every_amendment_field_is_covered():
     # The act-side fields are checked by the distribution test below.
     assert set(TRAIN_CONFIG_FIELDS) == set(AMEND_VALUES) | {"amend_after", "apaa_momentum",
-                                                            "apaa_key"}
+                                                            "apaa_key", "tsm_unique"}
+
+
+def test_tsm_unique_reaches_the_tsm():
+    # The fixture's episodes never repeat a sequence; here episode 2 repeats episode 0.
+    seqs, tcr, sr = _episodes(3)
+    seqs = seqs.at[2].set(seqs[0])
+    states = {}
+    for unique in (False, True):
+        acfg = amendment_config(cfg(algo="apaa", tsm_unique=unique))
+        run = jax.jit(lambda s, q, t, r, a=acfg: observe_episodes(a, s, q, t, r))
+        states[unique] = run(init_amendment(acfg, N_U, N_M), seqs, tcr, sr)
+    assert int(states[False].changes) == 3 and int(states[True].changes) == 2
+    assert int(states[True].tsm.filled.sum()) == 2
 
 
 def _distribution(config, episode):

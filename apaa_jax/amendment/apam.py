@@ -133,14 +133,16 @@ def apam_for_episode(apam, d, episode, amend_after, momentum: bool = True):
     return jnp.clip(predicted, 0.0, 1.0), episode > amend_after
 
 
-def insert_episode(tsm: TSM, seq, tcr, sr, entropy_clip: float = 10.0):
+def insert_episode(tsm: TSM, seq, tcr, sr, entropy_clip: float = 10.0, unique: bool = False):
     """Eq. 19 with the new row's entropy weights (Eq. 25). Returns ``(tsm, changed)``.
+
+    ``unique``: admit only sequences no row holds yet (:func:`~apaa_jax.amendment.tsm.choose_row`).
 
     ``seq``/``sr``: ``(N_u, N_m)`` of the episode. The entropy and mean reward before and
     after are those of the TSM without and with the new row; a first row gets ``w_e = 1``.
     """
     n_m = seq.shape[-1]
-    row, changed = choose_row(tsm, tcr)
+    row, changed = choose_row(tsm, tcr, seq, unique)
     first = ~jnp.any(tsm.filled)
     candidate = write_row(tsm, row, seq, tcr, sr, jnp.ones(seq.shape[0], jnp.float32))
     ent = jax.vmap(entropy, in_axes=(1, None, None))

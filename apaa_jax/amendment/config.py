@@ -21,6 +21,9 @@ class AmendmentConfig:
 
     tsm_size: int = 15
     """``N``: rows of the task sequence matrix (Eq. 19, Table 5)."""
+    tsm_unique: bool = False
+    """Admit an episode only if no row holds its task sequences yet (Eq. 19's "when a new
+    task sequence emerges" read literally); False admits repeats as new rows."""
     eta: float = 0.1
     """Cap of the ``P_sr`` weight ``w1`` (Eq. 29, Table 5)."""
     w2: float = 0.9
@@ -43,6 +46,7 @@ class AmendmentConfig:
 
 TRAIN_CONFIG_FIELDS = {
     "tsm_size": "tsm_size",
+    "tsm_unique": "tsm_unique",
     "eta": "eta",
     "w2": "w2",
     "w3": "w3",

@@ -47,7 +47,7 @@ def observe_episode(cfg: AmendmentConfig, state: AmendmentState, seq, tcr, sr) -
     """
     min_r = jnp.minimum(state.min_r, tcr)
     max_r = jnp.maximum(state.max_r, tcr)
-    tsm, changed = insert_episode(state.tsm, seq, tcr, sr, cfg.entropy_clip)
+    tsm, changed = insert_episode(state.tsm, seq, tcr, sr, cfg.entropy_clip, cfg.tsm_unique)
     apam = compute_apam(tsm, min_r, max_r, cfg.eta, cfg.terms, cfg.renormalize)
     momentum = update_momentum(state.momentum, apam, state.apam, changed, cfg.w2, cfg.w3)
     return AmendmentState(tsm=tsm, min_r=min_r, max_r=max_r, apam=apam, momentum=momentum,

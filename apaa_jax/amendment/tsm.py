@@ -40,18 +40,30 @@ def init_tsm(size: int, num_auvs: int, num_targets: int) -> TSM:
     )
 
 
-def choose_row(tsm: TSM, tcr):
+def holds(tsm: TSM, seq):
+    """Whether a filled row already holds exactly the task sequences ``seq`` (``(N_u, N_m)``)."""
+    same = jnp.all(tsm.seq == seq, axis=(-2, -1))
+    return jnp.any(same & tsm.filled)
+
+
+def choose_row(tsm: TSM, tcr, seq=None, unique: bool = False):
     """Eq. 19: the row an episode of team reward ``tcr`` goes to, and whether it goes at all.
 
     An empty row is filled first (the lowest-index one); in a full TSM the episode replaces
-    the lowest-``V_R`` row (the first on ties) only if ``tcr`` is strictly greater.
+    the lowest-``V_R`` row (the first on ties) only if ``tcr`` is strictly greater. With
+    ``unique`` (``TrainConfig.tsm_unique``), an episode whose sequences ``seq`` a row already
+    holds is not admitted at all: Eq. 19 updates the TSM "when a new task sequence emerges",
+    read literally (docs/apaa.md).
     """
     has_empty = ~jnp.all(tsm.filled)
     first_empty = jnp.argmin(tsm.filled)  # first False
     lowest = jnp.argmin(jnp.where(tsm.filled, tsm.v_r, jnp.inf))  # first on ties
     beats = tcr > tsm.v_r[lowest]
     row = jnp.where(has_empty, first_empty, lowest)
-    return row.astype(jnp.int32), has_empty | beats
+    admit = has_empty | beats
+    if unique:
+        admit = admit & ~holds(tsm, seq)
+    return row.astype(jnp.int32), admit
 
 
 def write_row(tsm: TSM, row, seq, tcr, sr, w_e) -> TSM:

@@ -20,3 +20,13 @@ def definition(fraction: float = 0.9, window: int = 50, last: int = 500,
             f"way from the curve's start (its first {window} episodes) to {target} (mean of "
             f"{final_label(last)}); a falling curve is read the same way downward, so negative "
             "rewards are handled; 'never' if it is not reached")
+
+
+def settle_definition(band: float = 0.1, window: int = 50, last: int = 500) -> str:
+    """The stated definition of "converged at" (Table 9), with the windows actually used."""
+    pct = f"{band:.0%}".replace("%", " %")
+    return (f"first episode from which the {window}-episode moving average of TCR stays, to "
+            f"the end of the run, within ± {pct} of the distance the curve travelled (from the "
+            f"mean of its first {window} episodes to its final level, the mean of "
+            f"{final_label(last)}) around that final level; 'never' if it is outside the band "
+            "at the last episode")

@@ -57,3 +57,43 @@ def episodes_to_fraction(episodes, curves, fraction: float = 0.9, last: int = 50
         if idx.size:
             out[s] = episodes[idx[0]]
     return out
+
+
+SETTLE_BAND = 0.1
+"""Half-width of the settling band, as a fraction of the distance a curve travels."""
+
+
+def episodes_to_settle(episodes, curves, band: float = SETTLE_BAND, last: int = 500,
+                       window: int = 50) -> np.ndarray:
+    """Per seed: the first episode from which the ``window``-episode moving average stays,
+    to the end of the run, within ``band * |final - start|`` of the final level.
+
+    ``final`` is the mean of the last ``last`` episodes and ``start`` the mean of the first
+    ``window`` (as in :func:`episodes_to_fraction`), so the band scales with how far the curve
+    moved and reads the same for negative rewards. This is "convergence time" in the sense of
+    the paper's Table 9: when the curve stopped changing, not how good it got.
+    (:func:`apaa_jax.analysis.convergence.settle_definition` states it.) NaN where the moving
+    average is outside the band at the last episode.
+    """
+    smooth = moving_average(curves, window)
+    start = curves[:, :window].mean(axis=1)
+    final = final_level(curves, last)
+    half = band * np.abs(final - start)
+    out = np.full(curves.shape[0], np.nan)
+    for s in range(curves.shape[0]):
+        outside = np.flatnonzero(np.abs(smooth[s] - final[s]) > half[s])
+        if outside.size == 0:
+            out[s] = episodes[0]
+        elif outside[-1] + 1 < len(episodes):
+            out[s] = episodes[outside[-1] + 1]
+    return out
+
+
+def wall_at(episode, timeline_episodes, timeline_wall) -> np.ndarray:
+    """Wall seconds at ``episode`` (array), read off a run's timeline (cumulative wall time
+    at the end of each compiled chunk, starting from ``(0, 0)``), linear within a chunk.
+    NaN stays NaN."""
+    ep = np.concatenate([[0.0], np.asarray(timeline_episodes, float)])
+    wall = np.concatenate([[0.0], np.asarray(timeline_wall, float)])
+    e = np.asarray(episode, float)
+    return np.where(np.isfinite(e), np.interp(np.nan_to_num(e), ep, wall), np.nan)

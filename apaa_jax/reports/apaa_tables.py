@@ -1,4 +1,4 @@
-"""The final TSM and APAM of APAA runs, in the form of the paper's Tables 1 and 2."""
+"""The TSM and APAM of APAA runs, in the form of the paper's Tables 1 and 2."""
 
 from __future__ import annotations
 
@@ -21,34 +21,60 @@ def tsm_rows(amend, seed: int):
     return [(k, seq[k], float(v_r[k])) for k in range(len(v_r)) if filled[k]]
 
 
-def write_tables(amend, out_dir) -> list[Path]:
-    """Write ``tsm.md``/``tsm.csv`` (Table 1) and ``apam.md``/``apam.csv`` (Table 2) for every
-    seed of a seed-batched :class:`~apaa_jax.amendment.state.AmendmentState`."""
+def distinct_rows(amend, seed: int) -> int:
+    """How many different task sequences the filled rows of one seed's TSM hold."""
+    return len({seq.tobytes() for _, seq, _ in tsm_rows(amend, seed)})
+
+
+def tsm_table(amend, seed: int, top: int | None = None) -> list[str]:
+    """Markdown lines of one seed's TSM: a count line, then its ``top`` rows of highest
+    ``V_R`` (None: all), highest first."""
+    n_u = np.asarray(amend.tsm.seq).shape[2]
+    rows = sorted(tsm_rows(amend, seed), key=lambda r: -r[2])
+    lines = [f"{len(rows)} filled rows, {distinct_rows(amend, seed)} different sequences.", "",
+             "| row | " + " | ".join(f"U{m + 1}" for m in range(n_u)) + " | V_R |",
+             "|---:|" + "---|" * n_u + "---:|"]
+    for k, seq, v in rows[:top]:
+        cells = [" ".join(_target(int(t)) for t in seq[m]) for m in range(n_u)]
+        lines.append(f"| {k + 1} | " + " | ".join(cells) + f" | {v:.2f} |")
+    return lines
+
+
+TOP_ROWS = 10
+"""Rows of the TSM a markdown table shows, highest ``V_R`` first (the paper's Table 1 shows
+10); the CSV holds every row."""
+
+
+def write_tables(amend, out_dir, episode: int | None = None, top: int | None = TOP_ROWS,
+                 suffix: str = "") -> list[Path]:
+    """Write ``tsm{suffix}.md``/``.csv`` (Table 1) and ``apam{suffix}.md``/``.csv`` (Table 2)
+    for every seed of a seed-batched :class:`~apaa_jax.amendment.state.AmendmentState`;
+    ``episode``: the episode the state is from (None: the final one); ``top``: rows per seed
+    in the markdown TSM (None: all)."""
     out = Path(out_dir)
     n_seeds = np.asarray(amend.tsm.v_r).shape[0]
     n_u, n_m = np.asarray(amend.tsm.seq).shape[2:]
-    md = ["# Final task sequence matrix (the paper's Table 1)", "",
+    when = "Final" if episode is None else f"After episode {episode}:"
+    shown = "every row" if top is None else f"the {top} rows of highest V_R"
+    md = [f"# {when} task sequence matrix (the paper's Table 1)", "",
           "Row = one episode kept by Eq. 19; for each AUV its targets in salvage order; "
-          "V_R = that episode's team cumulative reward.", ""]
-    with (out / "tsm.csv").open("w", newline="") as f:
+          f"V_R = that episode's team cumulative reward. Each seed shows {shown}, highest "
+          f"first (`tsm{suffix}.csv` holds every row), and how many of its rows are different "
+          "sequences.", ""]
+    with (out / f"tsm{suffix}.csv").open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["seed", "row", *[f"U{m + 1}_{j + 1}" for m in range(n_u) for j in range(n_m)], "V_R"])
         for s in range(n_seeds):
-            md += [f"## seed {s}", "",
-                   "| row | " + " | ".join(f"U{m + 1}" for m in range(n_u)) + " | V_R |",
-                   "|---:|" + "---|" * n_u + "---:|"]
             for k, seq, v in sorted(tsm_rows(amend, s), key=lambda r: -r[2]):
                 w.writerow([s, k + 1, *[_target(int(t)) for t in seq.reshape(-1)], f"{v:.3f}"])
-                cells = [" ".join(_target(int(t)) for t in seq[m]) for m in range(n_u)]
-                md.append(f"| {k + 1} | " + " | ".join(cells) + f" | {v:.2f} |")
-            md.append("")
-    (out / "tsm.md").write_text("\n".join(md))
+            md += [f"## seed {s}", "", *tsm_table(amend, s, top), ""]
+    (out / f"tsm{suffix}.md").write_text("\n".join(md))
 
     apam = np.asarray(amend.apam)  # (S, N_u, N_m, N_m)
-    md = ["# Final APAM of each AUV (the paper's Table 2)", "",
+    md = [f"# {when} APAM of each AUV (the paper's Table 2)", "",
           "Entry [T_i, j] = probability that the AUV picks T_i as its j-th target (Eq. 30); "
           "'-' = 0.", ""]
-    with (out / "apam.csv").open("w", newline="") as f:
+    with (out / f"apam{suffix}.csv").open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["seed", "auv", "target", *[f"position_{j + 1}" for j in range(n_m)]])
         for s in range(n_seeds):
@@ -62,5 +88,5 @@ def write_tables(amend, out_dir) -> list[Path]:
                     cells += ["-" if x == 0 else f"{x:.3f}" for x in apam[s, m, i]]
                 md.append(f"| T{i + 1} | " + " | ".join(cells) + " |")
             md.append("")
-    (out / "apam.md").write_text("\n".join(md))
-    return [out / n for n in ("tsm.md", "tsm.csv", "apam.md", "apam.csv")]
+    (out / f"apam{suffix}.md").write_text("\n".join(md))
+    return [out / f"{n}{suffix}.{x}" for n in ("tsm", "apam") for x in ("md", "csv")]

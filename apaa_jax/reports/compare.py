@@ -8,8 +8,14 @@ import types
 
 import numpy as np
 
-from apaa_jax.analysis.convergence import definition
-from apaa_jax.analysis.curves import episodes_to_fraction, final_level
+from apaa_jax.analysis.convergence import definition, settle_definition
+from apaa_jax.analysis.curves import (
+    SETTLE_BAND,
+    episodes_to_fraction,
+    episodes_to_settle,
+    final_level,
+    wall_at,
+)
 from apaa_jax.analysis.intervals import format_mean_sd, format_stat, summarize
 from apaa_jax.analysis.intervals import note as interval_note
 from apaa_jax.analysis.ratios import format_share
@@ -44,6 +50,8 @@ TABLE10_COLUMNS = (("task_reward", "task reward", True), ("collisions", "collisi
 
 PAPER_EPISODES = 5000
 """Episodes per run behind the paper's Table 9 hours (Table 4)."""
+TABLES_EPISODE = 50
+"""The paper shows its Tables 1-2 (TSM and APAM) after this many iterations."""
 
 
 def _Settings(settings: dict):
@@ -55,8 +63,8 @@ def compare_statistics(results: dict, bounds: dict) -> dict:
     """Table 10, convergence and windows of ``{algo: RunResult}`` (in the paper's order)
     trained with the same settings; ``bounds`` is ``{metric: (low, high)}`` of the scenario.
 
-    Returns ``{"table10", "convergence", "best_algo", "best_final_tcr", "eval_tcr",
-    "windows", "greedy_eval", "curves"}``; ``curves[metric][algo]`` is ``(episodes, (S, T))``
+    Returns ``{"table10", "convergence", "table9", "best_algo", "best_final_tcr", "eval_tcr",
+    "windows", "greedy_eval", "curves"}`` (``table9``: convergence time, the paper's Table 9); ``curves[metric][algo]`` is ``(episodes, (S, T))``
     for the figures."""
     algos = list(results)
     n_episodes = len(results[algos[0]].curves("tcr")[0])
@@ -81,15 +89,51 @@ def compare_statistics(results: dict, bounds: dict) -> dict:
                    "to_90pct_own": summarize(own[np.isfinite(own)], *span),
                    "reached_own": int(np.isfinite(own).sum()),
                    "auc": summarize(c.mean(axis=1), *bounds["tcr"])}
+    table9 = {}
+    for a, (ep, c) in ep_tcr.items():
+        settle = episodes_to_settle(ep, c, SETTLE_BAND, last=last, window=window)
+        s = results[a].summary
+        line = s.get("timeline") or {}
+        wall = (wall_at(settle, line["episode"], line["wall_s"]) if line.get("episode")
+                else np.full_like(settle, np.nan))
+        ok = np.isfinite(settle)
+        table9[a] = {"wall_s": s["wall_s"], "compile_s": s["compile_s"],
+                     "settled": int(ok.sum()),
+                     "settle_episode": summarize(settle[ok], *span),
+                     "settle_wall_s": summarize(wall[ok & np.isfinite(wall)], 0.0, s["wall_s"]),
+                     "per_seed_episode": [None if not np.isfinite(x) else int(x) for x in settle],
+                     "per_seed_wall_s": [None if not np.isfinite(x) else float(x) for x in wall]}
     windows = {"final_episodes": last, "smoothing_episodes": window, "episodes": n_episodes,
                "evaluations": {a: ge[a]["evaluations"] for a in algos},
                "evaluation_episodes": {a: ge[a]["episodes"] for a in algos},
                "convergence_definition": definition(0.9, window, last,
-                                                     "the target level")}
-    return {"table10": table10, "convergence": conv, "best_algo": best_algo,
+                                                     "the target level"),
+               "settle_band": SETTLE_BAND,
+               "settle_definition": settle_definition(SETTLE_BAND, window, last)}
+    return {"table10": table10, "convergence": conv, "table9": table9, "best_algo": best_algo,
             "best_final_tcr": best_final,
             "eval_tcr": {a: ge[a]["metrics"]["tcr"]["mean"] for a in algos},
             "windows": windows, "greedy_eval": ge, "curves": curves}
+
+
+AMENDMENT_METRICS = ("tcr", "task_reward", "energy_used", "collisions", "time")
+"""Metrics of the amended-vs-plain table."""
+
+
+def amendment_statistics(ev: dict, bounds: dict) -> dict:
+    """APAA's policy with and without the amendment at test time, from one greedy
+    evaluation of every seed's final state (``ev`` from
+    :func:`~apaa_jax.reports.training.greedy_evaluation`): per metric, the summaries over
+    seeds of each and of the per-seed difference amended - plain."""
+    out = {"amended": {}, "plain": {}, "difference": {}, "episode": ev["episodes"]}
+    for m in AMENDMENT_METRICS:
+        a = np.asarray(getattr(ev["metrics"], m), float)
+        p = np.asarray(getattr(ev["plain"], m), float)
+        lo, hi = bounds.get(m, (-np.inf, np.inf))
+        out["amended"][m] = summarize(a, lo, hi)
+        out["plain"][m] = summarize(p, lo, hi)
+        out["difference"][m] = summarize(a - p, lo - hi, hi - lo)
+    return out
 
 
 def plan_gaps(plan: dict, learners: dict, allocators: dict) -> dict:
@@ -147,27 +191,20 @@ def render_report(settings: dict, r: dict) -> str:
         for col, _, _ in TABLE10_COLUMNS:
             cells += [format_mean_sd(t10[a][col]), str(PAPER_TABLE10[a][col])]
         lines.append(f"| {a.upper()} | " + " | ".join(cells) + " |")
+    apaa = r.get("apaa")
+    if apaa:
+        cells = []
+        for col, _, _ in TABLE10_COLUMNS:
+            cells += [format_mean_sd(apaa["plain"][col]), "-"]
+        lines.append("| APAA plain argmax | " + " | ".join(cells) + " |")
+        lines += ["", f"APAA is evaluated as it acts, with the amendment (Eq. 33). The plain "
+                  "argmax row plays the same networks without it, once per seed at the final "
+                  f"state (episode {apaa['episode']}), so its window differs from the rows above; "
+                  "the next table compares the two on equal terms."]
+    lines += _table9(args, algos, t9, w)
+    if apaa:
+        lines += _amendment_section(apaa, S)
     equal = args.episodes == PAPER_EPISODES
-    lines += ["", "## Table 9: wall time to train", "",
-              "All seeds of an algorithm train in one process on this machine's CPU, in seed "
-              "blocks (one compiled XLA program per block, blocks side by side on the cores); "
-              "the paper trained one run at a time in MATLAB.", ""]
-    if equal:
-        lines += ["| algorithm | wall [s] | of which compile [s] | per seed [s] | paper [h] | "
-                  "paper / ours per seed |", "|---|---:|---:|---:|---:|---:|"]
-    else:
-        lines += ["The paper's hours are for runs of its full length (Table 4), this run "
-                  f"trained {args.episodes} episodes per seed: not the same work, so no speed "
-                  "ratio is shown.", "",
-                  "| algorithm | wall [s] | of which compile [s] | per seed [s] | paper [h] |",
-                  "|---|---:|---:|---:|---:|"]
-    for a in algos:
-        wall, c = t9[a]["wall_s"], t9[a]["compile_s"]
-        per_seed = wall / S
-        row = f"| {a.upper()} | {wall:.1f} | {c:.1f} | {per_seed:.1f} | {PAPER_TABLE9_HOURS[a]} |"
-        if equal:
-            row += f" {PAPER_TABLE9_HOURS[a] * 3600 / per_seed:,.0f}x |"
-        lines.append(row)
     conv_stats = [conv[a][k] for a in algos for k in ("final_tcr", "auc")]
     lines += ["", "## Convergence", "",
               f"Final TCR = per seed, the mean TCR of {final_label(w['final_episodes'])} of "
@@ -216,6 +253,8 @@ def render_report(settings: dict, r: dict) -> str:
         lines.append(row)
     if notes:
         lines += ["", "No share: " + "; ".join(sorted(set(notes))) + "."]
+    if apaa and apaa.get("tables"):
+        lines += _tables_section(apaa["tables"], S)
     lines += ["", "## Figures", "",
               "![Fig. 7](fig7_tcr.png)", "", "![Fig. 8](fig8_task_reward.png)", "",
               "![Fig. 9](fig9_energy_collisions.png)", "", "![Fig. 10](fig10_trajectories.png)", "",
@@ -226,6 +265,73 @@ def render_report(settings: dict, r: dict) -> str:
                   "the paper's claims.", ""]
     lines += agreement(algos, t10, t9, conv)
     return "\n".join(lines) + "\n"
+
+
+def _table9(args, algos, t9, w) -> list[str]:
+    """Table 9 as the paper titles it: convergence time, with the criterion beside it."""
+    S = args.seeds
+    lines = ["", "## Table 9: convergence time", "",
+             f"Converged at = per seed, the {w['settle_definition']}. Wall time to it = the "
+             "run's wall clock (compile included) when that episode finished, read off the "
+             "time recorded after every compiled chunk (linear within a chunk). All "
+             f"{plural(S, 'seed')} of an algorithm train together in one process on this "
+             "machine's CPU (in seed blocks, side by side on the cores), so it is the time of "
+             f"the whole {plural(S, 'seed')} run, not of one. The paper trained one run at a "
+             "time in MATLAB on an i7-10700, so its hours and our seconds measure different "
+             "work and no ratio is shown. Mean [interval] over the seeds that converged.", "",
+             "| algorithm | converged at episode (seeds) | wall time to it [s] | total wall [s] "
+             "| of which compile [s] | paper convergence time [h] |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for a in algos:
+        t = t9[a]
+        lines.append(f"| {a.upper()} | {format_stat(t['settle_episode'], 0)} "
+                     f"({t['settled']}/{S}) | {format_stat(t['settle_wall_s'], 0)} | "
+                     f"{t['wall_s']:.1f} | {t['compile_s']:.1f} | {PAPER_TABLE9_HOURS[a]} |")
+    if args.episodes != PAPER_EPISODES:
+        lines += ["", f"This run trained {args.episodes} episodes per seed, the paper "
+                  f"{PAPER_EPISODES}: the convergence episodes are of curves of other lengths."]
+    return lines
+
+
+def _amendment_section(apaa: dict, S: int) -> list[str]:
+    """Amended against plain argmax, the same networks, at the final state."""
+    lines = ["", "## APAA with and without the amendment at test time", "",
+             f"One greedy episode of every seed's final state (episode {apaa['episode']}) with "
+             "the amended action choice (Eq. 33) and with the plain Q argmax of the same "
+             f"networks. Mean [interval] over {plural(S, 'seed')}; the difference is per "
+             "seed, amended - plain. "
+             + interval_note([apaa["amended"][m] for m in AMENDMENT_METRICS]), "",
+             "| metric | amended | plain argmax | amended - plain |", "|---|---:|---:|---:|"]
+    names = {"tcr": "TCR", "task_reward": "task reward", "energy_used": "energy [J]",
+             "collisions": "collisions", "time": "time [s]"}
+    for m in AMENDMENT_METRICS:
+        lines.append(f"| {names[m]} | {format_stat(apaa['amended'][m])} | "
+                     f"{format_stat(apaa['plain'][m])} | {format_stat(apaa['difference'][m])} |")
+    return lines
+
+
+def _tables_section(t: dict, S: int) -> list[str]:
+    """Tables 1-2 after the paper's episode and at the end (seed 0 shown, every seed linked)."""
+    ep = t["episode"]
+    early, final = t["seeds"]["early"], t["seeds"]["final"]
+    lines = ["", f"## Tables 1 and 2: APAA's TSM and APAM after episode {ep} and at the end", "",
+             f"The paper shows them after {ep} iterations. The state after episode {ep} is "
+             "recomputed with the run's own program from the same keys"
+             + (" (its recomputed episodes' metrics equal the run's logged ones)."
+                if t["matches_run"] else
+                " - WARNING: its recomputed episodes' metrics differ from the run's logged "
+                "ones, so this is not the run's own state."),
+             "Different sequences among the filled rows, per seed: "
+             f"after episode {ep}: {', '.join(map(str, early['distinct']))} "
+             f"(of {', '.join(map(str, early['filled']))} filled); at the end: "
+             f"{', '.join(map(str, final['distinct']))} (of "
+             f"{', '.join(map(str, final['filled']))}).", "",
+             f"Every seed: [tsm_ep{ep}.md](tsm_ep{ep}.md), [apam_ep{ep}.md](apam_ep{ep}.md), "
+             "[tsm_final.md](tsm_final.md), [apam_final.md](apam_final.md) (CSV beside them).",
+             "", f"### Seed 0 after episode {ep}: the 10 rows of highest V_R", "",
+             *t["seed0_early"], "", "### Seed 0 at the end: the 10 rows of highest V_R", "",
+             *t["seed0_final"]]
+    return lines
 
 
 def agreement(algos, t10, t9, conv) -> list[str]:
@@ -249,11 +355,18 @@ def agreement(algos, t10, t9, conv) -> list[str]:
     out.append(f"- **convergence**: fastest to 90 % of the best final TCR is {speed[0].upper()}; "
                f"the paper finds APAA fastest (Fig. 7) "
                f"({'agrees' if speed[0] == 'apaa' else 'differs'}).")
-    fastest = _rank({a: t9[a]["wall_s"] for a in algos}, higher=False)
     paper_fastest = _rank({a: PAPER_TABLE9_HOURS[a] for a in algos}, higher=False)
-    out.append(f"- **training time**: quickest here is {fastest[0].upper()}, in the paper "
-               f"{paper_fastest[0].upper()} "
-               f"({'agrees' if fastest[0] == paper_fastest[0] else 'differs'}). Wall times here "
-               "include every seed at once and depend on episode lengths (a policy that finishes "
-               "early plays fewer steps).")
+    settle = {a: t9[a]["settle_wall_s"]["mean"] for a in algos
+              if t9[a].get("settled") and np.isfinite(t9[a]["settle_wall_s"]["mean"])}
+    if settle:
+        fastest = _rank(settle, higher=False)
+        out.append(f"- **convergence time (Table 9)**: quickest to converge here is "
+                   f"{fastest[0].upper()}, in the paper {paper_fastest[0].upper()} "
+                   f"({'agrees' if fastest[0] == paper_fastest[0] else 'differs'}); our order "
+                   f"{' < '.join(x.upper() for x in fastest)}, the paper's "
+                   f"{' < '.join(x.upper() for x in paper_fastest)}. Wall times here include "
+                   "every seed at once and depend on episode lengths (a policy that finishes "
+                   "early plays fewer steps).")
+    else:
+        out.append("- **convergence time (Table 9)**: no algorithm's curve settled in this run.")
     return out

@@ -164,13 +164,15 @@ def train_and_report(config, params, out, scenario_label: str, *, resume=False,
     return write_run_reports(result, scenario_label, say)
 
 
-def greedy_evaluation(result, advance=None) -> dict:
+def greedy_evaluation(result, advance=None, with_plain_trajectory: bool = False) -> dict:
     """One greedy (``eps = 0``) episode of every seed on the run's scenario, and the best
     seed's trajectory.
 
     Returns ``{"metrics": per-seed EpisodeMetrics, "plain": the plain Q argmax's (APAA) or
     None, "best_seed", "episodes", "label", "trajectory": trajectory dict of the best
-    seed}``; ``advance(1)`` is called after each of its compiled steps (a progress bar)."""
+    seed}``, and with ``with_plain_trajectory`` (APAA) also ``plain_best_seed`` and
+    ``plain_trajectory``, the plain argmax's best seed; ``advance(1)`` is called after each
+    of its compiled steps (a progress bar)."""
     import jax
 
     from apaa_jax.env.trajectory import trajectory_to_dict
@@ -185,15 +187,23 @@ def greedy_evaluation(result, advance=None) -> dict:
     if hasattr(train.agent, "plain_greedy"):
         plain = jax.jit(jax.vmap(lambda a: train.evaluate(a, train.agent.plain_greedy)))(rs.agent)
         step(1)
-    best = int(np.argmax(np.asarray(finals.metrics.tcr)))
-    policy = agent_policy(train.agent, jax.tree.map(lambda x: x[best], rs.agent))
-    s0, sf, traj = jax.jit(lambda k: rollout(k, params, policy))(jax.random.PRNGKey(0))
-    step(1)
+    def best_trajectory(metrics, greedy=None):
+        best = int(np.argmax(np.asarray(metrics.tcr)))
+        policy = agent_policy(train.agent, jax.tree.map(lambda x: x[best], rs.agent), greedy)
+        s0, sf, traj = jax.jit(lambda k: rollout(k, params, policy))(jax.random.PRNGKey(0))
+        step(1)
+        return best, trajectory_to_dict(s0, traj, sf)
+
+    best, trajectory = best_trajectory(finals.metrics)
     label = ("policy (amended argmax, eps = 0)" if result.config.algo == "apaa"
              else "greedy policy (eps = 0)")
-    return {"metrics": finals.metrics, "plain": None if plain is None else plain.metrics,
-            "best_seed": best, "episodes": int(np.asarray(rs.episodes)[0]), "label": label,
-            "trajectory": trajectory_to_dict(s0, traj, sf)}
+    out = {"metrics": finals.metrics, "plain": None if plain is None else plain.metrics,
+           "best_seed": best, "episodes": int(np.asarray(rs.episodes)[0]), "label": label,
+           "trajectory": trajectory}
+    if plain is not None and with_plain_trajectory:
+        out["plain_best_seed"], out["plain_trajectory"] = best_trajectory(
+            plain.metrics, train.agent.plain_greedy)
+    return out
 
 
 def eval_table(title: str, metrics, num_seeds: int) -> list[str]:

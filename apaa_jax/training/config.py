@@ -85,6 +85,9 @@ class TrainConfig:
     during training stays on the run scenario. ``train --scenario random`` sets it."""
     tsm_size: int = AmendmentConfig.tsm_size
     """APAA: ``N``, rows of the task sequence matrix (Table 5)."""
+    tsm_unique: bool = AmendmentConfig.tsm_unique
+    """APAA: admit an episode into the TSM only if no row holds its task sequences yet (Eq. 19,
+    "when a new task sequence emerges"); False lets a repeat fill a row (docs/apaa.md)."""
     eta: float = AmendmentConfig.eta
     """APAA: ``eta``, cap of the ``P_sr`` weight ``w1`` (Eq. 29, Table 5)."""
     w2: float = AmendmentConfig.w2
@@ -198,6 +201,7 @@ class TrainConfig:
         need(isinstance(self.seed_threads, int) and self.seed_threads >= 0, "seed_threads",
              "an integer >= 0 (0: one per CPU core)")
         need(isinstance(self.random_scenarios, bool), "random_scenarios", "true or false")
+        need(isinstance(self.tsm_unique, bool), "tsm_unique", "true or false")
         need(self.log in LOG_MODES, "log", f"one of {list(LOG_MODES)}")
         need(isinstance(self.tsm_size, int) and self.tsm_size >= 1, "tsm_size", "an integer >= 1")
         need(isinstance(self.amend_after, int) and self.amend_after >= 0, "amend_after", "an integer >= 0")

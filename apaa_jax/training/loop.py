@@ -223,6 +223,9 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
     timing_path = out / "timing.json"
     before = json.loads(timing_path.read_text()) if resume and timing_path.exists() else {}
     prev_wall, prev_compile = before.get("wall_s", 0.0), before.get("compile_s", 0.0)
+    # (episode, wall s, compile s) at the end of every chunk, cumulative over segments: what
+    # Table 9's convergence time is read from. Rows past the checkpoint were not kept.
+    timeline = [row for row in before.get("timeline", []) if row[0] <= done * E]
     while done < total:
         k = min(K, total - done)
         t0 = time.perf_counter()
@@ -252,10 +255,12 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         ck.save(done, rs)
         if board is not None:
             board.flush()
+        timeline.append([done * E, prev_wall + time.perf_counter() - t_start,
+                         prev_compile + compile_s])
         if writer:
             timing_path.write_text(json.dumps({
-                "wall_s": prev_wall + time.perf_counter() - t_start,
-                "compile_s": prev_compile + compile_s, "episodes": done * E}))
+                "wall_s": timeline[-1][1], "compile_s": timeline[-1][2], "episodes": done * E,
+                "timeline": timeline}))
         tcr = float(np.mean(np.asarray(outs["metrics"].tcr)))
         eps = float(np.mean(np.asarray(outs["epsilon"])[:, -1])) if explores else None
         bar.advance(k * E, train_fields(tcr, k * E * S / max(dt, 1e-9), eps))
@@ -280,7 +285,10 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
     wall = prev_wall + time.perf_counter() - t_start
     compile_s += prev_compile
     summary = {"episodes": total * E, "seeds": S, "wall_s": wall, "compile_s": compile_s,
-               "episodes_per_s": (total * E * S) / max(wall - compile_s, 1e-9)}
+               "episodes_per_s": (total * E * S) / max(wall - compile_s, 1e-9),
+               "timeline": {"episode": [r[0] for r in timeline],
+                            "wall_s": [r[1] for r in timeline],
+                            "compile_s": [r[2] for r in timeline]}}
     if writer:
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
     # A distributed run's state is spread over the processes: every process gathers it
