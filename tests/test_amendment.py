@@ -896,3 +896,22 @@ def test_state_after_recomputes_the_runs_early_state(runs):
     assert not state_after(dataclasses.replace(result, metrics=metrics), 8)[1]
     with pytest.raises(ValueError, match="multiple of num_envs = 2 in 1..16"):
         state_after(result, 7)
+
+
+def test_tsm_table_counts_distinct_rows_and_shows_the_top_ones():
+    import types
+
+    from apaa_jax.reports.apaa_tables import distinct_rows, tsm_table
+
+    seq = np.array([SEQ[0], SEQ[1], SEQ[0]])  # rows 1 and 3 hold the same sequences
+    tsm = make_tsm(seq, [4.0, 9.0, 6.0], np.zeros((3, 2, 3)), np.ones((3, 2)), [True, True, True])
+    amend = types.SimpleNamespace(tsm=jax.tree.map(lambda x: np.asarray(x)[None], tsm))
+    assert distinct_rows(amend, 0) == 2
+    lines = tsm_table(amend, 0, top=2)
+    assert lines[0] == "3 filled rows, 2 different sequences."
+    # Highest V_R first, 2 rows: row 2 (9.00), then row 3 (6.00); row 1 (4.00) cut.
+    assert lines[4:] == ["| 2 | T2 T1 T3 | - - - | 9.00 |", "| 3 | T1 T2 - | T3 - - | 6.00 |"]
+    half = make_tsm(seq, [4.0, 9.0, 6.0], np.zeros((3, 2, 3)), np.ones((3, 2)),
+                    [True, False, False])
+    amend = types.SimpleNamespace(tsm=jax.tree.map(lambda x: np.asarray(x)[None], half))
+    assert distinct_rows(amend, 0) == 1 and tsm_table(amend, 0)[0] == "1 filled row, 1 different sequence."

@@ -2,7 +2,14 @@
 
 import numpy as np
 
-from apaa_jax.analysis.curves import episodes_to_fraction, final_level, moving_average, seed_curves
+from apaa_jax.analysis.curves import (
+    episodes_to_fraction,
+    episodes_to_settle,
+    final_level,
+    moving_average,
+    seed_curves,
+    wall_at,
+)
 
 
 def test_moving_average_by_hand():
@@ -33,3 +40,28 @@ def test_episodes_to_fraction_rising_and_falling_and_never():
     # A target above anything reached is never reached.
     never = episodes_to_fraction(ep, curves[:1], 0.9, last=1, window=1, target=100.0)
     assert np.isnan(never[0])
+
+
+def test_episodes_to_settle_by_hand():
+    ep = np.arange(1, 11)
+    curves = np.array([
+        # start 0, final (last 2) 10, band 1: last outside is 5 (episode 3), so episode 4.
+        [0, 10, 5, 9, 10, 10, 9.5, 10, 10, 10],
+        # Falling: start 0, final -100, band 10: last outside is -60 (episode 6), so 7.
+        [0, -50, -100, -100, -100, -60, -100, -100, -100, -100],
+        # Final (10 + 0) / 2 = 5, band 0.5; the last episode is outside: never.
+        [0, 0, 0, 0, 0, 0, 0, 0, 10, 0],
+        # Flat: a zero band, and never outside it.
+        [3, 3, 3, 3, 3, 3, 3, 3, 3, 3],
+    ], float)
+    out = episodes_to_settle(ep, curves, 0.1, last=2, window=1)
+    np.testing.assert_array_equal(out, [4, 7, np.nan, 1])
+    # Window 2: start 5, band 0.5; moving average 0, 5, 7.5, 7, 9.5, 10, ...: episode 5.
+    assert episodes_to_settle(ep, curves[:1], 0.1, last=2, window=2).tolist() == [5.0]
+    # A wider band settles earlier: band 5 admits 5 (episode 3) and 9.
+    assert episodes_to_settle(ep, curves[:1], 0.5, last=2, window=1).tolist() == [2.0]
+
+
+def test_wall_at_reads_the_timeline_linearly_within_chunks():
+    got = wall_at(np.array([4.0, 6.0, 2.0, np.nan, 10.0]), [4, 8, 10], [2.0, 6.0, 7.0])
+    np.testing.assert_allclose(got, [2.0, 4.0, 1.0, np.nan, 7.0])

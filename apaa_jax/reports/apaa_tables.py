@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from apaa_jax.analysis.windows import plural
+
 
 def _target(i: int) -> str:
     return f"T{i + 1}" if i >= 0 else "-"
@@ -31,7 +33,8 @@ def tsm_table(amend, seed: int, top: int | None = None) -> list[str]:
     ``V_R`` (None: all), highest first."""
     n_u = np.asarray(amend.tsm.seq).shape[2]
     rows = sorted(tsm_rows(amend, seed), key=lambda r: -r[2])
-    lines = [f"{len(rows)} filled rows, {distinct_rows(amend, seed)} different sequences.", "",
+    lines = [f"{plural(len(rows), 'filled row')}, "
+             f"{plural(distinct_rows(amend, seed), 'different sequence')}.", "",
              "| row | " + " | ".join(f"U{m + 1}" for m in range(n_u)) + " | V_R |",
              "|---:|" + "---|" * n_u + "---:|"]
     for k, seq, v in rows[:top]:
