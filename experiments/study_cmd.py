@@ -146,9 +146,11 @@ def references(params) -> tuple[dict, dict]:
     refs = {
         "random": {"tcr": float(np.mean(randoms.tcr)),
                    "task_reward": float(np.mean(randoms.task_reward)),
+                   "collisions": float(np.mean(randoms.collisions)),
                    "how": f"random: the mean of {RANDOM_EPISODES} episodes"},
         f"{best} (best allocator)": {
             "tcr": allocators[best]["tcr"], "task_reward": allocators[best]["task_reward"],
+            "collisions": allocators[best]["collisions"],
             "how": f"{best}: the best of the allocators {', '.join(ALLOCATORS)} by task "
                    "reward, one (deterministic) episode"},
     }

@@ -170,6 +170,16 @@ def test_extending_per_needs_its_beta_horizon_pinned():
     assert config_differences(ddqn, {**ddqn, "episodes": 500}) == []
 
 
+def test_a_field_added_since_the_run_reads_as_its_default():
+    from apaa_jax.training.resume import config_differences
+
+    asked = TrainConfig(algo="apaa", episodes=250).to_dict()
+    older = {k: v for k, v in asked.items() if k not in ("tsm_unique", "per_beta_episodes")}
+    assert config_differences(older, asked) == []
+    assert config_differences(older, {**asked, "tsm_unique": True}) == [
+        "config field 'tsm_unique' is True but the run used False"]
+
+
 def test_resume_warns_when_the_setup_changed(tmp_path):
     """config.json records the setup; a resume on another one goes on but says what changed."""
     _train(tmp_path, "w", num_seeds=1, episodes=4)

@@ -163,7 +163,9 @@ def test_study_statistics_by_hand():
                 "seed": 0, "seeds": 3, "episodes": n, "envs": 1, "set": ["lr=0.002"],
                 "auvs": 3, "targets": 5}
     text = render_report(settings, stats)
+    assert x["eval_tcr"]["per_seed"] == [0.0, 0.0, 0.0]  # the fake evaluations' TCR is 0
     assert "| x (best final TCR) | 7.8 [5.0, 10.5] |" in text
+    assert "| 4.5 [1.0, 10.0] | 0.00 [0.00, 0.00] | 72 [1, 143] (2/3) |" in text
     assert "72 [1, 143] (2/3) |" in text
-    assert "| reference: random | -1.0 | 0.5 | 0.5 | — |" in text
+    assert "| reference: random | -1.0 | 0.5 | -1.0 | 0.5 | — | — |" in text
     assert "--param eta --values x y" in text and "--set lr=0.002" in text

@@ -98,6 +98,7 @@ def compare_statistics(results: dict, bounds: dict) -> dict:
                 else np.full_like(settle, np.nan))
         ok = np.isfinite(settle)
         table9[a] = {"wall_s": s["wall_s"], "compile_s": s["compile_s"],
+                     "timeline": bool(line.get("episode")),
                      "settled": int(ok.sum()),
                      "settle_episode": summarize(settle[ok], *span),
                      "settle_wall_s": summarize(wall[ok & np.isfinite(wall)], 0.0, s["wall_s"]),
@@ -284,9 +285,15 @@ def _table9(args, algos, t9, w) -> list[str]:
              "|---|---:|---:|---:|---:|---:|"]
     for a in algos:
         t = t9[a]
+        wall = (format_stat(t["settle_wall_s"], 0) if t.get("timeline", True)
+                else "not recorded")
         lines.append(f"| {a.upper()} | {format_stat(t['settle_episode'], 0)} "
-                     f"({t['settled']}/{S}) | {format_stat(t['settle_wall_s'], 0)} | "
+                     f"({t['settled']}/{S}) | {wall} | "
                      f"{t['wall_s']:.1f} | {t['compile_s']:.1f} | {PAPER_TABLE9_HOURS[a]} |")
+    if not all(t9[a].get("timeline", True) for a in algos):
+        lines += ["", "'not recorded': the run was trained before runs recorded their wall "
+                  "time after every chunk (`timing.json`'s timeline), so only its episodes "
+                  "and its total time are known."]
     if args.episodes != PAPER_EPISODES:
         lines += ["", f"This run trained {args.episodes} episodes per seed, the paper "
                   f"{PAPER_EPISODES}: the convergence episodes are of curves of other lengths."]

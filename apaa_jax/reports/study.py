@@ -38,7 +38,8 @@ from apaa_jax.analysis.windows import (
 from apaa_jax.reports.training import last_evals
 
 QUANTITIES = (("final_tcr", "final TCR"), ("final_task_reward", "final task reward"),
-              ("eval_task_reward", "greedy-eval task reward"),
+              ("eval_tcr", "greedy-eval TCR"), ("eval_task_reward", "greedy-eval task reward"),
+              ("eval_collisions", "greedy-eval collisions"),
               ("convergence", "convergence episode"))
 """Per-value quantities of ``study.json``, in the report's column order: (key, label)."""
 
@@ -94,8 +95,11 @@ def study_statistics(values, results: dict, bounds: dict, references: dict | Non
         converged = np.isfinite(settle)
         finals = {"final_tcr": (final_level(tcr, last), bounds["tcr"]),
                   "final_task_reward": (final_level(task, last), bounds["task_reward"]),
+                  "eval_tcr": (_eval_per_seed(run.evaluations, "tcr"), bounds["tcr"]),
                   "eval_task_reward": (_eval_per_seed(run.evaluations, "task_reward"),
-                                       bounds["task_reward"])}
+                                       bounds["task_reward"]),
+                  "eval_collisions": (_eval_per_seed(run.evaluations, "collisions"),
+                                      bounds["collisions"])}
         row = {k: {"per_seed": _per_seed(x), **summarize(x, *b)} for k, (x, b) in finals.items()}
         # Only the seeds that settled have an episode; the count beside it says how many.
         row["convergence"] = {"per_seed": _per_seed(settle),
@@ -113,6 +117,8 @@ def study_statistics(values, results: dict, bounds: dict, references: dict | Non
         "eval_task_reward": "per seed, the mean task reward of "
                             + evaluations_label(eval_info["evaluations"], eval_info["episodes"])
                             + " (eps = 0)",
+        "eval_tcr": "the same of TCR",
+        "eval_collisions": "the same of collisions",
         "convergence": settle_definition(SETTLE_BAND, window, last),
     }
     return {"values": values, "per_value": per_value, "best_value": best, "windows": windows,
@@ -166,29 +172,31 @@ def render_report(settings: dict, stats: dict) -> str:
         "",
         f"- **final TCR**: {d['final_tcr']}.",
         f"- **final task reward**: {d['final_task_reward']}.",
-        f"- **greedy-eval task reward**: {d['eval_task_reward']}.",
+        f"- **greedy-eval task reward**: {d['eval_task_reward']}; **greedy-eval TCR** and "
+        "**collisions**: the same of TCR and collisions.",
         f"- **convergence episode**: {d['convergence']}. The episode is averaged over the "
         f"seeds that converged; (k/{S}) says how many did.",
         "",
         "Each cell: mean over seeds [interval]. " + interval_note(every),
         "",
-        f"| {s.param} | final TCR | final task reward | greedy-eval task reward | "
-        f"convergence episode (seeds converged/{S}) |",
-        "|---|---:|---:|---:|---:|",
+        f"| {s.param} | final TCR | final task reward | greedy-eval TCR | greedy-eval task "
+        f"reward | greedy-eval collisions | convergence episode (seeds converged/{S}) |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for v in stats["values"]:
         r = pv[v]
         best = " (best final TCR)" if v == stats["best_value"] and len(pv) > 1 else ""
         conv = r["convergence"]
         lines.append(f"| {v}{best} | {_cell(r['final_tcr'])} | {_cell(r['final_task_reward'])} | "
-                     f"{_cell(r['eval_task_reward'])} | "
+                     f"{_cell(r['eval_tcr'])} | {_cell(r['eval_task_reward'])} | "
+                     f"{_cell(r['eval_collisions'], 2)} | "
                      f"{format_stat(conv, EPISODE_DIGITS, False)} "
                      f"({conv['converged']}/{conv['seeds']}) |")
     refs = stats.get("references") or {}
     for name, m in refs.items():
-        lines.append(f"| reference: {name} | {m['tcr']:.{TCR_DIGITS}f} | "
-                     f"{m['task_reward']:.{TCR_DIGITS}f} | {m['task_reward']:.{TCR_DIGITS}f} | "
-                     "— |")
+        tcr, task = f"{m['tcr']:.{TCR_DIGITS}f}", f"{m['task_reward']:.{TCR_DIGITS}f}"
+        coll = f"{m['collisions']:.2f}" if "collisions" in m else "—"
+        lines.append(f"| reference: {name} | {tcr} | {task} | {tcr} | {task} | {coll} | — |")
     if refs:
         lines += ["", "Reference rows are policies that do not learn, played on the same "
                   "scenario: their TCR and task reward of an episode stand in every reward "

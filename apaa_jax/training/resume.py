@@ -46,10 +46,23 @@ def schedule_problems(stored: dict, merged: dict) -> list[str]:
             f"keep it with --set per_beta_episodes={old}"]
 
 
+def added_defaults() -> dict:
+    """The default of every :class:`~apaa_jax.training.config.TrainConfig` field: what a run
+    stored before a field existed is read with it. A new field's default always keeps the
+    behaviour runs had before it (docs/training.md), so an older run resumes unchanged."""
+    import dataclasses
+
+    from apaa_jax.training.config import TrainConfig
+
+    return {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+
+
 def config_differences(stored: dict, requested: dict, allowed=RESUMABLE) -> list[str]:
     """One line per field outside ``allowed`` whose requested value differs from the stored
     one: ``"config field 'lr' is 0.002 but the run used 0.001"``; and PER's schedule
-    (:func:`schedule_problems`)."""
+    (:func:`schedule_problems`). A field the stored config lacks (added since the run) is
+    read as its default (:func:`added_defaults`)."""
+    stored = {**added_defaults(), **stored}
     out = []
     for name, value in requested.items():
         old = stored.get(name)
