@@ -7,6 +7,7 @@ from pathlib import Path
 
 import jax
 
+from apaa_jax.analysis.curves import wall_at
 from apaa_jax.analysis.intervals import describe, method_for
 from apaa_jax.analysis.windows import plural, smoothing_label
 from apaa_jax.env.trajectory import metrics_to_dict, trajectory_to_dict
@@ -88,6 +89,17 @@ def run_compare(args) -> dict:
              "Fig. 9: energy and collisions")):
         plot_comparison([(label, curves[m], bounds[m]) for label, m in panels], out / name,
                         window=window, title=f"{title} {caption}")
+
+    # Sec. 7's claim at equal training time: TCR against the wall clock, where every run
+    # recorded its timeline (the whole seed-batched run's seconds, compile included).
+    lines = {a: results[a].summary.get("timeline") or {} for a in algos}
+    if all(t.get("episode") for t in lines.values()):
+        ep_tcr = {a: (wall_at(curves["tcr"][a][0], lines[a]["episode"], lines[a]["wall_s"]),
+                      curves["tcr"][a][1]) for a in algos}
+        plot_comparison([("team cumulative reward", ep_tcr, bounds["tcr"])],
+                        out / "fig7_tcr_wall.png", window=window, xlabel="wall time [s]",
+                        title=f"Fig. 7 against training wall time {caption}; x = the wall "
+                              f"clock of the {plural(S, 'seed')} run when the episode ended")
 
     # The classical allocators and the best plan found on the same scenario.
     checkpoint_here(args, "the allocators and the plan are not evaluated")

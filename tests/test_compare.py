@@ -13,7 +13,8 @@ TINY = ["--seeds", "2", "--episodes", "24", "--envs", "4", "--no-progress",
         "--set", "buffer_size=2000", "--set", "batch_size=32", "--set", "eval_every=8",
         "--set", "amend_after=4", "--plan-width", "2"]
 FILES = ("report.md", "fig7_tcr.png", "fig8_task_reward.png", "fig9_energy_collisions.png",
-         "fig10_trajectories.png", "compare_results.json", "compare.json")
+         "fig10_trajectories.png", "fig7_tcr_wall.png", "compare_results.json",
+         "compare.json")
 
 
 @pytest.fixture(scope="module")

@@ -95,11 +95,11 @@ def test_learners_built_from_train_config_read_every_mapped_field():
     from apaa_jax.learners.ddqn import make_ddqn
     from apaa_jax.learners.ppo import make_ppo
 
-    cfg = TrainConfig(algo="apaa", tsm_size=3, tsm_unique=True, eta=0.2, w2=0.5, w3=0.6,
+    cfg = TrainConfig(algo="apaa", tsm_size=3, tsm_unique=False, eta=0.2, w2=0.5, w3=0.6,
                       amend_after=7, apaa_terms="tcr+sr", apaa_momentum=False,
                       apam_renormalize=False, entropy_clip=3.0, apaa_key="weight")
     assert amendment_config(cfg) == AmendmentConfig(
-        tsm_size=3, tsm_unique=True, eta=0.2, w2=0.5, w3=0.6, amend_after=7, terms="tcr+sr",
+        tsm_size=3, tsm_unique=False, eta=0.2, w2=0.5, w3=0.6, amend_after=7, terms="tcr+sr",
         momentum=False, renormalize=False, entropy_clip=3.0, key="weight")
     assert amendment_config(TrainConfig()) == AmendmentConfig()
     cfg = TrainConfig(algo="ppo", ppo_lambda=0.5, ppo_clip=0.3, ppo_epochs=2, ppo_minibatches=3,

@@ -175,8 +175,12 @@ def test_a_field_added_since_the_run_reads_as_its_default():
 
     asked = TrainConfig(algo="apaa", episodes=250).to_dict()
     older = {k: v for k, v in asked.items() if k not in ("tsm_unique", "per_beta_episodes")}
-    assert config_differences(older, asked) == []
-    assert config_differences(older, {**asked, "tsm_unique": True}) == [
+    # per_beta_episodes arrived with the behaviour runs had (0: the run's length) as its
+    # default; tsm_unique arrived as False, and its default is True since.
+    was = TrainConfig.from_dict(older)
+    assert was.per_beta_episodes == 0 and was.tsm_unique is False and asked["tsm_unique"]
+    assert config_differences(older, {**asked, "tsm_unique": False}) == []
+    assert config_differences(older, asked) == [
         "config field 'tsm_unique' is True but the run used False"]
 
 

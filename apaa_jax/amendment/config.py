@@ -21,9 +21,9 @@ class AmendmentConfig:
 
     tsm_size: int = 15
     """``N``: rows of the task sequence matrix (Eq. 19, Table 5)."""
-    tsm_unique: bool = False
+    tsm_unique: bool = True
     """Admit an episode only if no row holds its task sequences yet (Eq. 19's "when a new
-    task sequence emerges" read literally); False admits repeats as new rows."""
+    task sequence emerges"); False admits repeats as new rows (docs/apaa.md)."""
     eta: float = 0.1
     """Cap of the ``P_sr`` weight ``w1`` (Eq. 29, Table 5)."""
     w2: float = 0.9

@@ -257,7 +257,12 @@ def render_report(settings: dict, r: dict) -> str:
     if apaa and apaa.get("tables"):
         lines += _tables_section(apaa["tables"], S)
     lines += ["", "## Figures", "",
-              "![Fig. 7](fig7_tcr.png)", "", "![Fig. 8](fig8_task_reward.png)", "",
+              "![Fig. 7](fig7_tcr.png)", "",
+              *(["Against training wall time (Sec. 7 compares the methods at equal time; "
+                 "every seed of an algorithm trained at once, so the clock is the whole "
+                 "run's):", "", "![Fig. 7 against wall time](fig7_tcr_wall.png)", ""]
+                if all(t9[a].get("timeline", True) for a in algos) else []),
+              "![Fig. 8](fig8_task_reward.png)", "",
               "![Fig. 9](fig9_energy_collisions.png)", "", "![Fig. 10](fig10_trajectories.png)", "",
               "## Where we agree with the paper and where we don't", ""]
     if not equal:
@@ -363,11 +368,13 @@ def agreement(algos, t10, t9, conv) -> list[str]:
                f"the paper finds APAA fastest (Fig. 7) "
                f"({'agrees' if speed[0] == 'apaa' else 'differs'}).")
     paper_fastest = _rank({a: PAPER_TABLE9_HOURS[a] for a in algos}, higher=False)
-    settle = {a: t9[a]["settle_wall_s"]["mean"] for a in algos
-              if t9[a].get("settled") and np.isfinite(t9[a]["settle_wall_s"]["mean"])}
+    timed = all(t9[a].get("timeline", True) for a in algos)
+    key, unit = ("settle_wall_s", "wall time") if timed else ("settle_episode", "episodes")
+    settle = {a: t9[a][key]["mean"] for a in algos
+              if t9[a].get("settled") and np.isfinite(t9[a][key]["mean"])}
     if settle:
         fastest = _rank(settle, higher=False)
-        out.append(f"- **convergence time (Table 9)**: quickest to converge here is "
+        out.append(f"- **convergence time (Table 9, by {unit})**: quickest to converge here is "
                    f"{fastest[0].upper()}, in the paper {paper_fastest[0].upper()} "
                    f"({'agrees' if fastest[0] == paper_fastest[0] else 'differs'}); our order "
                    f"{' < '.join(x.upper() for x in fastest)}, the paper's "

@@ -184,13 +184,15 @@ def plot_learning_curves(metrics: dict, path, title: str = "", window: int = 50,
 _ALGO_COLORS = {"ddqn": "tab:blue", "per": "tab:green", "ppo": "tab:purple", "apaa": "tab:red"}
 
 
-def plot_comparison(panels, path, title: str = "", window: int = 50) -> list[str]:
+def plot_comparison(panels, path, title: str = "", window: int = 50,
+                    xlabel: str = "episode") -> list[str]:
     """Curves of several algorithms: mean over seeds of the ``window``-episode moving
     average, with a band (:func:`apaa_jax.analysis.intervals.band`: the seeds' min-max
     range below 5 seeds, a 95 % t interval of the mean from 5 on) inside the metric's range.
 
-    ``panels``: ``[(ylabel, {algo: (episodes, curves (S, T))}, (low, high)), ...]``, one
-    axis each. Returns the band descriptions used (for the caller's caption).
+    ``panels``: ``[(ylabel, {algo: (x, curves (S, T))}, (low, high)), ...]``, one axis
+    each; ``x`` is the episode (or, with ``xlabel``, e.g. the wall second each episode
+    ended at). Returns the band descriptions used (for the caller's caption).
     """
     used = []
     fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 4.4), squeeze=False)
@@ -203,7 +205,7 @@ def plot_comparison(panels, path, title: str = "", window: int = 50) -> list[str
             if b["n"] > 1:
                 ax.fill_between(ep, b["lo"], b["hi"], color=c, alpha=0.2, lw=0)
                 used.append(describe(b["method"], b["n"]))
-        ax.set_xlabel("episode")
+        ax.set_xlabel(xlabel)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)

@@ -20,6 +20,12 @@ ATTENTION_ALGOS = ("ppo", "ddqn", "apaa")
 """Learners the attention trainer runs (``docs/generalization.md``)."""
 
 
+BEFORE_IT_EXISTED = {"tsm_unique": False}
+"""Fields whose default differs from the behaviour runs had before the field existed: the
+value a stored record without the field is read with (:meth:`TrainConfig.from_dict`).
+``tsm_unique`` arrived with default False and then became True (docs/apaa.md)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """One training run (per seed). Field docstrings give the paper's table or equation."""
@@ -87,7 +93,8 @@ class TrainConfig:
     """APAA: ``N``, rows of the task sequence matrix (Table 5)."""
     tsm_unique: bool = AmendmentConfig.tsm_unique
     """APAA: admit an episode into the TSM only if no row holds its task sequences yet (Eq. 19,
-    "when a new task sequence emerges"); False lets a repeat fill a row (docs/apaa.md)."""
+    "when a new task sequence emerges"); False lets a repeat fill a row, as runs did before
+    this field existed (docs/apaa.md)."""
     eta: float = AmendmentConfig.eta
     """APAA: ``eta``, cap of the ``P_sr`` weight ``w1`` (Eq. 29, Table 5)."""
     w2: float = AmendmentConfig.w2
@@ -289,11 +296,14 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> TrainConfig:
+        """The config a stored record (``config.json``) describes. A field the record lacks
+        was added after the run: it takes :data:`BEFORE_IT_EXISTED`'s value where its default
+        has changed since, else its default, so an older run is read as what it was."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:
             raise ValueError(f"unknown config field '{unknown[0]}' (known: {', '.join(sorted(names))})")
-        return cls(**data)
+        return cls(**{**BEFORE_IT_EXISTED, **data})
 
     def with_overrides(self, assignments: list[str]) -> TrainConfig:
         """Apply ``name=value`` strings (the CLI's ``--set``), parsing values by field type."""

@@ -47,14 +47,14 @@ def schedule_problems(stored: dict, merged: dict) -> list[str]:
 
 
 def added_defaults() -> dict:
-    """The default of every :class:`~apaa_jax.training.config.TrainConfig` field: what a run
-    stored before a field existed is read with it. A new field's default always keeps the
-    behaviour runs had before it (docs/training.md), so an older run resumes unchanged."""
+    """What a run stored before a field existed is read with: the field's behaviour before
+    it existed (:data:`~apaa_jax.training.config.BEFORE_IT_EXISTED`), else its default, which
+    then keeps that behaviour (docs/training.md); so an older run resumes unchanged."""
     import dataclasses
 
-    from apaa_jax.training.config import TrainConfig
+    from apaa_jax.training.config import BEFORE_IT_EXISTED, TrainConfig
 
-    return {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+    return {**{f.name: f.default for f in dataclasses.fields(TrainConfig)}, **BEFORE_IT_EXISTED}
 
 
 def config_differences(stored: dict, requested: dict, allowed=RESUMABLE) -> list[str]:
