@@ -128,6 +128,17 @@ def test_generalize_writes_every_file_and_resumes(tmp_path, compile_cache):
     for needle in ("held-out 3x5", "the paper scenario", "share of plan TCR", "by scenario size",
                    "| coalition |", "| apaa-plain |", "| random |", "| heading |"):
         assert needle in report, needle
+    # The report's regenerate command gives back every setting of this run.
+    import shlex
+
+    from experiments.run import build_parser
+
+    command = report.split("```bash\n", 1)[1].split("\n", 1)[0]
+    again = build_parser().parse_args(shlex.split(command)[2:])
+    settings = json.loads((out / "compare.json").read_text())
+    for key in ("episodes", "envs", "seeds", "seed", "heldout", "sizes", "plan_width",
+                "plan_scenarios", "algos", "set"):
+        assert getattr(again, key) == settings[key], key
     before = (out / "3x5" / "apaa" / "metrics.csv").read_bytes()
     assert main(["generalize", "--out", str(out), "--algos", "apaa", "--sizes", "3x5",
                  "2x3", *TINY]) == 0

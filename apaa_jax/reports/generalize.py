@@ -213,7 +213,10 @@ def render_report(settings: dict, per_size: list[dict]) -> str:
         "",
         "```bash",
         f"python experiments/run.py generalize --episodes {args.episodes} --seeds {args.seeds} "
-        f"--envs {args.envs} --heldout {args.heldout} --sizes {' '.join(args.sizes)} --out DIR"
+        f"--envs {args.envs} --seed {args.seed} --heldout {args.heldout} "
+        f"--sizes {' '.join(args.sizes)} --plan-width {args.plan_width} "
+        f"--plan-scenarios {args.plan_scenarios} --out DIR"
+        + (f" --algos {' '.join(args.algos)}" if list(args.algos) != list(ORDER) else "")
         + "".join(f" --set {x}" for x in (args.set or []))
         + "".join(f" --policy {x}" for x in (getattr(args, "policy", None) or [])),
         "```",
