@@ -23,7 +23,8 @@ def prepare(out: Path, settings: dict, overwrite: bool, record_name: str = "comp
         if old != settings and not overwrite:
             diff = sorted(k for k in settings if old.get(k) != settings[k])
             raise UsageError(
-                f"'{out}' holds a comparison with other settings ({', '.join(diff)}); pass "
+                f"'{out}' holds a {old.get('command', 'compare')} run with other settings "
+                f"({', '.join(diff)}); pass "
                 "--overwrite to replace it, or the same settings to resume it"
             )
         if old != settings:
