@@ -366,7 +366,9 @@ def test_eq_19_unique_admits_only_new_sequences(seq, filled, tcr, unique, goes):
         assert int(jnp.sum(jnp.all(new.seq == seq, axis=(1, 2)) & new.filled)) >= 1
 
 
-CFG3 = AmendmentConfig(tsm_size=3)
+CFG3 = AmendmentConfig(tsm_size=3, tsm_unique=False)
+"""Repeats admitted, so one sequence can walk through Eq. 19's cases (``tsm_unique`` has its
+own cases above)."""
 
 
 def test_observe_episode_min_max_and_changes():
@@ -784,10 +786,14 @@ def test_apaa_run_is_reproducible_and_seeds_differ(direct):
     assert tcr.shape == (2, 16) and np.all(np.isfinite(tcr))
     assert np.all(rs_a.episodes == 16)
     for s in range(2):
-        # The amendment ran: the TSM is full and holds the N = 3 best TCRs (Eq. 19), MIN_R /
+        # The amendment ran: the TSM is full of N = 3 different sequences (Eq. 19 with
+        # tsm_unique), each row's V_R is the TCR of one of the run's episodes, MIN_R /
         # MAX_R are the run's extremes, and the APAM is column-stochastic where defined.
         assert amend.tsm.filled[s].all() and amend.changes[s] >= 3
-        np.testing.assert_allclose(np.sort(amend.tsm.v_r[s]), np.sort(tcr[s])[-3:], rtol=1e-6)
+        rows = {amend.tsm.seq[s, k].tobytes() for k in range(3)}
+        assert len(rows) == 3
+        for v in amend.tsm.v_r[s]:
+            assert np.isclose(tcr[s], v, rtol=1e-6).any(), v
         assert amend.min_r[s] == tcr[s].min() and amend.max_r[s] == tcr[s].max()
         sums = amend.apam[s].sum(axis=1)
         defined = np.any(amend.tsm.seq[s] >= 0, axis=0)
