@@ -284,7 +284,8 @@ def _table9(args, algos, t9, w) -> list[str]:
              "machine's CPU (in seed blocks, side by side on the cores), so it is the time of "
              f"the whole {plural(S, 'seed')} run, not of one. The paper trained one run at a "
              "time in MATLAB on an i7-10700, so its hours and our seconds measure different "
-             "work and no ratio is shown. Mean [interval] over the seeds that converged.", "",
+             "work and no speed ratio is shown. Mean [interval] over the seeds that "
+             "converged.", "",
              "| algorithm | converged at episode (seeds) | wall time to it [s] | total wall [s] "
              "| of which compile [s] | paper convergence time [h] |",
              "|---|---:|---:|---:|---:|---:|"]
@@ -300,8 +301,9 @@ def _table9(args, algos, t9, w) -> list[str]:
                   "time after every chunk (`timing.json`'s timeline), so only its episodes "
                   "and its total time are known."]
     if args.episodes != PAPER_EPISODES:
-        lines += ["", f"This run trained {args.episodes} episodes per seed, the paper "
-                  f"{PAPER_EPISODES}: the convergence episodes are of curves of other lengths."]
+        lines += ["", f"This run trained {args.episodes} episodes per seed, the paper runs of "
+                  "its full length (Table 4): the convergence episodes are of curves of other "
+                  "lengths."]
     return lines
 
 
