@@ -23,11 +23,10 @@ import types
 import numpy as np
 
 from apaa_jax.analysis.convergence import settle_definition
-from apaa_jax.analysis.curves import SETTLE_BAND, episodes_to_settle, final_level, seed_curves
+from apaa_jax.analysis.curves import SETTLE_BAND, episodes_to_settle, final_level
 from apaa_jax.analysis.intervals import format_stat, summarize
 from apaa_jax.analysis.intervals import note as interval_note
 from apaa_jax.analysis.windows import (
-    LAST_EVALUATIONS,
     evaluations_label,
     final_label,
     final_window,
@@ -35,7 +34,7 @@ from apaa_jax.analysis.windows import (
     smoothing_label,
     smoothing_window,
 )
-from apaa_jax.reports.training import last_evals
+from apaa_jax.reports.training import last_evals, per_seed_last
 
 QUANTITIES = (("final_tcr", "final TCR"), ("final_task_reward", "final task reward"),
               ("eval_tcr", "greedy-eval TCR"), ("eval_task_reward", "greedy-eval task reward"),
@@ -52,14 +51,6 @@ EPISODE_DIGITS = 0
 def _per_seed(x) -> list:
     """JSON-ready per-seed values: NaN (never reached) becomes None."""
     return [float(v) if np.isfinite(v) else None for v in np.asarray(x, float)]
-
-
-def _eval_per_seed(evals: dict, column: str, count: int = LAST_EVALUATIONS) -> np.ndarray:
-    """Per seed, the mean of its last ``count`` greedy evaluations of ``column``: the
-    per-seed numbers :func:`~apaa_jax.reports.training.last_evals` summarises (it returns
-    only their summary, and the study lists every seed)."""
-    _, values = seed_curves(evals, column)
-    return np.array([float(np.mean(row[-count:])) for row in values])
 
 
 def study_statistics(values, results: dict, bounds: dict, references: dict | None = None) -> dict:
@@ -95,10 +86,10 @@ def study_statistics(values, results: dict, bounds: dict, references: dict | Non
         converged = np.isfinite(settle)
         finals = {"final_tcr": (final_level(tcr, last), bounds["tcr"]),
                   "final_task_reward": (final_level(task, last), bounds["task_reward"]),
-                  "eval_tcr": (_eval_per_seed(run.evaluations, "tcr"), bounds["tcr"]),
-                  "eval_task_reward": (_eval_per_seed(run.evaluations, "task_reward"),
+                  "eval_tcr": (per_seed_last(run.evaluations, "tcr"), bounds["tcr"]),
+                  "eval_task_reward": (per_seed_last(run.evaluations, "task_reward"),
                                        bounds["task_reward"]),
-                  "eval_collisions": (_eval_per_seed(run.evaluations, "collisions"),
+                  "eval_collisions": (per_seed_last(run.evaluations, "collisions"),
                                       bounds["collisions"])}
         row = {k: {"per_seed": _per_seed(x), **summarize(x, *b)} for k, (x, b) in finals.items()}
         # Only the seeds that settled have an episode; the count beside it says how many.

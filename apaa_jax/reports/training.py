@@ -51,6 +51,13 @@ def metric_bounds(params) -> dict:
     return {m: feasible_range(m, **bounds) for m in METRIC_NAMES}
 
 
+def per_seed_last(evals: dict, column: str, count: int = LAST_EVALUATIONS) -> np.ndarray:
+    """Per seed, the mean of its last ``count`` greedy evaluations of ``column`` (all it
+    has, if fewer): what :func:`last_evals` summarises over seeds."""
+    _, values = seed_curves(evals, column)
+    return np.array([float(np.mean(row[-count:])) for row in values])
+
+
 def last_evals(evals: dict, count: int = LAST_EVALUATIONS, bounds: dict | None = None) -> dict:
     """Greedy evaluations summarised as Table 10 does: per seed the mean of its last
     ``count`` evaluations (all it has, if fewer), then over seeds.
@@ -59,10 +66,8 @@ def last_evals(evals: dict, count: int = LAST_EVALUATIONS, bounds: dict | None =
     "metrics": {metric: {"mean", "sd", "n", "lo", "hi", "method", "level"}}}``; ``k`` and
     ``episodes`` are the ones actually averaged, and each interval lies inside ``bounds``."""
     seeds = np.unique(evals["seed"])
-    per_seed = {}
-    for c in METRIC_NAMES:  # every seed is evaluated at the same episodes
-        episodes, values = seed_curves(evals, c)
-        per_seed[c] = [float(np.mean(row[-count:])) for row in values]
+    per_seed = {c: list(per_seed_last(evals, c, count)) for c in METRIC_NAMES}
+    episodes = seed_curves(evals, METRIC_NAMES[0])[0]  # every seed: the same episodes
     used = episodes[-count:]
     k = len(used)
     bounds = bounds or {}
