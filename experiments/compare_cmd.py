@@ -9,6 +9,7 @@ import jax
 
 from apaa_jax.analysis.curves import wall_at
 from apaa_jax.analysis.intervals import describe, method_for
+from apaa_jax.analysis.terms import reward_terms
 from apaa_jax.analysis.windows import plural, smoothing_label
 from apaa_jax.env.trajectory import metrics_to_dict, trajectory_to_dict
 from apaa_jax.policies import ALLOCATORS
@@ -103,12 +104,14 @@ def run_compare(args) -> dict:
 
     # The classical allocators and the best plan found on the same scenario.
     checkpoint_here(args, "the allocators and the plan are not evaluated")
-    allocators, alloc_traj = {}, {}
+    allocators, alloc_traj, alloc_terms = {}, {}, {}
+    split = jax.jit(reward_terms)
     for name in (*ALLOCATORS, *(getattr(args, "policy", None) or [])):
         s0, final, traj = jax.jit(lambda k, p, pol=policy_from_spec(name): rollout(k, p, pol))(
             jax.random.PRNGKey(0), params)
         allocators[name] = metrics_to_dict(final.metrics)
         alloc_traj[name] = trajectory_to_dict(s0, traj, final)
+        alloc_terms[name] = split(params, traj.actions)
     plan = None
     if args.plan_width:
         from apaa_jax.analysis.gaps import yardstick
@@ -124,7 +127,8 @@ def run_compare(args) -> dict:
     panels = []
     evals = {}
     for a in algos:
-        ev = evals[a] = greedy_evaluation(results[a], with_plain_trajectory=True)
+        ev = evals[a] = greedy_evaluation(results[a], with_plain_trajectory=True,
+                                          with_terms=True)
         write_evaluation(results[a], ev)  # the run folder's eval files, as `eval` writes them
         data = ev["trajectory"]
         name = "APAA amended" if a == "apaa" else a.upper()
@@ -149,12 +153,13 @@ def run_compare(args) -> dict:
         checkpoint_here(args, "Tables 1-2 are not written")
         apaa = report.amendment_statistics(evals["apaa"], bounds)
         apaa["tables"] = _apaa_tables(results["apaa"], out)
+    terms = report.term_statistics(evals, alloc_terms, plan and plan["terms"], bounds)
     result = {"algos": algos, "table9": stats["table9"],
               "table10": stats["table10"], "convergence": stats["convergence"],
               "best_algo": stats["best_algo"], "best_final_tcr": stats["best_final_tcr"],
               "eval_tcr": stats["eval_tcr"], "allocators": allocators,
               "best_allocator": best_alloc, "plan": plan, "windows": stats["windows"],
-              "apaa": apaa,
+              "apaa": apaa, "terms": terms,
               "episodes": args.episodes, "seeds": S,
               # What `reproduce` re-runs and checks seed by seed (docs/reproducibility.md).
               "command": list(getattr(args, "_argv", None) or []),

@@ -53,9 +53,11 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescript
 
 
 SCENARIO_HELP = {
-    "train": "'paper' (Tables 6-8), 'random' (a new random scenario at every episode reset, "
+    "train": "'paper' (Tables 6-8), 'paper-eddies-K' (its eddies redrawn, layout K >= 1, "
+             "docs/currents.md), 'random' (a new random scenario at every episode reset, "
              "Sec. 6.1; --auvs/--targets size it) or a scenario JSON file",
-    "fixed": "'paper' (Tables 6-8), 'random' (one random scenario, Sec. 6.1, drawn from "
+    "fixed": "'paper' (Tables 6-8), 'paper-eddies-K' (its eddies redrawn, layout K >= 1, "
+             "docs/currents.md), 'random' (one random scenario, Sec. 6.1, drawn from "
              "--seed; --auvs/--targets size it) or a scenario JSON file",
 }
 

@@ -77,8 +77,30 @@ def test_compare_writes_every_file(comparison):
         assert tcr_share == pytest.approx(tcr / plan["tcr"]), name
     assert plan["gaps"]["greedy"][1] == pytest.approx(
         res["allocators"]["greedy"]["task_reward"] / plan["task_reward"])
+    # Where the TCR goes: every row's four terms add up to its TCR, of the same episodes
+    # as the rows above (allocators, plans, APAA amended and plain).
+    terms, keys = res["terms"], ("r_c", "r_e", "r_m", "r_o")
+    for name, m in res["allocators"].items():
+        row = terms["allocators"][name]
+        assert sum(row[k] for k in keys) == pytest.approx(m["tcr"], abs=1e-3), name
+        assert row["r_c"] == pytest.approx(m["task_reward"], abs=1e-3), name
+        assert all(row[k] <= 0 for k in ("r_e", "r_m", "r_o")), name
+    assert terms["plans"]["tcr"]["tcr"] == pytest.approx(plan["tcr"], abs=1e-3)
+    assert terms["plans"]["task_reward"]["r_c"] == pytest.approx(plan["task_reward"], abs=1e-3)
+    assert set(terms["learners"]) == {*res["algos"], "apaa_plain"}
+    for row, side in (("apaa", "amended"), ("apaa_plain", "plain")):
+        for k in ("tcr", "r_c"):
+            metric = "tcr" if k == "tcr" else "task_reward"
+            assert terms["learners"][row][k]["mean"] == pytest.approx(
+                apaa[side][metric]["mean"], abs=1e-3), (row, k)
+    gap = terms["gap"]
+    assert gap["total"]["mean"] == pytest.approx(
+        plan["terms"]["tcr"]["r_c"] + sum(plan["terms"]["tcr"][k] for k in keys[1:])
+        - apaa["amended"]["tcr"]["mean"], abs=1e-3)
+    assert gap["total"]["mean"] == pytest.approx(sum(gap[k]["mean"] for k in keys), abs=1e-3)
     report = (comparison / "report.md").read_text()
     assert "share of plan task reward" in report and "| coalition |" in report
+    assert "Where the TCR goes" in report and "gap to the best TCR plan" in report
     for needle in ("Table 10", "Table 9", "Convergence", "where we agree", "fig7_tcr.png",
                    "| APAA |", "| PPO |", "117", "3.77", "convergence time",
                    "| APAA plain argmax |", "with and without the amendment",

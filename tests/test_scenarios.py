@@ -23,6 +23,7 @@ from apaa_jax.env.scenario_io import (
 )
 from apaa_jax.env.scenarios import (
     RandomScenarioConfig,
+    paper_eddy_layout,
     paper_params,
     random_params,
     random_scenario,
@@ -396,7 +397,8 @@ def test_missing_file_and_bad_spec(tmp_path):
     with pytest.raises(ScenarioError, match="cannot read scenario file .*nope.json"):
         load_scenario(tmp_path / "nope.json")
     with pytest.raises(ScenarioError, match=re.escape(
-            "--scenario must be 'paper', 'random' or an existing JSON file, got 'nonexistent.json'")):
+            "--scenario must be 'paper', 'paper-eddies-K' (K >= 1), 'random' or an existing JSON "
+            "file, got 'nonexistent.json'")):
         resolve_scenario("nonexistent.json")
 
 
@@ -409,3 +411,27 @@ def test_resolve_scenario(tmp_path):
     file.write_text(json.dumps(mutated((("decay",), 0.03))))
     p = resolve_scenario(str(file))
     assert p.decay == 0.03 and p.num_auvs == 2
+
+
+def test_eddy_layouts_move_only_the_eddy_centres():
+    paper = paper_params()
+    assert_same_params(paper_eddy_layout(0), paper)
+    one, two = paper_eddy_layout(1), paper_eddy_layout(2)
+    for p in (one, two):
+        c = np.asarray(p.scenario.eddy_center)
+        assert c.shape == (4, 2) and np.all((c >= 0) & (c <= float(paper.region)))
+        # Everything else is the paper's: the same params once the centres are put back.
+        assert_same_params(p.replace(scenario=p.scenario.replace(
+            eddy_center=paper.scenario.eddy_center)), paper)
+    # The rule: uniform in [0, region]^2 from PRNGKey(K).
+    np.testing.assert_array_equal(np.asarray(one.scenario.eddy_center), np.asarray(
+        jax.random.uniform(jax.random.PRNGKey(1), (4, 2), minval=0.0, maxval=10.0)))
+    assert not np.allclose(one.scenario.eddy_center, two.scenario.eddy_center)
+    assert not np.allclose(one.scenario.eddy_center, paper.scenario.eddy_center)
+    assert_same_params(resolve_scenario("paper-eddies-2"), two)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="eddy layout must be an integer >= 0"):
+            paper_eddy_layout(bad)
+    for spec in ("paper-eddies-0", "paper-eddies-x", "paper-eddies-"):
+        with pytest.raises(ScenarioError, match="needs an integer layout K >= 1"):
+            resolve_scenario(spec)

@@ -37,11 +37,20 @@ def best_plan(params, width: int, objective: str, progress: bool = False) -> dic
 
 def yardstick(params, width: int, progress: bool = False) -> dict:
     """The best TCR plan and the best task-reward plan (each its own search): the reference
-    of the optimality gaps, ``{"width", "tcr", "task_reward", "search_s"}``."""
+    of the optimality gaps, ``{"width", "tcr", "task_reward", "search_s", "terms"}``;
+    ``terms[objective]`` holds that plan's reward-term totals
+    (:func:`apaa_jax.analysis.terms.reward_terms`, floats)."""
+    import jax
+
+    from apaa_jax.analysis.terms import as_floats, reward_terms
+
     tcr = best_plan(params, width, "tcr", progress)
     task = best_plan(params, width, "task", progress)
+    split = jax.jit(reward_terms)
     return {"width": width, "tcr": tcr["metrics"]["tcr"], "task_reward": task["metrics"]["task_reward"],
-            "search_s": tcr["search_s"] + task["search_s"]}
+            "search_s": tcr["search_s"] + task["search_s"],
+            "terms": {"tcr": as_floats(split(params, tcr["actions"])),
+                      "task_reward": as_floats(split(params, task["actions"]))}}
 
 
 def gap_cells(tcr: float, task_reward: float, ref: dict) -> tuple[dict, dict]:

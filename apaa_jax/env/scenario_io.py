@@ -29,7 +29,14 @@ from apaa_jax.env.current import STEADY_MODELS
 from apaa_jax.env.current_io import current_to_dict, parse_current
 from apaa_jax.env.errors import ScenarioError
 from apaa_jax.env.params import EnvParams
-from apaa_jax.env.scenarios import RandomScenarioConfig, make_scenario, paper_params, random_params
+from apaa_jax.env.scenarios import (
+    EDDY_LAYOUT_PREFIX,
+    RandomScenarioConfig,
+    make_scenario,
+    paper_eddy_layout,
+    paper_params,
+    random_params,
+)
 
 DEFAULT_ENERGY = 600.0
 """``MAXE`` (Table 6): an AUV's energy when its entry omits it."""
@@ -241,11 +248,20 @@ def save_scenario(path: str | os.PathLike, params: EnvParams) -> None:
 
 def resolve_scenario(spec: str, seed: int = 0,
                      random_config: RandomScenarioConfig = RandomScenarioConfig()) -> EnvParams:
-    """``"paper"`` (Tables 6-8), ``"random"`` (Sec. 6.1, drawn from ``seed``) or a JSON path."""
+    """``"paper"`` (Tables 6-8), ``"paper-eddies-K"`` (the paper scenario with eddy layout
+    ``K``, :func:`~apaa_jax.env.scenarios.paper_eddy_layout`), ``"random"`` (Sec. 6.1, drawn
+    from ``seed``) or a JSON path."""
     if spec == "paper":
         return paper_params()
+    if spec.startswith(EDDY_LAYOUT_PREFIX) and not Path(spec).exists():
+        k = spec[len(EDDY_LAYOUT_PREFIX):]
+        if not k.isdigit() or int(k) < 1:
+            raise ScenarioError(f"--scenario {EDDY_LAYOUT_PREFIX}K needs an integer layout K >= 1, "
+                                f"got '{spec}'")
+        return paper_eddy_layout(int(k))
     if spec == "random":
         return random_params(jax.random.PRNGKey(seed), random_config)
     if not Path(spec).exists():
-        raise ScenarioError(f"--scenario must be 'paper', 'random' or an existing JSON file, got '{spec}'")
+        raise ScenarioError(f"--scenario must be 'paper', '{EDDY_LAYOUT_PREFIX}K' (K >= 1), "
+                            f"'random' or an existing JSON file, got '{spec}'")
     return load_scenario(spec)

@@ -56,6 +56,27 @@ def paper_params(**overrides) -> EnvParams:
     return dataclasses.replace(EnvParams(scenario=paper_scenario()), **overrides)
 
 
+EDDY_LAYOUT_PREFIX = "paper-eddies-"
+"""``paper-eddies-K`` names the paper scenario with eddy layout ``K`` (:func:`paper_eddy_layout`)."""
+
+
+def paper_eddy_layout(layout: int, **overrides) -> EnvParams:
+    """The paper scenario with its eddy centres redrawn: layout ``K >= 1`` draws the four
+    centres uniformly in ``[0, region]^2`` from ``PRNGKey(K)``; every AUV, target, eddy
+    strength and turning sense, and every constant, stays the paper's. Layout 0 is the
+    paper scenario itself. For asking which conclusions depend on where the eddies are (the
+    paper gives no positions)."""
+    if isinstance(layout, bool) or not isinstance(layout, int) or layout < 0:
+        raise ValueError(f"eddy layout must be an integer >= 0, got {layout!r}")
+    params = paper_params(**overrides)
+    if layout == 0:
+        return params
+    sc = params.scenario
+    centres = jax.random.uniform(jax.random.PRNGKey(layout), sc.eddy_center.shape, jnp.float32,
+                                 0.0, float(params.region))
+    return params.replace(scenario=sc.replace(eddy_center=centres))
+
+
 @dataclasses.dataclass(frozen=True)
 class RandomScenarioConfig:
     """Ranges of the random generator (Sec. 6.1, docs/model.md)."""

@@ -19,6 +19,7 @@ from apaa_jax.analysis.curves import (
 from apaa_jax.analysis.intervals import format_mean_sd, format_stat, summarize
 from apaa_jax.analysis.intervals import note as interval_note
 from apaa_jax.analysis.ratios import format_share
+from apaa_jax.analysis.terms import TERM_LABELS, TERMS, gap_by_term
 from apaa_jax.analysis.windows import (
     evaluations_label,
     final_label,
@@ -134,6 +135,42 @@ def amendment_statistics(ev: dict, bounds: dict) -> dict:
         out["amended"][m] = summarize(a, lo, hi)
         out["plain"][m] = summarize(p, lo, hi)
         out["difference"][m] = summarize(a - p, lo - hi, hi - lo)
+    return out
+
+
+def _term_bounds(t: str, bounds: dict) -> tuple[float, float]:
+    """The completion term is the task reward; the other three are penalties (<= 0)."""
+    return bounds["task_reward"] if t == "r_c" else (-np.inf, 0.0)
+
+
+def term_statistics(evals: dict, allocators: dict, plan: dict | None, bounds: dict) -> dict:
+    """Where each method's TCR comes from (:mod:`apaa_jax.analysis.terms`).
+
+    ``evals``: ``{algo: greedy_evaluation(..., with_terms=True)}``; ``allocators``: ``{name:
+    terms of its one episode}``; ``plan``: ``{objective: terms of the plan}`` or None.
+    Returns ``learners`` (``{row: {term or "tcr": summary over seeds}}``, APAA's plain
+    argmax as row ``apaa_plain``), ``allocators`` and ``plans`` (``{name: {term or "tcr":
+    float}}``), and, with a plan and APAA, ``gap``: per term the summary over seeds of the
+    best TCR plan's total minus amended APAA's (``total`` is the TCR gap)."""
+    def floats(terms):
+        row = {t: float(np.asarray(terms[t], float)) for t in TERMS}
+        return {**row, "tcr": sum(row.values())}
+
+    def summaries(terms):
+        row = {t: summarize(np.asarray(terms[t], float), *_term_bounds(t, bounds)) for t in TERMS}
+        row["tcr"] = summarize(sum(np.asarray(terms[t], float) for t in TERMS), *bounds["tcr"])
+        return row
+
+    learners = {}
+    for a, ev in evals.items():
+        learners[a] = summaries(ev["terms"])
+        if ev.get("plain_terms") is not None:
+            learners[f"{a}_plain"] = summaries(ev["plain_terms"])
+    out = {"learners": learners, "allocators": {n: floats(t) for n, t in allocators.items()},
+           "plans": {o: floats(t) for o, t in (plan or {}).items()}, "gap": None}
+    if plan and "apaa" in evals:
+        gap = gap_by_term(evals["apaa"]["terms"], plan["tcr"])
+        out["gap"] = {k: summarize(v) for k, v in gap.items()}
     return out
 
 
@@ -254,6 +291,8 @@ def render_report(settings: dict, r: dict) -> str:
         lines.append(row)
     if notes:
         lines += ["", "No share: " + "; ".join(sorted(set(notes))) + "."]
+    if r.get("terms"):
+        lines += _terms_section(r["terms"], algos, plan, apaa, S)
     if apaa and apaa.get("tables"):
         lines += _tables_section(apaa["tables"], S)
     lines += ["", "## Figures", "",
@@ -304,6 +343,43 @@ def _table9(args, algos, t9, w) -> list[str]:
         lines += ["", f"This run trained {args.episodes} episodes per seed, the paper runs of "
                   "its full length (Table 4): the convergence episodes are of curves of other "
                   "lengths."]
+    return lines
+
+
+def _terms_section(terms: dict, algos, plan, apaa, S: int) -> list[str]:
+    """Each method's TCR split into its reward terms, and what APAA's gap to the plan is."""
+    head = " | ".join(["TCR", *(TERM_LABELS[t] for t in TERMS)])
+    episode = f" (episode {apaa['episode']})" if apaa else ""
+    lines = ["", "## Where the TCR goes: its four reward terms", "",
+             "Team totals over the episode of each reward term (Eqs. 14-17); they add up to "
+             "the TCR (Eq. 18). The completion term is the task reward. Learners: one greedy "
+             f"episode of every seed's final state{episode}, mean [interval] over "
+             f"{plural(S, 'seed')} (a single episode, so not Table 10's window); plans and "
+             "allocators: their one deterministic episode. "
+             + interval_note([v for row in terms["learners"].values() for v in row.values()]),
+             "", f"| method | {head} |", "|---|" + "---:|" * (len(TERMS) + 1)]
+    names = {a: ("APAA amended" if a == "apaa" else a.upper()) for a in algos}
+    names.update({f"{a}_plain": f"{a.upper()} plain argmax" for a in algos})
+    for o, row in terms["plans"].items():
+        label = "TCR" if o == "tcr" else "task reward"
+        lines.append(f"| best {label} plan (beam width {plan['width']}) | "
+                     + " | ".join(f"{row[k]:.1f}" for k in ("tcr", *TERMS)) + " |")
+    for name, row in terms["learners"].items():
+        lines.append(f"| {names[name]} | "
+                     + " | ".join(format_stat(row[k]) for k in ("tcr", *TERMS)) + " |")
+    for name, row in terms["allocators"].items():
+        lines.append(f"| {name} | " + " | ".join(f"{row[k]:.1f}" for k in ("tcr", *TERMS)) + " |")
+    gap = terms.get("gap")
+    if gap:
+        total = gap["total"]["mean"]
+        parts = []
+        for t in sorted(TERMS, key=lambda t: -gap[t]["mean"]):
+            share = f", {gap[t]['mean'] / total:.0%} of it" if total > 0 else ""
+            parts.append(f"{TERM_LABELS[t]} {format_stat(gap[t])}{share}")
+        lines += ["", f"APAA's gap to the best TCR plan, per seed the plan's total minus "
+                  f"amended APAA's: {format_stat(gap['total'])} in all; by term, largest "
+                  "first: " + "; ".join(parts) + ". A negative part is a term where APAA does "
+                  "better than the plan."]
     return lines
 
 

@@ -169,15 +169,18 @@ def train_and_report(config, params, out, scenario_label: str, *, resume=False,
     return write_run_reports(result, scenario_label, say)
 
 
-def greedy_evaluation(result, advance=None, with_plain_trajectory: bool = False) -> dict:
+def greedy_evaluation(result, advance=None, with_plain_trajectory: bool = False,
+                      with_terms: bool = False) -> dict:
     """One greedy (``eps = 0``) episode of every seed on the run's scenario, and the best
     seed's trajectory.
 
     Returns ``{"metrics": per-seed EpisodeMetrics, "plain": the plain Q argmax's (APAA) or
     None, "best_seed", "episodes", "label", "trajectory": trajectory dict of the best
     seed}``, and with ``with_plain_trajectory`` (APAA) also ``plain_best_seed`` and
-    ``plain_trajectory``, the plain argmax's best seed; ``advance(1)`` is called after each
-    of its compiled steps (a progress bar)."""
+    ``plain_trajectory``, the plain argmax's best seed; with ``with_terms``, ``terms`` (and
+    for APAA ``plain_terms``): every seed's team totals of the four reward terms of the same
+    episode (:func:`apaa_jax.analysis.terms.reward_terms`, ``{term: (S,) array}``).
+    ``advance(1)`` is called after each of its compiled steps (a progress bar)."""
     import jax
 
     from apaa_jax.env.trajectory import trajectory_to_dict
@@ -208,6 +211,21 @@ def greedy_evaluation(result, advance=None, with_plain_trajectory: bool = False)
     if plain is not None and with_plain_trajectory:
         out["plain_best_seed"], out["plain_trajectory"] = best_trajectory(
             plain.metrics, train.agent.plain_greedy)
+    if with_terms:
+        from apaa_jax.analysis.terms import reward_terms
+
+        def seed_terms(greedy=None):
+            def one(agent_state):
+                policy = agent_policy(train.agent, agent_state, greedy)
+                actions = rollout(jax.random.PRNGKey(0), params, policy)[2].actions
+                return reward_terms(params, actions)
+            terms = jax.jit(jax.vmap(one))(rs.agent)
+            step(1)
+            return {t: np.asarray(v) for t, v in terms.items()}
+
+        out["terms"] = seed_terms()
+        if plain is not None:
+            out["plain_terms"] = seed_terms(train.agent.plain_greedy)
     return out
 
 
