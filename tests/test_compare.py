@@ -101,6 +101,7 @@ def test_compare_writes_every_file(comparison):
     report = (comparison / "report.md").read_text()
     assert "share of plan task reward" in report and "| coalition |" in report
     assert "Where the TCR goes" in report and "gap to the best TCR plan" in report
+    assert "| TCR (all terms) |" in report and "The plan gains most on the" in report
     for needle in ("Table 10", "Table 9", "Convergence", "where we agree", "fig7_tcr.png",
                    "| APAA |", "| PPO |", "117", "3.77", "convergence time",
                    "| APAA plain argmax |", "with and without the amendment",

@@ -371,15 +371,20 @@ def _terms_section(terms: dict, algos, plan, apaa, S: int) -> list[str]:
         lines.append(f"| {name} | " + " | ".join(f"{row[k]:.1f}" for k in ("tcr", *TERMS)) + " |")
     gap = terms.get("gap")
     if gap:
-        total = gap["total"]["mean"]
-        parts = []
-        for t in sorted(TERMS, key=lambda t: -gap[t]["mean"]):
-            share = f", {gap[t]['mean'] / total:.0%} of it" if total > 0 else ""
-            parts.append(f"{TERM_LABELS[t]} {format_stat(gap[t])}{share}")
-        lines += ["", f"APAA's gap to the best TCR plan, per seed the plan's total minus "
-                  f"amended APAA's: {format_stat(gap['total'])} in all; by term, largest "
-                  "first: " + "; ".join(parts) + ". A negative part is a term where APAA does "
-                  "better than the plan."]
+        plan_row, apaa_row = terms["plans"]["tcr"], terms["learners"]["apaa"]
+        lines += ["", "APAA's gap to the best TCR plan: per seed, the plan's total of each term "
+                  "minus amended APAA's, mean [interval] over seeds. A positive gap is a term "
+                  "where the plan does better; a negative one, where APAA does.", "",
+                  "| term | best TCR plan | APAA amended | plan - APAA |", "|---|---:|---:|---:|"]
+        for k in ("tcr", *TERMS):
+            label = "TCR (all terms)" if k == "tcr" else TERM_LABELS[k]
+            lines.append(f"| {label} | {plan_row[k]:.1f} | {format_stat(apaa_row[k])} | "
+                         f"{format_stat(gap['total' if k == 'tcr' else k])} |")
+        worst = max(TERMS, key=lambda t: gap[t]["mean"])
+        better = [TERM_LABELS[t] for t in TERMS if gap[t]["mean"] < 0]
+        lines += ["", f"The plan gains most on the {TERM_LABELS[worst]} term "
+                  f"({gap[worst]['mean']:.1f}, against a TCR gap of {gap['total']['mean']:.1f})"
+                  + (f"; APAA does better on {', '.join(better)}." if better else ".")]
     return lines
 
 
