@@ -176,6 +176,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace results with other settings")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
+    p = add("orderings", help="which orderings of several compare runs survive: the same "
+            "learners on other scenarios (e.g. eddy layouts), pair by pair",
+            description="Read the compare_results.json of several `compare` runs of the same "
+            "learners on different scenarios (the first is the reference) and write "
+            "orderings.md and orderings.json: per metric each scenario's order, and every pair "
+            "of learners as the reference orders it, with whether it holds on every scenario "
+            "and in the paper's Table 10 (docs/results.md).")
+    p.add_argument("--compare", nargs="+", required=True, metavar="NAME=DIR",
+                   help="at least 2 compare runs: a name and the folder (or the "
+                   "compare_results.json) of each, the reference first")
+    p.add_argument("--out", required=True, help="folder to write orderings.md and orderings.json")
+    p.add_argument("--overwrite", action="store_true", help="replace existing orderings files")
+
     p = add("study", help="sweep one config field over several values, same seeds each; "
             "a table and a figure against the value",
             description="Train one learner for every value of one config field (--param, "
@@ -320,6 +333,7 @@ COMMANDS = {
     "sweep": ("experiments.sweep_cmd", "run_sweep"),
     "generalize": ("experiments.generalize_cmd", "run_generalize"),
     "study": ("experiments.study_cmd", "run_study"),
+    "orderings": ("experiments.orderings_cmd", "run_orderings"),
     "evaluate": ("experiments.evaluate_cmd", "run_evaluate"),
     "plan": ("experiments.plan_cmd", "run_plan"),
     "rollout": ("experiments.rollout_cmd", "run_rollout"),
