@@ -28,7 +28,8 @@ from apaa_jax.training.rollout import rollout
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="paper", help="'paper' or a scenario JSON file")
+    ap.add_argument("--scenario", default="paper", help="'paper', 'paper-eddies-K' (its eddies "
+                    "redrawn, docs/model.md) or a scenario JSON file")
     ap.add_argument("--episodes", type=int, default=1000, help="episodes to play (>= 1)")
     ap.add_argument("--seed", type=int, default=0, help="base key of the episode keys")
     ap.add_argument("--out", default=None, help="JSON file to write (optional)")
