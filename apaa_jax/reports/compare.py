@@ -19,7 +19,7 @@ from apaa_jax.analysis.curves import (
 from apaa_jax.analysis.intervals import format_mean_sd, format_stat, summarize
 from apaa_jax.analysis.intervals import note as interval_note
 from apaa_jax.analysis.ratios import format_share
-from apaa_jax.analysis.terms import TERM_LABELS, TERMS, gap_by_term
+from apaa_jax.analysis.terms import TERM_LABELS, TERMS, as_floats, gap_by_term
 from apaa_jax.analysis.windows import (
     evaluations_label,
     final_label,
@@ -153,7 +153,7 @@ def term_statistics(evals: dict, allocators: dict, plan: dict | None, bounds: di
     float}}``), and, with a plan and APAA, ``gap``: per term the summary over seeds of the
     best TCR plan's total minus amended APAA's (``total`` is the TCR gap)."""
     def floats(terms):
-        row = {t: float(np.asarray(terms[t], float)) for t in TERMS}
+        row = as_floats(terms)
         return {**row, "tcr": sum(row.values())}
 
     def summaries(terms):

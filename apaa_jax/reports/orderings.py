@@ -39,6 +39,10 @@ def metric_values(result: dict, key: str) -> dict:
     return out
 
 
+def _cell(x: float) -> str:
+    return f"{x:.1f}" if math.isfinite(x) else "never"
+
+
 def _order(values: dict, higher: bool) -> list[str]:
     return sorted(values, key=lambda a: -values[a] if higher else values[a])
 
@@ -114,8 +118,7 @@ def render(table: dict, sources: dict | None = None) -> str:
             cells = []
             for n in names:
                 v = m["values"][n]
-                fmt = lambda x: "never" if not math.isfinite(x) else f"{x:.1f}"  # noqa: E731
-                cells.append(f"{fmt(v[p['better']])} vs {fmt(v[p['worse']])}"
+                cells.append(f"{_cell(v[p['better']])} vs {_cell(v[p['worse']])}"
                              + ("" if p["holds"][n] else " (no)"))
             paper = {None: "-", True: "same", False: "opposite"}[p["paper"]]
             lines.append(f"| {m['label']} | {p['better'].upper()}{sep[m['higher']]}"
