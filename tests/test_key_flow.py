@@ -9,12 +9,15 @@ the learning step is compared with ``learn`` called on each candidate key.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from apaa_jax.env import EnvParams, make_scenario
+from apaa_jax.env import EnvParams, make_scenario, reset
+from apaa_jax.env.observation import agent_view
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train
 
@@ -128,3 +131,67 @@ def test_init_splits_agent_and_runner_keys(train):
     assert int(rs.episodes) == 0
     assert not _leaves_equal(train.init(jax.random.PRNGKey(6)).agent.params, rs.agent.params)
     assert float(jnp.asarray(rs.agent.epsilon)) == 1.0
+
+
+def test_step_draws_come_from_the_per_step_keys(compiled, rs0):
+    # The loop draws every step's numbers before it runs. Step t of env e must still use
+    # split(fold_in(k_steps, t), E)[e] -> k_act, and the agent's draw from k_act: at eps = 1
+    # the action is the uniform action of that draw.
+    key = jax.random.PRNGKey(11)
+    batch = compiled["collect"](rs0.agent, key, rs0.episodes)
+    _, k_steps = jax.random.split(key)
+    for env in range(E):
+        acts = _valid_actions(batch, env)
+        for t in range(acts.shape[0]):
+            k = jax.random.split(jax.random.fold_in(k_steps, t), E)[env]
+            k_act = jax.random.split(k)[0]
+            _, k_action = jax.random.split(k_act)
+            want = jax.random.randint(k_action, (N_U,), 0, 17, jnp.int32)
+            np.testing.assert_array_equal(acts[t], np.asarray(want), err_msg=f"env {env} t {t}")
+
+
+@pytest.mark.parametrize("algo", ["ddqn", "apaa", "ppo"])
+def test_act_is_act_drawn_on_draw(algo):
+    # act(key) and act_drawn(draw(key)) are one choice in two parts (agents.py); eps = 0.5
+    # takes both branches of epsilon-greedy across the keys.
+    cfg = TrainConfig(algo=algo, episodes=8, num_envs=E, eps0=0.5, hidden=8, layers=1,
+                      batch_size=8, buffer_size=128)
+    tr = make_train(cfg, _params())
+    rs = tr.init(jax.random.PRNGKey(2))
+    obs, state = reset(None, _params())
+    view = agent_view(state, obs)
+    episode = jnp.asarray(3, jnp.int32)
+    act = jax.jit(lambda k: tr.agent.act(rs.agent, k, view, episode, _params()))
+    drawn = jax.jit(lambda k: tr.agent.act_drawn(rs.agent, tr.agent.draw(k, N_U), view, episode,
+                                                 _params()))
+    seen = set()
+    for i in range(12):
+        k = jax.random.PRNGKey(100 + i)
+        a, b = np.asarray(act(k)), np.asarray(drawn(k))
+        np.testing.assert_array_equal(a, b)
+        seen.update(a.tolist())
+    assert len(seen) >= 3  # the keys matter
+
+
+def test_round_samples_each_update_from_its_own_key():
+    # train_round draws the G uniform batches of a round at once; each update must still
+    # use its own key of split(key, G), in order, as the one-at-a-time update does.
+    cfg = dataclasses.replace(CFG, updates_per_round=3)
+    tr = make_train(cfg, _params())
+    learner = tr.agent.learner
+    rs = tr.init(jax.random.PRNGKey(4))
+    batch = jax.jit(tr.collect)(rs.agent, jax.random.PRNGKey(9), rs.episodes)
+    state = jax.jit(tr.agent.store)(rs.agent, batch)
+    key = jax.random.PRNGKey(21)
+    got = jax.jit(learner.train_round)(state, key)
+    want = state
+    update = jax.jit(learner.update)
+    for k in jax.random.split(key, 3):
+        want = update(want, k)
+    want = want.replace(epsilon=jnp.maximum(want.epsilon * learner.eps_decay, learner.eps_min))
+    assert _leaves_equal(got, want)
+    # ... and the order matters: the same keys reversed give another state.
+    other = state
+    for k in jax.random.split(key, 3)[::-1]:
+        other = update(other, k)
+    assert not _leaves_equal(got.params, other.params)

@@ -7,7 +7,6 @@ static configuration (network shape, optimiser, batch size).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -51,7 +50,6 @@ class DDQN:
     eps0: float
     eps_decay: float
     updates_per_round: int
-    sample: Callable = rb.sample_uniform
     prioritized: bool = False
     """Proportional prioritized replay (docs/training.md) instead of uniform sampling."""
     per_alpha: float = per.ALPHA
@@ -100,25 +98,36 @@ class DDQN:
 
     def apply_gradients(self, state: DQNState, grads) -> DQNState:
         """One optimiser step, then the periodic target copy (every ``target_period`` updates)."""
-        upd, opt_state = self.optimizer.update(grads, state.opt_state, state.params)
-        params = optax.apply_updates(state.params, upd)
+        with jax.named_scope("optimizer"):
+            upd, opt_state = self.optimizer.update(grads, state.opt_state, state.params)
+            params = optax.apply_updates(state.params, upd)
         updates = state.updates + 1
         copy = (updates % self.target_period) == 0
-        target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), params, state.target_params)
+        with jax.named_scope("target_copy"):
+            target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), params, state.target_params)
         return state.replace(params=params, target_params=target, opt_state=opt_state, updates=updates)
+
+    def update_on(self, state: DQNState, idx) -> DQNState:
+        """One double-Q update on the uniform batch in pool slots ``idx``."""
+        with jax.named_scope("sample"):
+            batch = rb.gather(state.buffer, idx)
+        with jax.named_scope("gradient"):
+            grads, _ = jax.grad(self.loss, has_aux=True)(state.params, state.target_params, batch)
+        return self.apply_gradients(state, grads)
 
     def update(self, state: DQNState, key) -> DQNState:
         """One double-Q update on a fresh batch (uniform, or prioritized with importance
         weights and priority update for PER)."""
         if not self.prioritized:
-            batch = self.sample(state.buffer, key, self.batch_size)
-            grads, _ = jax.grad(self.loss, has_aux=True)(state.params, state.target_params, batch)
-            return self.apply_gradients(state, grads)
+            return self.update_on(state, rb.sample_indices(state.buffer, key, self.batch_size))
         beta = per.beta_schedule(state.updates / self.total_updates, self.per_beta0, self.per_beta1)
-        batch, idx, weights = per.sample_prioritized(state.buffer, key, self.batch_size, beta)
-        grads, td = jax.grad(self.loss, has_aux=True)(state.params, state.target_params, batch,
-                                                       weights)
-        pool = per.update_priorities(state.buffer, idx, td, self.per_alpha, self.per_eps)
+        with jax.named_scope("sample"):
+            batch, idx, weights = per.sample_prioritized(state.buffer, key, self.batch_size, beta)
+        with jax.named_scope("gradient"):
+            grads, td = jax.grad(self.loss, has_aux=True)(state.params, state.target_params, batch,
+                                                           weights)
+        with jax.named_scope("priorities"):
+            pool = per.update_priorities(state.buffer, idx, td, self.per_alpha, self.per_eps)
         return self.apply_gradients(state.replace(buffer=pool), grads)
 
     def store(self, state: DQNState, batch: rb.Transition, mask) -> DQNState:
@@ -130,16 +139,35 @@ class DDQN:
         """``G`` updates, each on its own batch, then ``eps <- max(eps_min, beta eps)``
         (Eq. 34)."""
         keys = jax.random.split(key, self.updates_per_round)
-        state, _ = jax.lax.scan(lambda s, k: (self.update(s, k), None), state, keys)
+        if self.prioritized:
+            state, _ = jax.lax.scan(lambda s, k: (self.update(s, k), None), state, keys)
+        else:
+            # The pool does not change within a round, so its G uniform batches are drawn in
+            # one batch before the updates (the same keys, so the same slots).
+            with jax.named_scope("sample"):
+                idx = jax.vmap(lambda k: rb.sample_indices(state.buffer, k, self.batch_size))(keys)
+            state, _ = jax.lax.scan(lambda s, i: (self.update_on(s, i), None), state, idx)
         return state.replace(epsilon=jnp.maximum(state.epsilon * self.eps_decay, self.eps_min))
+
+    def exploration_draw(self, key, num_auvs: int):
+        """The random numbers one epsilon-greedy choice of ``num_auvs`` AUVs uses, drawn from
+        ``key``: a uniform ``u`` and a uniform action per AUV. Drawn apart from the choice so
+        that the training loop can draw every step's numbers before its step loop."""
+        k_explore, k_action = jax.random.split(key)
+        u = jax.random.uniform(k_explore, (num_auvs,))
+        random_a = jax.random.randint(k_action, (num_auvs,), 0, self.num_actions, jnp.int32)
+        return u, random_a
+
+    def epsilon_greedy_drawn(self, draw, preference, epsilon):
+        """Epsilon-greedy on numbers from :meth:`exploration_draw`: AUV ``i`` takes its uniform
+        action where ``u_i < epsilon``, else ``argmax preference_i``."""
+        u, random_a = draw
+        return jnp.where(u < epsilon, random_a, jnp.argmax(preference, axis=-1).astype(jnp.int32))
 
     def epsilon_greedy(self, key, preference, epsilon):
         """Per AUV: a uniform action with probability ``epsilon``, else ``argmax preference``."""
-        k_explore, k_action = jax.random.split(key)
-        n = preference.shape[0]
-        explore = jax.random.uniform(k_explore, (n,)) < epsilon
-        random_a = jax.random.randint(k_action, (n,), 0, self.num_actions, jnp.int32)
-        return jnp.where(explore, random_a, jnp.argmax(preference, axis=-1).astype(jnp.int32))
+        draw = self.exploration_draw(key, preference.shape[0])
+        return self.epsilon_greedy_drawn(draw, preference, epsilon)
 
 
 def make_optimizer(lr: float, l2: float) -> optax.GradientTransformation:

@@ -62,7 +62,16 @@ def add_masked(buffer: ReplayBuffer, batch: Transition, mask) -> ReplayBuffer:
     )
 
 
+def sample_indices(buffer: ReplayBuffer, key, batch_size: int) -> jnp.ndarray:
+    """``(batch_size,)`` slots drawn uniformly with replacement from the filled ones."""
+    return jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
+
+
+def gather(buffer: ReplayBuffer, idx) -> Transition:
+    """The transitions in slots ``idx``."""
+    return jax.tree.map(lambda x: x[idx], buffer.data)
+
+
 def sample_uniform(buffer: ReplayBuffer, key, batch_size: int) -> Transition:
     """``batch_size`` transitions drawn uniformly with replacement from the filled slots."""
-    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
-    return jax.tree.map(lambda x: x[idx], buffer.data)
+    return gather(buffer, sample_indices(buffer, key, batch_size))

@@ -9,6 +9,11 @@ plugs into one loop:
   the amendment reads, never the whole state), ``episode`` the 1-based number of the episode
   being played (docs/training.md), ``params`` its :class:`~apaa_jax.env.params.EnvParams`
   (the rank-keyed amendment reads the targets' ranks).
+- ``draw(key, num_auvs)`` and ``act_drawn(agent_state, draw, view, episode, params)``: ``act``
+  in two parts, ``act(s, key, ...) == act_drawn(s, draw(key, n), ...)``. ``draw`` depends on
+  the key alone, so the loop draws every step's numbers in one batch before the step loop:
+  on CPU each random draw is a small loop of its own, and a draw per step cost more than the
+  environment step.
 - ``learn(agent_state, key, batch: EpisodeBatch) -> agent_state``: after the ``E`` episodes.
 - ``greedy(agent_state, view, params=None) -> actions``: evaluation policy (``eps = 0``).
 - ``epsilon(agent_state) -> scalar``: for logging.
@@ -79,10 +84,16 @@ class DQNAgent:
     def init(self, key) -> DQNState:
         return self.learner.init(key)
 
-    def act(self, state: DQNState, key, view: AgentView, episode, params=None):
+    def draw(self, key, num_auvs: int):
+        return self.learner.exploration_draw(key, num_auvs)
+
+    def act_drawn(self, state: DQNState, draw, view: AgentView, episode, params=None):
         del episode, params
         q = self.learner.q_values(state.params, view.obs)
-        return self.learner.epsilon_greedy(key, q, state.epsilon)
+        return self.learner.epsilon_greedy_drawn(draw, q, state.epsilon)
+
+    def act(self, state: DQNState, key, view: AgentView, episode, params=None):
+        return self.act_drawn(state, self.draw(key, view.obs.shape[0]), view, episode, params)
 
     def greedy(self, state: DQNState, view: AgentView, params=None):
         del params
@@ -94,7 +105,8 @@ class DQNAgent:
         return self.learner.store(state, flat, mask)
 
     def learn(self, state: DQNState, key, batch: EpisodeBatch) -> DQNState:
-        state = self.store(state, batch)
+        with jax.named_scope("store"):
+            state = self.store(state, batch)
         keys = jax.random.split(key, self.rounds_per_iteration)
         state, _ = jax.lax.scan(lambda s, k: (self.learner.train_round(s, k), None), state, keys)
         return state
@@ -150,9 +162,15 @@ class APAAAgent:
             apam = apam_by_target(apam, ranks)
         return amended_distributions(q, apam, view, active & amend)
 
-    def act(self, state: APAAState, key, view: AgentView, episode, params=None):
+    def draw(self, key, num_auvs: int):
+        return self.dqn.draw(key, num_auvs)
+
+    def act_drawn(self, state: APAAState, draw, view: AgentView, episode, params=None):
         p = self.distribution(state, view, episode, params=params)
-        return self.dqn.learner.epsilon_greedy(key, p, state.dqn.epsilon)
+        return self.dqn.learner.epsilon_greedy_drawn(draw, p, state.dqn.epsilon)
+
+    def act(self, state: APAAState, key, view: AgentView, episode, params=None):
+        return self.act_drawn(state, self.draw(key, view.obs.shape[0]), view, episode, params)
 
     def greedy(self, state: APAAState, view: AgentView, params=None):
         """The APAA policy at eps = 0: argmax of the amended distribution (APAM without the
@@ -172,8 +190,9 @@ class APAAAgent:
         seq = batch.sequences.seq
         if self.amendment.key != "index":
             seq = sequences_to_ranks(seq, batch.target_rank)
-        amend = observe_episodes(self.amendment, state.amend, seq,
-                                 batch.final_state.metrics.tcr, batch.sequences.subtask_reward)
+        with jax.named_scope("amendment"):
+            amend = observe_episodes(self.amendment, state.amend, seq,
+                                     batch.final_state.metrics.tcr, batch.sequences.subtask_reward)
         return APAAState(dqn=self.dqn.learn(state.dqn, key, batch), amend=amend)
 
     def epsilon(self, state: APAAState):
@@ -191,6 +210,14 @@ class PPOAgent:
     def init(self, key) -> PPOState:
         return self.learner.init(key)
 
+    def draw(self, key, num_auvs: int):
+        # The categorical sample's noise is drawn inside distrax; only the key is hoisted.
+        del num_auvs
+        return key
+
+    def act_drawn(self, state: PPOState, draw, view: AgentView, episode, params=None):
+        return self.act(state, draw, view, episode, params)
+
     def act(self, state: PPOState, key, view: AgentView, episode, params=None):
         del episode, params
         return self.learner.act(state, key, view.obs)
@@ -200,7 +227,8 @@ class PPOAgent:
         return self.learner.greedy(state, view.obs)
 
     def learn(self, state: PPOState, key, batch: EpisodeBatch) -> PPOState:
-        return self.learner.update(state, key, batch.transitions, batch.valid)[0]
+        with jax.named_scope("ppo_update"):
+            return self.learner.update(state, key, batch.transitions, batch.valid)[0]
 
     def epsilon(self, state: PPOState):
         del state

@@ -76,22 +76,37 @@ class Train:
             seqs = jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs, *x.shape)),
                                 init_sequences(n_u, n_m))
 
-        def env_step(obs, state, seqs, k, ep, params):
-            k_act, k_env = jax.random.split(k)
-            actions = self.agent.act(agent_state, k_act, agent_view(state, obs), ep, params)
-            nobs, nstate, rew, _, info = step(k_env, state, actions, params)
+        horizon = self.env_params.max_steps
+        # Every step's random numbers, drawn before the loop in one batch: step t of env e
+        # uses split(fold_in(k_steps, t), E)[e] -> (k_act, k_env), and the agent's draw from
+        # k_act. The same keys as drawing inside the step, so the same numbers.
+        with jax.named_scope("draw"):
+            step_keys = jax.vmap(
+                lambda t: jax.random.split(jax.random.fold_in(k_steps, t), num_envs))(
+                jnp.arange(horizon))
+            pair = jax.vmap(jax.vmap(jax.random.split))(step_keys)
+            k_act, k_env = pair[:, :, 0], pair[:, :, 1]
+            draws = jax.vmap(jax.vmap(lambda k: self.agent.draw(k, n_u)))(k_act)
+
+        def env_step(obs, state, seqs, draw, k_env, ep, params):
+            with jax.named_scope("act"):
+                actions = self.agent.act_drawn(agent_state, draw, agent_view(state, obs), ep,
+                                               params)
+            with jax.named_scope("env_step"):
+                nobs, nstate, rew, _, info = step(k_env, state, actions, params)
             if seqs is not None:
-                seqs = record_step(seqs, info["salvagers"], rew, info["valid"])
+                with jax.named_scope("task_sequences"):
+                    seqs = record_step(seqs, info["salvagers"], rew, info["valid"])
             discount = jnp.where(info["terminated"], 0.0, gamma) * jnp.ones_like(rew)
             tr = Transition(obs=obs, action=actions, reward=rew, next_obs=nobs, discount=discount)
             return nobs, nstate, seqs, tr, info["valid"]
 
         # Shapes of one step's outputs, to preallocate the (T, E, ...) record.
-        vstep = jax.vmap(env_step, in_axes=(0, 0, 0, 0, 0, p_axis))
+        vstep = jax.vmap(env_step, in_axes=(0, 0, 0, 0, 0, 0, p_axis))
+        at = lambda tree, t: jax.tree.map(lambda x: x[t], tree)  # noqa: E731
         proto = jax.eval_shape(
-            lambda: vstep(obs, state, seqs, jax.random.split(k_steps, num_envs), episode, params)
+            lambda: vstep(obs, state, seqs, at(draws, 0), k_env[0], episode, params)
         )
-        horizon = self.env_params.max_steps
         record = jax.tree.map(lambda x: jnp.zeros((horizon, *x.shape), x.dtype), proto[3:])
 
         def cond(carry):
@@ -101,10 +116,11 @@ class Train:
 
         def body(carry):
             t, obs, state, seqs, rec = carry
-            keys = jax.random.split(jax.random.fold_in(k_steps, t), num_envs)
-            nobs, nstate, nseqs, tr, valid = vstep(obs, state, seqs, keys, episode, params)
-            rec = jax.tree.map(lambda r, x: jax.lax.dynamic_update_index_in_dim(r, x, t, 0),
-                               rec, (tr, valid))
+            nobs, nstate, nseqs, tr, valid = vstep(obs, state, seqs, at(draws, t), k_env[t],
+                                                   episode, params)
+            with jax.named_scope("record"):
+                rec = jax.tree.map(lambda r, x: jax.lax.dynamic_update_index_in_dim(r, x, t, 0),
+                                   rec, (tr, valid))
             return t + 1, nobs, nstate, nseqs, rec
 
         _, _, final, seqs, (tr, valid) = jax.lax.while_loop(
@@ -128,8 +144,10 @@ class Train:
         """One compiled training iteration: E episodes, then ``learn``."""
         key, k_collect, k_learn = jax.random.split(rs.key, 3)
         eps = self.agent.epsilon(rs.agent)
-        batch = self.collect(rs.agent, k_collect, rs.episodes)
-        agent_state = self.agent.learn(rs.agent, k_learn, batch)
+        with jax.named_scope("collect"):
+            batch = self.collect(rs.agent, k_collect, rs.episodes)
+        with jax.named_scope("learn"):
+            agent_state = self.agent.learn(rs.agent, k_learn, batch)
         out = {"metrics": batch.final_state.metrics, "epsilon": jnp.full((self.config.num_envs,), eps)}
         if batch.scenario_key is not None:
             out["scenario_key"] = batch.scenario_key
