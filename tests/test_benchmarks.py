@@ -122,7 +122,13 @@ def test_bench_train_quick_writes_every_field(tmp_path):
     # every learner's full-size numbers come from the benchmark itself.
     bench_train.main(["--quick", "--algos", "ddqn", "ppo", "--out", str(out)])
     data = json.loads(out.read_text())
-    assert {"machine", "jax", "cpus", "grid", "protocol", "sweep"} <= set(data)
+    assert {"machine", "jax", "cpus", "update_floor", "grid", "protocol", "sweep"} <= set(data)
+    # The update floor at each S of the grid; a seed-episode's floor is G updates.
+    (floor,) = data["update_floor"]
+    assert floor["seeds"] == 1 and floor["updates_per_round"] == 3
+    assert floor["ms_per_seed_episode"] == pytest.approx(3 * floor["ms_per_seed_update"])
+    assert floor["ms_per_seed_update"] == pytest.approx(
+        floor["run_s"] * 1e3 / floor["updates_per_seed"])
     # --quick times E = 1 with one seed for every algorithm, in the order given.
     assert [(r["algo"], r["envs"], r["seeds"]) for r in data["grid"]] == [
         ("ddqn", 1, 1), ("ppo", 1, 1)]
@@ -133,6 +139,9 @@ def test_bench_train_quick_writes_every_field(tmp_path):
                       "env_steps_per_s", "updates_per_s", "ratio_to_first_E1_S1", "cost_vs_ddqn"):
             assert field in r and r[field] == r[field], field  # present and not NaN
         assert r["episodes_per_s"] > 0
+        # E = 1: the time per seed-episode over G floors at the same S.
+        assert r["ratio_to_floor"] == pytest.approx(
+            1e3 / r["episodes_per_s"] / floor["ms_per_seed_episode"])
     # One paper-protocol row per algorithm with the paper's Table 9 hours beside it.
     assert [r["algo"] for r in data["protocol"]] == ["ddqn", "ppo"]
     for r in data["protocol"]:
@@ -146,6 +155,66 @@ def test_bench_train_quick_writes_every_field(tmp_path):
     assert data["sweep"][2]["cost_vs_one_block"] == 1.0
     for r in data["sweep"]:
         assert r["seed_episodes_per_s"] > 0 and r["extrapolated_full_protocol_s"] > r["compile_s"]
+        # The 64-seed sweep: the same run part, 64 / S times over.
+        run = r["extrapolated_full_protocol_s"] - r["compile_s"]
+        assert r["extrapolated_target_sweep_s"] == pytest.approx(
+            r["compile_s"] + run * 64 / r["seeds"])
+        assert r["workers"] == 1
+
+
+def test_profile_self_times_subtract_nested_events():
+    from benchmarks import profile_train
+
+    # One thread: a while (0-100 us) holding a fusion (10-30) and a call (40-90) that holds
+    # a fusion (50-60); another thread's fusion (0-5) and runtime events are apart.
+    ev = [
+        {"ph": "X", "name": "while.1", "tid": 1, "ts": 0, "dur": 100},
+        {"ph": "X", "name": "fusion.a", "tid": 1, "ts": 10, "dur": 20},
+        {"ph": "X", "name": "call.2", "tid": 1, "ts": 40, "dur": 50},
+        {"ph": "X", "name": "fusion.a", "tid": 1, "ts": 50, "dur": 10},
+        {"ph": "X", "name": "fusion.b", "tid": 2, "ts": 0, "dur": 5},
+        {"ph": "X", "name": "ThunkExecutor::Execute", "tid": 1, "ts": 0, "dur": 200},
+        {"ph": "i", "name": "fusion.c", "tid": 1, "ts": 3},
+    ]
+    got = profile_train.self_times(ev)
+    assert dict(got) == {"while.1": 30, "fusion.a": 30, "call.2": 40, "fusion.b": 5}
+
+
+def test_profile_scopes_come_from_the_op_names():
+    from benchmarks import profile_train
+
+    scope = profile_train.scope_of
+    assert scope("jit(f)/vmap()/while/body/collect/while/body/vmap(env_step)/add") == "env_step"
+    assert scope("jit(f)/while/body/learn/sample/transpose(jvp(gradient))/dot") == "gradient"
+    assert scope("jit(f)/while/body/collect/while") == "step_loop"
+    assert scope("jit(f)/while/body/collect/swapaxes") == "collect (other)"
+    assert scope("jit(f)/learn/cond") == "learn (other)"
+    assert scope("jit(f)/add") == "other" and scope("") is None
+    hlo = """HloModule m, is_scheduled=true
+
+%fused_computation.1 (p: f32[3]) -> f32[3] {
+  %p = f32[3]{0} parameter(0)
+  ROOT %m = f32[3]{0} multiply(%p, %p), metadata={op_name="jit(f)/collect/while/body/vmap(act)/mul"}
+}
+
+%body.2 (a: f32[3]) -> f32[3] {
+  %a = f32[3]{0} parameter(0)
+  %fusion.5 = f32[3]{0} fusion(%a), kind=kLoop, calls=%fused_computation.1
+  %add.6 = f32[3]{0} add(%a, %a), metadata={op_name="jit(f)/collect/while/body/vmap(env_step)/add"}
+  %add.7 = f32[3]{0} add(%a, %a), metadata={op_name="jit(f)/collect/while/body/vmap(env_step)/add"}
+  ROOT %dot.8 = f32[3]{0} dot(%a, %a), lhs_contracting_dims={0}, rhs_contracting_dims={0}
+}
+
+ENTRY %main.9 (x: f32[3]) -> f32[3] {
+  %x = f32[3]{0} parameter(0)
+  ROOT %dot.10 = f32[3]{0} dot(%x, %x), lhs_contracting_dims={0}, rhs_contracting_dims={0}
+}
+"""
+    got = profile_train.thunk_scopes(hlo)
+    # A fusion takes its computation's phase; a nameless dot in the step loop is the
+    # Q-network's, elsewhere the gradient's.
+    assert got["fusion.5"] == "act" and got["add.6"] == "env_step"
+    assert got["dot.8"] == "act" and got["dot.10"] == "gradient"
 
 
 @pytest.mark.parametrize("num_auvs", [3, 8])
