@@ -305,7 +305,8 @@ def host_loop(algo: str, episodes: int) -> dict:
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--algos", nargs="+", default=["ddqn", "apaa"])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 8, 64])
+    ap.add_argument("--seeds", type=int, nargs="*", default=[1, 8, 64],
+                    help="seed counts of the phase cells (none: only the host loop)")
     ap.add_argument("--seed-episodes", type=int, default=64,
                     help="seed-episodes timed per phase and cell (at least 2 per seed)")
     ap.add_argument("--repeats", type=int, default=3)
