@@ -230,7 +230,7 @@ def profile_cell(algo: str, seeds: int, seed_episodes: int, repeats: int) -> dic
         if needs == "rs":
             args = (rs,)
         elif needs == "dqn+batch":
-            args = (jax.tree.map(lambda x: x, dqn_state_of(rs.agent)), batch)
+            args = (dqn_state_of(rs.agent), batch)
         else:
             if dqn_full is None:
                 store = jax.jit(jax.vmap(lambda a, b: (train.agent.dqn if hasattr(train.agent, "dqn")
