@@ -19,6 +19,11 @@ same run, the plain-Python single-environment loop :func:`benchmarks.numpy_env.s
 (the MATLAB-style baseline) runs a fixed number of steps, resetting when an episode ends.
 Peak resident memory is ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` after each row.
 
+``xla_flag_rows``: the two JAX rows again, in a child process started with ``--xla-flags``
+appended to ``XLA_FLAGS`` (default :data:`NO_YNN_REDUCE`: XLA:CPU's YNNPACK fusions of
+reductions off), with the speed-up over the default rows of this run. ``--xla-flags ""``
+skips them. XLA flags are read once per process, hence the child.
+
     python benchmarks/bench_env.py --models [vortex double_gyre moving_eddies grid grid_frames]
                                    [--sizes 1024] [--out benchmarks/results/env_currents.json]
 
@@ -54,6 +59,10 @@ DEFAULT_SIZES = [1, 64, 1024, 4096, 16384]
 QUICK_SIZES = [1, 8]
 NUMPY_SINGLE_STEPS = 2000
 NUMPY_BATCH_WORK = 200_000  # env-steps per vectorized NumPy timing at most
+NO_YNN_REDUCE = "--xla_cpu_experimental_ynn_fusion_type=dot"
+"""XLA flag that leaves YNNPACK only the dot fusions: jax 0.10's default also hands it
+reductions, and its fusion of the one-hot action select takes a third of the step
+(docs/performance.md). Not set by the package: it changes training results in the last bits."""
 
 
 CURRENT_MODELS = ["vortex", "double_gyre", "moving_eddies", "grid", "grid_frames"]
@@ -296,9 +305,15 @@ def main(argv=None) -> dict:
     ap.add_argument("--quick", action="store_true", help="tiny sizes and steps (smoke test)")
     ap.add_argument("--models", nargs="*", default=None, choices=CURRENT_MODELS,
                     help="time each current model instead (all when none named)")
+    ap.add_argument("--xla-flags", default=NO_YNN_REDUCE,
+                    help="XLA flags of the xla_flag_rows child run ('' = no such rows)")
+    ap.add_argument("--jax-only", action="store_true",
+                    help="only the two JAX rows (the child run of --xla-flags)")
     args = ap.parse_args(argv)
     if args.models is not None:
         return main_models(args)
+    if args.jax_only:
+        return main_jax_only(args)
     sizes = args.sizes or (QUICK_SIZES if args.quick else DEFAULT_SIZES)
     steps = args.steps or (10 if args.quick else 100)
     repeats = 1 if args.quick else args.repeats
@@ -327,6 +342,7 @@ def main(argv=None) -> dict:
         "machine": machine_info(),
         "jax": jax.__version__,
         "settings": {"sizes": sizes, "steps": steps, "repeats": repeats, "quick": args.quick,
+                     "xla_flags": os.environ.get("XLA_FLAGS", ""),
                      "numpy_single_steps": single_steps,
                      "numpy_batch_work_cap": NUMPY_BATCH_WORK, "numpy_dtype": "float32",
                      "random_actions": "one threefry word per env, N_u base-17 digits; "
@@ -339,14 +355,63 @@ def main(argv=None) -> dict:
                           "run_s": r["numpy_vectorized_run_s"],
                           "env_steps_per_s": r["numpy_vectorized_steps_per_s"]} for r in rows}},
         "rows": rows,
-        "peak_rss_mb": peak_rss_mb(),
-        "total_s": time.perf_counter() - t_start,
     }
+    if args.xla_flags:
+        result["xla_flag_rows"] = xla_flag_rows(args, sizes, steps, repeats, rows)
+    result["peak_rss_mb"] = peak_rss_mb()
+    result["total_s"] = time.perf_counter() - t_start
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
     print(f"total {result['total_s']:.1f} s, peak RSS {result['peak_rss_mb']:.0f} MiB; wrote {out}")
     return result
+
+
+def jax_rows(params, net_params, sizes, steps, repeats) -> list[dict]:
+    rows = []
+    for e in sizes:
+        c_r, t_r = time_jax(make_jax_run(params, e, steps, "random"), net_params, repeats)
+        c_q, t_q = time_jax(make_jax_run(params, e, steps, "qnet"), net_params, repeats)
+        rows.append({"envs": e, "steps": steps, "jax_random_compile_s": c_r,
+                     "jax_random_steps_per_s": e * steps / t_r, "jax_qnet_compile_s": c_q,
+                     "jax_qnet_steps_per_s": e * steps / t_q})
+    return rows
+
+
+def main_jax_only(args) -> dict:
+    params = paper_params()
+    net = MLP(outputs=NUM_ACTIONS, hidden=64, layers=2)
+    net_params = net.init(jax.random.PRNGKey(0),
+                          jnp.zeros((1, obs_dim(params.num_auvs, params.num_targets))))
+    result = {"xla_flags": os.environ.get("XLA_FLAGS", ""),
+              "rows": jax_rows(params, net_params, args.sizes, args.steps, args.repeats)}
+    Path(args.out).write_text(json.dumps(result, indent=1))
+    return result
+
+
+def xla_flag_rows(args, sizes, steps, repeats, default_rows) -> dict:
+    """The JAX rows in a child process under ``args.xla_flags``, with their ratio to the
+    default rows of this run."""
+    import subprocess
+    import tempfile
+
+    env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} {args.xla_flags}".strip())
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "child.json"
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--jax-only", "--out", str(out),
+               "--steps", str(steps), "--repeats", str(repeats), "--sizes", *map(str, sizes)]
+        subprocess.run(cmd, env=env, check=True)
+        child = json.loads(out.read_text())
+    base = {r["envs"]: r for r in default_rows}
+    print(f"with XLA_FLAGS={child['xla_flags']!r}:")
+    for r in child["rows"]:
+        b = base[r["envs"]]
+        r["ratio_random_to_default"] = r["jax_random_steps_per_s"] / b["jax_random_steps_per_s"]
+        r["ratio_qnet_to_default"] = r["jax_qnet_steps_per_s"] / b["jax_qnet_steps_per_s"]
+        print(f"{r['envs']:>7} {r['jax_random_steps_per_s']:>12,.0f} {r['jax_qnet_steps_per_s']:>12,.0f}"
+              f"   x{r['ratio_random_to_default']:.2f} / x{r['ratio_qnet_to_default']:.2f} of default",
+              flush=True)
+    return child
 
 
 def main_models(args) -> dict:

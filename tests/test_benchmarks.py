@@ -88,6 +88,16 @@ def test_bench_env_quick_writes_every_field(quick_json):
         assert ROW_FIELDS <= set(r)
         assert r["jax_random_steps_per_s"] > 0 and r["jax_qnet_steps_per_s"] > 0
         assert str(r["envs"]) in res["baselines"]["numpy_vectorized"]
+    # The child run under the extra XLA flag: same sizes, its flag recorded, ratios to the
+    # default rows of the same run.
+    flagged = res["xla_flag_rows"]
+    assert bench_env.NO_YNN_REDUCE in flagged["xla_flags"]
+    assert bench_env.NO_YNN_REDUCE not in res["settings"]["xla_flags"]
+    assert [r["envs"] for r in flagged["rows"]] == bench_env.QUICK_SIZES
+    for r, base in zip(flagged["rows"], res["rows"]):
+        assert r["ratio_random_to_default"] == pytest.approx(
+            r["jax_random_steps_per_s"] / base["jax_random_steps_per_s"])
+        assert r["ratio_qnet_to_default"] > 0
 
 
 def test_readme_table_replaces_between_markers(quick_json, tmp_path, capsys):
