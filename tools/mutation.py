@@ -13,8 +13,22 @@ caches before every test of mutmut's in-process runs (its coverage "stats" run a
 earlier test is not traced again, so without it mutmut would not see that a later test calls
 the code and would skip that test for the function's mutants.
 
+Two runners:
+
+* ``--runner inprocess`` (the default): mutmut generates the mutants, then one long-lived
+  Python process tests them all. mutmut's trampolines pick the active mutant at call time
+  (``set_mutant_under_test``), so between mutants it only clears JAX's trace caches and calls
+  ``pytest.main`` on the subset again: no JAX import and no test collection per mutant, about
+  20x faster than a fresh process each. A watchdog kills a mutant that runs past
+  ``--timeout`` (a mutated loop bound can spin inside a compiled program, where no Python
+  signal reaches it), records it as a timeout (which mutmut counts as killed) and restarts
+  the process at the next mutant. A clean run must pass and a forced failure must fail
+  first, or the run stops.
+* ``--runner mutmut``: ``mutmut run``, a fresh process per mutant (spawn).
+
 At the end it prints mutants, killed and survived per file and the diff of every survivor,
-and writes them to ``<workdir>/summary.json``.
+and writes them to ``<workdir>/summary.json``; the exit codes are also written into
+mutmut's ``.meta`` files, so ``mutmut results`` and ``mutmut show`` read them.
 """
 
 from __future__ import annotations
@@ -25,6 +39,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 try:
@@ -49,6 +64,49 @@ def _fresh_jax_traces():
         jax.clear_caches()
     yield
 '''
+
+
+GENERATE = """
+import os
+from mutmut.__main__ import create_mutants, store_lines_covered_by_tests
+from mutmut.configuration import config, get_mutants_dir
+from mutmut.mutation.trampoline import set_mutant_under_test
+from mutmut.utils.file_utils import copy_also_copy_files, copy_src_dir, setup_source_paths
+set_mutant_under_test("mutant_generation")
+config()
+os.makedirs(get_mutants_dir(), exist_ok=True)
+copy_src_dir()
+copy_also_copy_files()
+setup_source_paths()
+store_lines_covered_by_tests()
+create_mutants(1)
+"""
+"""mutmut's own mutant generation, the first stage of ``mutmut run``."""
+
+RUNNER = """
+import json, os, sys, time
+sys.path.insert(0, os.getcwd())
+import jax
+import pytest
+from mutmut.mutation.trampoline import set_mutant_under_test
+tests, names, log = json.loads(sys.argv[1])
+args = [*tests, "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", "-W", "ignore",
+        "--no-header", "-o", "addopts="]
+with open(log, "a") as out:
+    for name in names:
+        out.write(json.dumps({"start": name, "t": time.time()}) + "\\n")
+        out.flush()
+        set_mutant_under_test(name if name != "clean" else "")
+        jax.clear_caches()
+        t0 = time.time()
+        rc = int(pytest.main(args))
+        out.write(json.dumps({"name": name, "rc": rc, "s": time.time() - t0}) + "\\n")
+        out.flush()
+"""
+"""The long-lived test process of ``--runner inprocess``: ``[tests, mutant names, log]``."""
+
+TIMEOUT_EXIT_CODE = 36
+"""mutmut's exit code for a timeout (counted as killed)."""
 
 
 def _toml_list(items) -> str:
@@ -103,12 +161,72 @@ def summarize(workdir: Path) -> dict:
     return files
 
 
+def _meta_files(workdir: Path) -> list[Path]:
+    return sorted((workdir / "mutants").rglob("*.py.meta"))
+
+
+def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict) -> int:
+    """Generate the mutants with mutmut, then test them all in one process (module doc)."""
+    subprocess.run([sys.executable, "-c", GENERATE], cwd=workdir, env=env, check=True)
+    metas = {m: json.loads(m.read_text()) for m in _meta_files(workdir)}
+    names = [k for d in metas.values() for k in d["exit_code_by_key"]]
+    print(f"{len(names)} mutants in {len(metas)} files; tests: {' '.join(tests)}", flush=True)
+    log = workdir / "inprocess.jsonl"
+    log.unlink(missing_ok=True)
+    results: dict[str, int] = {}
+    todo = ["clean", "fail", *names]
+    t_start = time.time()
+    while todo:
+        proc = subprocess.Popen([sys.executable, "-c", RUNNER, json.dumps([tests, todo, str(log)])],
+                                cwd=workdir / "mutants", env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        current, started = None, time.time()
+        while proc.poll() is None:
+            time.sleep(0.5)
+            for line in log.read_text().splitlines() if log.exists() else []:
+                rec = json.loads(line)
+                if "rc" in rec and rec["name"] not in results:
+                    results[rec["name"]] = rec["rc"]
+                    done = len([n for n in results if n not in ("clean", "fail")])
+                    if done and done % 10 == 0:
+                        print(f"  {done}/{len(names)} tested, {time.time() - t_start:.0f} s",
+                              flush=True)
+                elif "start" in rec and rec["start"] not in results:
+                    if rec["start"] != current:
+                        current, started = rec["start"], rec["t"]
+            if current is not None and current not in results and time.time() - started > timeout:
+                proc.kill()
+                proc.wait()
+                results[current] = TIMEOUT_EXIT_CODE
+                print(f"  {current}: timeout after {timeout:.0f} s", flush=True)
+        for line in log.read_text().splitlines() if log.exists() else []:
+            rec = json.loads(line)
+            if "rc" in rec:
+                results.setdefault(rec["name"], rec["rc"])
+        if proc.returncode not in (0, -9) and current is not None and current not in results:
+            results[current] = proc.returncode  # the process died on this mutant
+        if results.get("clean", 0) != 0:
+            raise SystemExit(f"the unmutated code fails its tests (pytest exit {results['clean']})")
+        if "fail" in results and results["fail"] == 0:
+            raise SystemExit("the forced failure passed: the tests do not run the mutated code")
+        todo = [n for n in todo if n not in results]
+    for meta, data in metas.items():
+        for k in data["exit_code_by_key"]:
+            data["exit_code_by_key"][k] = results.get(k)
+        meta.write_text(json.dumps(data, indent=4))
+    print(f"{len(names)} mutants tested in {time.time() - t_start:.0f} s", flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("module", nargs="?")
     ap.add_argument("--list", action="store_true", help="list the modules and their tests")
     ap.add_argument("--max-children", type=int, default=1)
     ap.add_argument("--workdir", type=Path)
+    ap.add_argument("--runner", choices=("inprocess", "mutmut"), default="inprocess")
+    ap.add_argument("--timeout", type=float, default=120.0,
+                    help="seconds one mutant's tests may take (inprocess runner)")
     args = ap.parse_args(argv)
     if args.list or not args.module:
         base = tomllib.loads((ROOT / "pyproject.toml").read_text())
@@ -119,8 +237,13 @@ def main(argv=None) -> int:
     prepare(args.module, workdir)
     mutmut = Path(sys.executable).with_name("mutmut")
     env = dict(os.environ, PYTHONHASHSEED="0")
-    rc = subprocess.call([str(mutmut), "run", "--max-children", str(args.max_children)],
-                         cwd=workdir, env=env)
+    if args.runner == "inprocess":
+        base = tomllib.loads((ROOT / "pyproject.toml").read_text())
+        tests = base["tool"]["apaa_mutation"]["modules"][args.module]["tests"]
+        rc = run_inprocess(workdir, tests, args.timeout, env)
+    else:
+        rc = subprocess.call([str(mutmut), "run", "--max-children", str(args.max_children)],
+                             cwd=workdir, env=env)
     files = summarize(workdir)
     for path, f in files.items():
         print(f"{path}: {f['mutants']} mutants, {f['killed']} killed, "
