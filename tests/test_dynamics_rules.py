@@ -133,6 +133,23 @@ def test_drift_and_decay_exact_schedule_dissolves_by_step_count():
     np.testing.assert_allclose(gone, [0.0, 1.5], rtol=1e-6)  # the closed one stays
 
 
+def test_drift_and_decay_boundaries_are_strict():
+    # Exactly representable: alpha dt = 0.25, w0 = 4, threshold 0.5 (so 0.5 w0 = 2). A weight
+    # that lands exactly on the threshold stays open (dissolved only when below it).
+    pos, cur = jnp.zeros((1, 2)), jnp.zeros((1, 2))
+    w0, is_open = jnp.asarray([4.0]), jnp.asarray([True])
+    _, w = drift_and_decay(pos, jnp.asarray([3.0]), w0, is_open, cur, 10.0, 0.5, 0.5, 0.5)
+    np.testing.assert_array_equal(w, [2.0])
+    # The exact schedule 1 - alpha dt (t + 1) = 1 - 0.25 * 2 = 0.5 equals the threshold at
+    # t + 1 = 2: not below it, so a heavier target stays; at t + 1 = 3 (0.25) it dissolves.
+    _, w = drift_and_decay(pos, jnp.asarray([4.0]), w0, is_open, cur, 10.0, 0.5, 0.5, 0.5,
+                           steps_done=jnp.float32(2.0))
+    np.testing.assert_array_equal(w, [3.0])
+    _, w = drift_and_decay(pos, jnp.asarray([4.0]), w0, is_open, cur, 10.0, 0.5, 0.5, 0.5,
+                           steps_done=jnp.float32(3.0))
+    np.testing.assert_array_equal(w, [0.0])
+
+
 def test_pairwise_distance_by_hand():
     a = jnp.asarray([[0.0, 0.0], [1.0, 2.0]])
     b = jnp.asarray([[3.0, 4.0], [1.0, 2.0], [-2.0, 0.0]])
@@ -183,3 +200,8 @@ def test_check_actions_accepts_and_names_what_is_wrong():
         act.check_actions([0, 1.5], 2)
     with pytest.raises(ValueError, match=r"step 0, AUV 0 must be an integer"):
         act.check_actions([True, 1], 2)
+    # An integer-valued float is accepted, and the entries after it are still checked.
+    with pytest.raises(ValueError, match=r"step 0, AUV 1 must be in 0..16, got 17"):
+        act.check_actions([1.0, 17], 2)
+    with pytest.raises(ValueError, match=r"step 1, AUV 1 must be an integer in 0..16, got 0.5"):
+        act.check_actions([[2.0, 3.0], [4.0, 0.5]], 2)

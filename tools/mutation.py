@@ -165,11 +165,20 @@ def _meta_files(workdir: Path) -> list[Path]:
     return sorted((workdir / "mutants").rglob("*.py.meta"))
 
 
-def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict) -> int:
-    """Generate the mutants with mutmut, then test them all in one process (module doc)."""
+def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict,
+                  patterns: list[str] | None = None) -> int:
+    """Generate the mutants with mutmut, then test them all in one process (module doc).
+    With ``patterns``, only the mutants whose names match one; the others are left out of
+    the ``.meta`` files' results (``not checked``)."""
+    import fnmatch
+
     subprocess.run([sys.executable, "-c", GENERATE], cwd=workdir, env=env, check=True)
     metas = {m: json.loads(m.read_text()) for m in _meta_files(workdir)}
     names = [k for d in metas.values() for k in d["exit_code_by_key"]]
+    if patterns:
+        names = [n for n in names if any(fnmatch.fnmatch(n, p) or n.endswith(p) for p in patterns)]
+        if not names:
+            raise SystemExit(f"no mutant matches {patterns}")
     print(f"{len(names)} mutants in {len(metas)} files; tests: {' '.join(tests)}", flush=True)
     log = workdir / "inprocess.jsonl"
     log.unlink(missing_ok=True)
@@ -225,6 +234,9 @@ def main(argv=None) -> int:
     ap.add_argument("--max-children", type=int, default=1)
     ap.add_argument("--workdir", type=Path)
     ap.add_argument("--runner", choices=("inprocess", "mutmut"), default="inprocess")
+    ap.add_argument("--mutants", nargs="+", default=None, metavar="PATTERN",
+                    help="test only the mutants whose names match (fnmatch), e.g. the "
+                         "survivors of a previous run (inprocess runner)")
     ap.add_argument("--timeout", type=float, default=120.0,
                     help="seconds one mutant's tests may take (inprocess runner)")
     args = ap.parse_args(argv)
@@ -240,7 +252,7 @@ def main(argv=None) -> int:
     if args.runner == "inprocess":
         base = tomllib.loads((ROOT / "pyproject.toml").read_text())
         tests = base["tool"]["apaa_mutation"]["modules"][args.module]["tests"]
-        rc = run_inprocess(workdir, tests, args.timeout, env)
+        rc = run_inprocess(workdir, tests, args.timeout, env, args.mutants)
     else:
         rc = subprocess.call([str(mutmut), "run", "--max-children", str(args.max_children)],
                              cwd=workdir, env=env)
@@ -252,8 +264,12 @@ def main(argv=None) -> int:
             diff = subprocess.run([str(mutmut), "show", name], cwd=workdir, env=env,
                                   capture_output=True, text=True).stdout
             print(diff)
+        unchecked = sum(s == "not checked" for s in f["other"].values())
+        if unchecked:
+            print(f"    {unchecked} not checked (left out by --mutants)")
         for name, s in f["other"].items():
-            print(f"    {name}: {s}")
+            if s != "not checked":
+                print(f"    {name}: {s}")
     (workdir / "summary.json").write_text(json.dumps(files, indent=1))
     return rc
 
