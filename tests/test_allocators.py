@@ -33,6 +33,8 @@ from apaa_jax.policies.coalition import coalition_plan, coalition_policy
 from apaa_jax.policies.steering import eta, next_target_pos, steer
 from apaa_jax.training.rollout import rollout
 
+pytestmark = pytest.mark.xdist_group("allocators")  # one worker builds the module's shared fixtures
+
 KEY = jax.random.PRNGKey(0)
 CORE = 1.0 - math.exp(-1.0)  # vortex factor (1 - exp(-r2/delta^2)) at r = delta = 1
 STAY, N, NE, E, SE, S, SW, W, NW = range(9)

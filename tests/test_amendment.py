@@ -43,6 +43,8 @@ from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.seed_blocks import blocked
 from experiments.run import main
 
+pytestmark = pytest.mark.xdist_group("amendment")  # one worker builds the module's shared fixtures
+
 ETA = 0.1
 H = -(2 / 3 * np.log(2 / 3) + 1 / 3 * np.log(1 / 3))  # entropy of a (2/3, 1/3) column
 C45 = np.sqrt(0.5)

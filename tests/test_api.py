@@ -15,6 +15,8 @@ import pytest
 
 import apaa_jax as ap
 
+pytestmark = pytest.mark.xdist_group("api")  # one worker builds the module's shared fixtures
+
 ROOT = Path(__file__).resolve().parent.parent
 EXPORTS = ("TrainConfig", "make_train", "run_training", "load_run", "policy_from_run",
            "paper_params", "random_params", "load_scenario", "POLICIES", "evaluate_batch",

@@ -20,6 +20,8 @@ import readme_table  # noqa: E402
 
 from apaa_jax.env import paper_params, reset, step  # noqa: E402
 
+pytestmark = pytest.mark.xdist_group("benchmarks")  # one worker builds the module's shared fixtures
+
 
 def test_numpy_baselines_match_jax_env():
     # float32 like the JAX env: in float64 a borderline salvage (|up - mp| ~ R_c or

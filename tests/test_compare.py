@@ -9,6 +9,8 @@ import pytest
 from experiments.run import main
 from tests.tiny import tiny_scenario
 
+pytestmark = pytest.mark.xdist_group("compare")  # one worker builds the module's shared fixtures
+
 TINY = ["--seeds", "2", "--episodes", "24", "--envs", "4", "--no-progress",
         "--set", "buffer_size=2000", "--set", "batch_size=32", "--set", "eval_every=8",
         "--set", "amend_after=4", "--plan-width", "2"]

@@ -32,6 +32,8 @@ from apaa_jax.training.agents import make_agent
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train, seed_keys
 
+pytestmark = pytest.mark.xdist_group("config_fields")  # one worker builds the module's shared fixtures
+
 N_U, N_M, E, T = 2, 2, 2, 12
 KEY = jax.random.PRNGKey(7)
 BASE = TrainConfig(algo="ddqn", episodes=4, num_envs=E, hidden=8, layers=1, batch_size=8,

@@ -26,6 +26,8 @@ from apaa_jax.training.rollout import rollout
 from apaa_jax.training.runs import PRETRAINED_DIR, policy_from_spec
 from experiments.run import main
 
+pytestmark = pytest.mark.xdist_group("generalist")  # one worker builds the module's shared fixtures
+
 TINY = dict(algo="ppo", network="attention", interface="macro", sizes="2x3", num_envs=8,
             rollout_steps=16, attention_dim=16, attention_heads=2, ppo_minibatches=2,
             ppo_epochs=2, lr=1e-3, eval_scenarios=16, iters_per_call=2)

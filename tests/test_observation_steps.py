@@ -21,6 +21,8 @@ from apaa_jax.env.current import MovingEddies
 from apaa_jax.env.observation import agent_view, obs_dim, observe, observe_view
 from benchmarks.numpy_env import _current_point, from_env_params, reset_single, step_single
 
+pytestmark = pytest.mark.xdist_group("observation_steps")  # one worker builds the module's shared fixtures
+
 KEY = jax.random.PRNGKey(0)
 STEP = jax.jit(step)
 SCALES = dict(obs_speed_scale=2.5, obs_weight_scale=4.0, obs_energy_scale=450.0,

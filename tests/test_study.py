@@ -16,6 +16,8 @@ from apaa_jax.training import metrics_log
 from experiments.run import main
 from tests.tiny import tiny_scenario
 
+pytestmark = pytest.mark.xdist_group("study")  # one worker builds the module's shared fixtures
+
 SMALL = ["--seeds", "2", "--episodes", "16", "--envs", "4", "--no-progress",
          "--set", "buffer_size=500", "--set", "batch_size=16", "--set", "eval_every=8",
          "--set", "hidden=16"]

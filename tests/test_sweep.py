@@ -11,6 +11,8 @@ import pytest
 from experiments.run import main
 from experiments.sweep_cmd import split_seeds
 
+pytestmark = pytest.mark.xdist_group("sweep")  # one worker builds the module's shared fixtures
+
 TINY = ["--episodes", "12", "--envs", "4", "--set", "buffer_size=1000", "--set", "batch_size=16",
         "--set", "eval_every=8"]
 COLUMNS = ("tcr", "task_reward", "energy_used", "collisions", "salvaged", "epsilon")
