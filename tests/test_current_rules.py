@@ -62,6 +62,14 @@ def test_vortex_one_eddy_by_hand():
     np.testing.assert_allclose(c, [[2.0 * 2.0 * E1 / 4.0, 0.0]], rtol=1e-6, atol=1e-7)
 
 
+def test_vortex_reads_each_coordinate_of_the_centre():
+    # Centre (2, 5), G = 1, delta = 1: at (3, 5) (dx, dy) = (1, 0) -> (0, -(1 - e^-1));
+    # at (2, 6) (0, 1) -> (1 - e^-1, 0).
+    c = cur.vortex_current(jnp.asarray([[3.0, 5.0], [2.0, 6.0]]), jnp.asarray([[2.0, 5.0]]),
+                           jnp.asarray([1.0]), 1.0)
+    np.testing.assert_allclose(c, [[0.0, -E1], [E1, 0.0]], rtol=1e-6, atol=1e-7)
+
+
 def test_vortex_eddies_add_up():
     pts = jnp.asarray([[1.0, 2.0], [6.0, 6.5], [2.0, 8.0]])
     centers = jnp.asarray([[2.0, 2.0], [6.0, 6.0], [1.0, 9.0]])
@@ -97,6 +105,11 @@ def test_paper_current_as_printed_by_hand():
     c = cur.paper_current(jnp.asarray([[1.0, 2.0]]), jnp.zeros((2, 2)),
                           jnp.asarray([[-2.0, 3.0], [-2.0, -3.0]]), 1.0)
     np.testing.assert_allclose(c, [[-3.2, -1.6 - 0.8]], rtol=1e-6)
+    # A centre away from the origin, (4, 1), a = (3, 1): at (6, 4) (dx, dy) = (2, 3), f = 13:
+    # c_x = (-6 - 3) / 13, c_y = (-6 - 3) / 13 (sgn(a_y) = 1).
+    c = cur.paper_current(jnp.asarray([[6.0, 4.0]]), jnp.asarray([[4.0, 1.0]]),
+                          jnp.asarray([[3.0, 1.0]]), 1.0)
+    np.testing.assert_allclose(c, [[-9.0 / 13.0, -9.0 / 13.0]], rtol=1e-6)
     # A larger core floors more: delta = 3 gives f = 9 at (1, 2).
     c = cur.paper_current(jnp.asarray([[1.0, 2.0]]), jnp.zeros((1, 2)),
                           jnp.asarray([[-2.0, -3.0]]), 3.0)
@@ -176,6 +189,17 @@ def test_grid_current_linear_in_time():
         uv = np.asarray(cur.grid_current(pts, jnp.float32(t), g))
         np.testing.assert_allclose(uv[:, 0], steady[:, 0] + add, rtol=1e-6, err_msg=str(t))
         np.testing.assert_allclose(uv[:, 1], steady[:, 1] - add, rtol=1e-6, err_msg=str(t))
+
+
+def test_grid_current_later_frames():
+    # Three frames at t = 0, 10, 20: between the second and the third the field blends
+    # frames 1 and 2 (+100 and +200), not frame 0.
+    g = _grid(frames=3)
+    pts = jnp.asarray([[0.5, 1.0], [1.0, 0.0]])
+    steady = np.asarray(cur.grid_current(pts, 0.0, _grid()))
+    for t, add in [(10.0, 100.0), (15.0, 150.0), (17.5, 175.0), (20.0, 200.0), (30.0, 200.0)]:
+        uv = np.asarray(cur.grid_current(pts, jnp.float32(t), g))
+        np.testing.assert_allclose(uv[:, 0], steady[:, 0] + add, rtol=1e-6, err_msg=str(t))
 
 
 def test_time_varying_and_dispatch():
