@@ -851,3 +851,31 @@ def test_motionless_auv_is_never_closer():
                        target_pos=jnp.asarray(rng.uniform(0, 10, (1, 2)).round(2), jnp.float32))
         info = STEP(KEY, s, stay, p)[4]
         assert np.asarray(info["r_m"]).tolist() == [-0.5, -0.5, -0.5]
+
+
+def test_reset_state_is_the_scenario_with_the_documented_dtypes():
+    # The state is float32 apart from int32 counters and bool flags (docs/model.md), and one
+    # step keeps every leaf's dtype and shape (a lax.scan carry must not change type).
+    params = paper_params()
+    sc = params.scenario
+    _, s = RESET(KEY, params)
+    n_u, n_m = params.num_auvs, params.num_targets
+    want = {"t": (jnp.int32, ()), "auv_pos": (jnp.float32, (n_u, 2)),
+            "auv_vel": (jnp.float32, (n_u, 2)), "auv_energy": (jnp.float32, (n_u,)),
+            "target_pos": (jnp.float32, (n_m, 2)), "target_weight": (jnp.float32, (n_m,)),
+            "completed": (jnp.bool_, (n_m,)), "done": (jnp.bool_, ()),
+            "auv_return": (jnp.float32, (n_u,)), "salvages": (jnp.int32, (n_u,))}
+    for name, (dtype, shape) in want.items():
+        leaf = getattr(s, name)
+        assert leaf.dtype == dtype and leaf.shape == shape, (name, leaf.dtype, leaf.shape)
+    assert int(s.t) == 0 and not bool(s.done) and not np.asarray(s.completed).any()
+    np.testing.assert_array_equal(s.auv_pos, sc.auv_pos)
+    np.testing.assert_array_equal(s.auv_energy, sc.auv_energy)
+    np.testing.assert_array_equal(s.target_pos, sc.target_pos)
+    np.testing.assert_array_equal(s.target_weight, sc.target_weight)
+    for z in (s.auv_vel, s.auv_return, s.salvages):
+        np.testing.assert_array_equal(z, np.zeros_like(z))
+    _, s1, _, _, _ = STEP(KEY, s, jnp.asarray([N, E, STAY]), params)
+    for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(s1)):
+        assert a.dtype == b.dtype and a.shape == b.shape
+    assert int(s1.t) == 1
