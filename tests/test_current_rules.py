@@ -202,6 +202,18 @@ def test_grid_current_later_frames():
         np.testing.assert_allclose(uv[:, 0], steady[:, 0] + add, rtol=1e-6, err_msg=str(t))
 
 
+def test_grid_current_at_or_past_the_last_frame_is_that_frame_exactly():
+    # Frames 3.0 then 0.1 everywhere: a + 1 * (b - a) rounds to 0.099999905 in float32, so
+    # only taking b itself gives 0.1 at and after the later frame.
+    uv = np.stack([np.full((2, 3, 2), 3.0, np.float32), np.full((2, 3, 2), 0.1, np.float32)])
+    g = cur.GridCurrent(x=jnp.asarray([0.0, 1.0, 2.0]), y=jnp.asarray([0.0, 2.0]),
+                        t=jnp.asarray([0.0, 10.0]), uv=jnp.asarray(uv))
+    pts = jnp.asarray([[0.5, 1.0], [2.0, 2.0]])
+    for t in (10.0, 25.0):
+        np.testing.assert_array_equal(cur.grid_current(pts, jnp.float32(t), g),
+                                      np.full((2, 2), np.float32(0.1)))
+
+
 def test_time_varying_and_dispatch():
     base = paper_params()
     gyre = base.replace(current_model="double_gyre", current=_gyre())
@@ -258,11 +270,12 @@ def test_speed_bounds_by_hand():
     np.testing.assert_allclose(cur.speed_bound(g5), math.pi * 0.1 * math.sqrt(3.25), rtol=1e-6)
     g2 = base.replace(current_model="double_gyre", current=_gyre(scale=2.0, eps=-0.25))
     np.testing.assert_allclose(cur.speed_bound(g2), math.pi * 0.1 * math.sqrt(10.0), rtol=1e-6)
-    moving = base.replace(current_model="moving_eddies",
+    moving = base.replace(current_model="moving_eddies", core_radius=0.5,
                           current=cur.MovingEddies(velocity=jnp.zeros((4, 2))))
     total = float(np.abs(np.asarray(base.scenario.eddy_strength)).sum())
+    # sum |G| peak / delta, delta = 0.5 (a core radius other than 1 tells / from *).
     np.testing.assert_allclose(cur.speed_bound(moving),
-                               cur.VORTEX_PEAK_SPEED * total / base.core_radius, rtol=1e-6)
+                               cur.VORTEX_PEAK_SPEED * total / 0.5, rtol=1e-6)
     # Grid: the largest node speed, |(12 + 100, -(12 + 100))| in the second frame.
     grid = base.replace(current_model="grid", current=_grid(2))
     np.testing.assert_allclose(cur.speed_bound(grid), 112.0 * math.sqrt(2.0), rtol=1e-6)
