@@ -879,3 +879,54 @@ def test_reset_state_is_the_scenario_with_the_documented_dtypes():
     for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(s1)):
         assert a.dtype == b.dtype and a.shape == b.shape
     assert int(s1.t) == 1
+
+
+def test_a_target_lighter_than_one_can_be_salvaged():
+    # Weight 0.5 under an AUV of power 1 (still water): salvaged at the first step. Any
+    # positive remaining weight makes a target a candidate, not a weight above 1.
+    p = EnvParams(scenario=scenario([[5.0, 5.0]], [[5.0, 5.0], [9.0, 9.0]], weight=0.5))
+    (_, s, _, _, info), = run(p, [[STAY]])
+    np.testing.assert_array_equal(info["completed_now"], [True, False])
+    assert int(s.metrics.salvaged) == 1
+
+
+def test_the_step_reads_a_moving_field_at_the_episode_time():
+    # Drifting eddies: at step t the AUV drifts with the field of the centres moved by
+    # t dt V, as docs/currents.md has it (checked against the plain-Python eddy formula).
+    from apaa_jax.env.current import MovingEddies
+
+    sc = scenario([[4.0, 5.0]], [[9.0, 9.0]], eddy_center=[[5.0, 5.0]], eddy_strength=[1.5])
+    vel = np.asarray([[0.2, -0.1]], np.float32)
+    p = EnvParams(scenario=sc, current_model="moving_eddies", current=MovingEddies(
+        velocity=jnp.asarray(vel)))
+    _, s0 = RESET(KEY, p)
+    for t in (0, 7):
+        s = s0.replace(t=jnp.int32(t))
+        s1 = STEP(KEY, s, jnp.asarray([STAY]), p)[1]
+        centre = np.asarray([5.0, 5.0]) + t * p.dt * vel[0]
+        c = vortex_ref([4.0, 5.0], [centre], [1.5], p.core_radius)
+        close(s1.auv_pos[0], np.asarray([4.0, 5.0]) + p.dt * c, atol=1e-5)
+
+
+def test_moving_closer_is_not_standing_still():
+    # Still water: an AUV that moves NE towards a target is strictly closer, so r_m = 0 even
+    # though both its coordinates changed; one that stays gets the penalty.
+    p = EnvParams(scenario=scenario([[1.0, 1.0], [8.0, 1.0]], [[5.0, 5.0]], power=0.01))
+    (_, _, _, _, info), = run(p, [[NE, STAY]])
+    np.testing.assert_array_equal(info["r_m"], [0.0, -p.move_penalty])
+
+
+def test_a_target_drifting_closer_to_a_pinned_auv_is_closer():
+    # An AUV pinned in the corner (0, 0) by a current pushing it south (clipped: it does not
+    # move) and a target the current carries towards it: the AUV is strictly closer, r_m = 0.
+    # Only a step in which neither the AUV nor any open target moved is "standing still".
+    sc = scenario([[0.0, 0.0]], [[3.0, 1.0]], power=0.01, eddy_center=[[5.0, 0.0]],
+                  eddy_strength=[-2.0])
+    p = EnvParams(scenario=sc)
+    _, s0 = RESET(KEY, p)
+    (_, s1, _, _, info), = run(p, [[STAY]])
+    np.testing.assert_array_equal(s1.auv_pos, s0.auv_pos)  # pinned
+    before = np.linalg.norm(np.asarray(s0.target_pos[0]))
+    after = np.linalg.norm(np.asarray(s1.target_pos[0]))
+    assert after < before  # the target drifted closer
+    np.testing.assert_array_equal(info["r_m"], [0.0])
