@@ -258,22 +258,30 @@ def machine_info() -> dict:
     }
 
 
+def qnet_params(params):
+    """The benchmark Q-network's parameters (``init(PRNGKey(0))``) for ``params``' sizes."""
+    net = MLP(outputs=NUM_ACTIONS, hidden=64, layers=2)
+    return net.init(jax.random.PRNGKey(0),
+                    jnp.zeros((1, obs_dim(params.num_auvs, params.num_targets))))
+
+
+def jax_row(params, net_params, num_envs, num_steps, repeats) -> dict:
+    """The two JAX rows (random and Q-network actions) at one batch size."""
+    c_r, t_r = time_jax(make_jax_run(params, num_envs, num_steps, "random"), net_params, repeats)
+    c_q, t_q = time_jax(make_jax_run(params, num_envs, num_steps, "qnet"), net_params, repeats)
+    return {"envs": num_envs, "steps": num_steps,
+            "jax_random_compile_s": c_r, "jax_random_run_s": t_r,
+            "jax_random_steps_per_s": num_envs * num_steps / t_r,
+            "jax_qnet_compile_s": c_q, "jax_qnet_run_s": t_q,
+            "jax_qnet_steps_per_s": num_envs * num_steps / t_q}
+
+
 def bench_row(params, p, net_params, num_envs, num_steps, repeats, single_sps) -> dict:
-    rnd = make_jax_run(params, num_envs, num_steps, "random")
-    c_r, t_r = time_jax(rnd, net_params, repeats)
-    qn = make_jax_run(params, num_envs, num_steps, "qnet")
-    c_q, t_q = time_jax(qn, net_params, repeats)
     nb = time_numpy_batch(p, num_envs, num_steps, repeats)
-    jr = num_envs * num_steps / t_r
+    row = jax_row(params, net_params, num_envs, num_steps, repeats)
+    jr = row["jax_random_steps_per_s"]
     return {
-        "envs": num_envs,
-        "steps": num_steps,
-        "jax_random_compile_s": c_r,
-        "jax_random_run_s": t_r,
-        "jax_random_steps_per_s": jr,
-        "jax_qnet_compile_s": c_q,
-        "jax_qnet_run_s": t_q,
-        "jax_qnet_steps_per_s": num_envs * num_steps / t_q,
+        **row,
         "numpy_vectorized_steps": nb["steps"],
         "numpy_vectorized_run_s": nb["run_s"],
         "numpy_vectorized_steps_per_s": nb["env_steps_per_s"],
@@ -321,9 +329,7 @@ def main(argv=None) -> dict:
 
     params = paper_params()
     p = numpy_env.from_env_params(params, np.float32)  # the JAX env's dtype
-    net = MLP(outputs=NUM_ACTIONS, hidden=64, layers=2)
-    net_params = net.init(jax.random.PRNGKey(0),
-                          jnp.zeros((1, obs_dim(params.num_auvs, params.num_targets))))
+    net_params = qnet_params(params)
     t_start = time.perf_counter()
     single = time_numpy_single(p, single_steps)
     print(f"numpy single-env loop: {single['env_steps_per_s']:,.0f} env-steps/s "
@@ -367,24 +373,12 @@ def main(argv=None) -> dict:
     return result
 
 
-def jax_rows(params, net_params, sizes, steps, repeats) -> list[dict]:
-    rows = []
-    for e in sizes:
-        c_r, t_r = time_jax(make_jax_run(params, e, steps, "random"), net_params, repeats)
-        c_q, t_q = time_jax(make_jax_run(params, e, steps, "qnet"), net_params, repeats)
-        rows.append({"envs": e, "steps": steps, "jax_random_compile_s": c_r,
-                     "jax_random_steps_per_s": e * steps / t_r, "jax_qnet_compile_s": c_q,
-                     "jax_qnet_steps_per_s": e * steps / t_q})
-    return rows
-
-
 def main_jax_only(args) -> dict:
     params = paper_params()
-    net = MLP(outputs=NUM_ACTIONS, hidden=64, layers=2)
-    net_params = net.init(jax.random.PRNGKey(0),
-                          jnp.zeros((1, obs_dim(params.num_auvs, params.num_targets))))
+    net_params = qnet_params(params)
     result = {"xla_flags": os.environ.get("XLA_FLAGS", ""),
-              "rows": jax_rows(params, net_params, args.sizes, args.steps, args.repeats)}
+              "rows": [jax_row(params, net_params, e, args.steps, args.repeats)
+                       for e in args.sizes]}
     Path(args.out).write_text(json.dumps(result, indent=1))
     return result
 
@@ -425,9 +419,7 @@ def main_models(args) -> dict:
     out = Path(args.out if args.out != "benchmarks/results/env.json"
                else "benchmarks/results/env_currents.json")
     params = paper_params()
-    net = MLP(outputs=NUM_ACTIONS, hidden=64, layers=2)
-    net_params = net.init(jax.random.PRNGKey(0),
-                          jnp.zeros((1, obs_dim(params.num_auvs, params.num_targets))))
+    net_params = qnet_params(params)
     t_start = time.perf_counter()
     print(f"{'model':>14} {'E':>7} {'jax rand/s':>12} {'jax qnet/s':>12} {'rand/cpu-s':>12} "
           f"{'qnet/cpu-s':>12} {'x vortex: rand, qnet, rand/cpu, qnet/cpu':>36}")
