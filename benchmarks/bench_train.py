@@ -158,7 +158,8 @@ def main(argv: list[str] | None = None) -> dict:
         args.sweep_seeds, args.sweep_episodes = [1, 2], 20
         args.sweep_blocks = [1, 0]
         args.sweep_workers = []
-        args.protocol_algos = [a for a in args.protocol_algos if a in args.algos] or args.algos[:1]
+        # One protocol run (the first learner): each is a whole training program to compile.
+        args.protocol_algos = [a for a in args.protocol_algos if a in args.algos][:1] or args.algos[:1]
 
     floors = {}
     for s in args.seeds:

@@ -8,12 +8,15 @@ For each size ``NuxNm`` (default only the paper's 3x5) the learners train with
 ``random_scenarios`` (a new scenario at every episode reset) in ``DIR/<size>/<algo>/``; the
 held-out set is :func:`apaa_jax.training.evaluation.heldout_keys` (a key chain training never
 uses), the same for every method. Writes ``generalize.json``, ``report.md`` and
-``generalization.png`` (:mod:`apaa_jax.reports.generalize`); an interrupted run resumes its
-learners from their checkpoints.
+``generalization.png`` (:mod:`apaa_jax.reports.generalize`). An interrupted run resumes: a
+size whose evaluation finished is read back from ``DIR/<size>/evaluation.json`` (written when
+it finished, with the settings it was made under), the others resume their learners from
+their checkpoints and are evaluated again.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import jax
@@ -29,6 +32,8 @@ from experiments.suite import config_for, prepare, train_all
 ORDER = report.ORDER
 MAX_PLAN_CHILDREN = 4_000_000
 """Largest ``17^N_u * width`` the generalize report's planner runs."""
+EVALUATION = "evaluation.json"
+"""A finished size's results, in its folder: ``{"settings": ..., "result": ...}``."""
 OWNED = {"algo": "--algos", "random_scenarios": "generalize (it trains on random scenarios)"}
 """Config fields ``generalize`` sets itself (no ``--set`` may)."""
 
@@ -105,6 +110,36 @@ def _evaluate_size(args, n_u: int, n_m: int, out: Path) -> dict:
             "training": training, "plans": plans}
 
 
+def _size_settings(args, size: str) -> dict:
+    return {**_settings(args), "policy": getattr(args, "policy", None), "size": size}
+
+
+def _finished(folder: Path, settings: dict) -> dict | None:
+    """The results of a size this folder's run already evaluated under ``settings``."""
+    path = folder / EVALUATION
+    if not path.exists():
+        return None
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None  # a damaged record only costs evaluating the size again
+    if not isinstance(saved, dict) or saved.get("settings") != settings:
+        return None
+    return saved.get("result")
+
+
+def _size_results(args, n_u: int, n_m: int, folder: Path) -> dict:
+    settings = _size_settings(args, f"{n_u}x{n_m}")
+    done = _finished(folder, settings)
+    if done is not None:
+        print(f"[{n_u}x{n_m}] evaluated before: read {folder / EVALUATION}", flush=True)
+        return done
+    result = _evaluate_size(args, n_u, n_m, folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json(folder / EVALUATION, {"settings": settings, "result": result})
+    return result
+
+
 def run_generalize(args) -> dict:
     algos = [a for a in ORDER if a in args.algos]
     if not algos or set(args.algos) - set(ORDER):
@@ -117,7 +152,7 @@ def run_generalize(args) -> dict:
         config_for(a, args, OWNED, random_scenarios=True)
     out = Path(args.out)
     prepare(out, _settings(args), args.overwrite)
-    per_size = [_evaluate_size(args, n_u, n_m, out / f"{n_u}x{n_m}") for n_u, n_m in sizes]
+    per_size = [_size_results(args, n_u, n_m, out / f"{n_u}x{n_m}") for n_u, n_m in sizes]
     result = {"settings": _settings(args), "sizes": per_size}
     write_json(out / "generalize.json", result)
     report.plot_generalization(per_size[0], out / "generalization.png")

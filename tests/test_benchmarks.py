@@ -154,8 +154,8 @@ def test_bench_train_quick_writes_every_field(tmp_path):
         # E = 1: the time per seed-episode over G floors at the same S.
         assert r["ratio_to_floor"] == pytest.approx(
             1e3 / r["episodes_per_s"] / floor["ms_per_seed_episode"])
-    # One paper-protocol row per algorithm with the paper's Table 9 hours beside it.
-    assert [r["algo"] for r in data["protocol"]] == ["ddqn", "ppo"]
+    # A paper-protocol row (--quick: the first learner's) with the paper's Table 9 hours beside it.
+    assert [r["algo"] for r in data["protocol"]] == ["ddqn"]
     for r in data["protocol"]:
         assert r["wall_s"] > r["compile_s"] > 0
         assert r["speedup_vs_paper"] == pytest.approx(r["paper_table9_h"] * 3600 / r["wall_s"])

@@ -105,7 +105,7 @@ TINY = ["--episodes", "8", "--envs", "4", "--seeds", "2", "--heldout", "12", "--
         "--set", "batch_size=16", "--set", "eval_every=8", "--set", "hidden=16"]
 
 
-def test_generalize_writes_every_file_and_resumes(tmp_path, compile_cache):
+def test_generalize_writes_every_file_and_resumes(tmp_path, capsys, compile_cache):
     out = tmp_path / "g"
     assert main(["generalize", "--out", str(out), "--algos", "apaa", "--sizes", "3x5",
                  "2x3", *TINY]) == 0
@@ -139,10 +139,43 @@ def test_generalize_writes_every_file_and_resumes(tmp_path, compile_cache):
     for key in ("episodes", "envs", "seeds", "seed", "heldout", "sizes", "plan_width",
                 "plan_scenarios", "algos", "set"):
         assert getattr(again, key) == settings[key], key
-    before = (out / "3x5" / "apaa" / "metrics.csv").read_bytes()
+    # Interrupted after the first size's evaluation: that size is read back, the other
+    # resumes its finished learner (no retraining) and is evaluated again, to the same numbers.
+    logs = {s: (out / s / "apaa" / "metrics.csv").read_bytes() for s in ("3x5", "2x3")}
+    (out / "2x3" / "evaluation.json").unlink()
+    capsys.readouterr()
     assert main(["generalize", "--out", str(out), "--algos", "apaa", "--sizes", "3x5",
                  "2x3", *TINY]) == 0
-    assert (out / "3x5" / "apaa" / "metrics.csv").read_bytes() == before
+    said = capsys.readouterr().out
+    assert "[3x5] evaluated before" in said and "[2x3] evaluated before" not in said
+    assert "[2x3 apaa] held-out salvage rate" in said
+    for s in ("3x5", "2x3"):
+        assert (out / s / "apaa" / "metrics.csv").read_bytes() == logs[s], s
+    assert _untimed(json.loads((out / "generalize.json").read_text())) == _untimed(res)
+
+
+def _untimed(tree):
+    """``tree`` without its wall-clock fields (``*_s``), which a rerun measures anew."""
+    if isinstance(tree, dict):
+        return {k: _untimed(v) for k, v in tree.items() if not k.endswith("_s")}
+    if isinstance(tree, list):
+        return [_untimed(v) for v in tree]
+    return tree
+
+
+def test_a_finished_size_is_read_back_only_under_its_own_settings(tmp_path):
+    from experiments.generalize_cmd import EVALUATION, _finished
+
+    settings = {"command": "generalize", "size": "3x5", "heldout": 12, "policy": None}
+    assert _finished(tmp_path, settings) is None  # nothing there yet
+    (tmp_path / EVALUATION).write_text("{not json")
+    assert _finished(tmp_path, settings) is None  # damaged: evaluated again
+    (tmp_path / EVALUATION).write_text(json.dumps({"settings": {**settings, "heldout": 13},
+                                                   "result": {"size": "3x5"}}))
+    assert _finished(tmp_path, settings) is None  # other settings
+    (tmp_path / EVALUATION).write_text(json.dumps({"settings": settings,
+                                                   "result": {"size": "3x5"}}))
+    assert _finished(tmp_path, settings) == {"size": "3x5"}
 
 
 def test_plan_writes_a_replayable_plan(tmp_path):

@@ -88,22 +88,80 @@ import json, os, sys, time
 sys.path.insert(0, os.getcwd())
 import jax
 import pytest
-from mutmut.mutation.trampoline import set_mutant_under_test
-tests, names, log = json.loads(sys.argv[1])
-args = [*tests, "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", "-W", "ignore",
+from mutmut.mutation.trampoline import set_dependency_tracking_depth, set_mutant_under_test
+from mutmut.state import state
+tests, names, log, select = json.loads(sys.argv[1])
+opts = ["-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", "-W", "ignore",
         "--no-header", "-o", "addopts="]
+
+
+class Watch:
+    def __init__(self):
+        self.ids, self.failed, self.hits = [], None, {}
+
+    def pytest_collection_finish(self, session):
+        self.ids = [item.nodeid for item in session.items]
+
+    def pytest_runtest_logstart(self, nodeid, location):
+        state()._stats.clear()
+
+    def pytest_runtest_logfinish(self, nodeid, location):
+        self.hits[nodeid] = set(state()._stats)
+
+    def pytest_runtest_logreport(self, report):
+        if report.failed and self.failed is None:
+            self.failed = report.nodeid
+
+
+seen = Watch()
+set_mutant_under_test("")
+pytest.main([*tests, "--collect-only", *opts], plugins=[seen])
+order = seen.ids
+cover = Watch()
+set_mutant_under_test("stats")
+set_dependency_tracking_depth(-1)
+pytest.main([*order, *opts[1:]], plugins=[cover])
+covering = {}
+for nodeid in order:
+    for fn in cover.hits.get(nodeid, ()):
+        covering.setdefault(fn, []).append(nodeid)
+killer = {}
 with open(log, "a") as out:
+    out.write(json.dumps({"coverage": {k: len(v) for k, v in covering.items()}}) + "\\n")
     for name in names:
         out.write(json.dumps({"start": name, "t": time.time()}) + "\\n")
         out.flush()
+        fn = name.rsplit("__mutmut_", 1)[0]
+        ids = order if name in ("clean", "fail") or not select else covering.get(fn, [])
+        first = killer.get(fn)
+        if first is not None:
+            ids = [first, *(i for i in ids if i != first)]
+        if not ids:
+            out.write(json.dumps({"name": name, "rc": 33, "s": 0.0, "by": None}) + "\\n")
+            continue
         set_mutant_under_test(name if name != "clean" else "")
         jax.clear_caches()
+        watch = Watch()
         t0 = time.time()
-        rc = int(pytest.main(args))
-        out.write(json.dumps({"name": name, "rc": rc, "s": time.time() - t0}) + "\\n")
+        rc = int(pytest.main([*ids, *opts], plugins=[watch]))
+        if watch.failed:
+            killer[fn] = watch.failed
+        out.write(json.dumps({"name": name, "rc": rc, "s": time.time() - t0,
+                              "by": watch.failed, "tests": len(ids)}) + "\\n")
         out.flush()
 """
-"""The long-lived test process of ``--runner inprocess``: ``[tests, mutant names, log]``."""
+"""The long-lived test process of ``--runner inprocess``: ``[tests, mutant names, log,
+select]``.
+
+The subset is collected once into node ids and run once with mutmut's trampolines recording
+which mutated functions each test calls (``stats``; the copy's conftest clears JAX's trace
+caches before each test, so a jitted function is traced, and seen, in every test that calls
+it). A mutant then runs only the tests that call its function (none: mutmut's "no tests",
+33), and the test that killed the function's last mutant runs first: mutants of one function
+mostly fall to the same test, so with ``-x`` a killed mutant costs one test. A function that
+only a module fixture calls is credited to the first test that builds the fixture, so a
+mutant there may be reported surviving that a later test would kill; rerunning the
+survivors with ``--tests`` on whole files settles those (it can only under-count kills)."""
 
 TIMEOUT_EXIT_CODE = 36
 """mutmut's exit code for a timeout (counted as killed)."""
@@ -166,7 +224,7 @@ def _meta_files(workdir: Path) -> list[Path]:
 
 
 def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict,
-                  patterns: list[str] | None = None) -> int:
+                  patterns: list[str] | None = None, select: bool = True) -> int:
     """Generate the mutants with mutmut, then test them all in one process (module doc).
     With ``patterns``, only the mutants whose names match one; the others are left out of
     the ``.meta`` files' results (``not checked``)."""
@@ -186,7 +244,7 @@ def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict,
     todo = ["clean", "fail", *names]
     t_start = time.time()
     while todo:
-        proc = subprocess.Popen([sys.executable, "-c", RUNNER, json.dumps([tests, todo, str(log)])],
+        proc = subprocess.Popen([sys.executable, "-c", RUNNER, json.dumps([tests, todo, str(log), select])],
                                 cwd=workdir / "mutants", env=env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
         current, started = None, time.time()
@@ -237,6 +295,12 @@ def main(argv=None) -> int:
     ap.add_argument("--mutants", nargs="+", default=None, metavar="PATTERN",
                     help="test only the mutants whose names match (fnmatch), e.g. the "
                          "survivors of a previous run (inprocess runner)")
+    ap.add_argument("--tests", nargs="+", default=None, metavar="ARG",
+                    help="pytest arguments that replace the module's test subset, e.g. whole "
+                         "files to check the survivors of a fast run (inprocess runner)")
+    ap.add_argument("--every-test", action="store_true",
+                    help="run every test of the subset for each mutant, not only the tests "
+                         "that call its function (inprocess runner)")
     ap.add_argument("--timeout", type=float, default=120.0,
                     help="seconds one mutant's tests may take (inprocess runner)")
     args = ap.parse_args(argv)
@@ -251,8 +315,9 @@ def main(argv=None) -> int:
     env = dict(os.environ, PYTHONHASHSEED="0")
     if args.runner == "inprocess":
         base = tomllib.loads((ROOT / "pyproject.toml").read_text())
-        tests = base["tool"]["apaa_mutation"]["modules"][args.module]["tests"]
-        rc = run_inprocess(workdir, tests, args.timeout, env, args.mutants)
+        tests = args.tests or base["tool"]["apaa_mutation"]["modules"][args.module]["tests"]
+        rc = run_inprocess(workdir, tests, args.timeout, env, args.mutants,
+                           select=not args.every_test)
     else:
         rc = subprocess.call([str(mutmut), "run", "--max-children", str(args.max_children)],
                              cwd=workdir, env=env)
