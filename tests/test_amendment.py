@@ -150,6 +150,10 @@ def test_range_weights_eqs_20_and_27():
                                [0.0, 0.0, 0.5, 1.0, 1.0], rtol=1e-6)
     for clip in (False, True):  # MAX_R == MIN_R: every weight is 1
         np.testing.assert_array_equal(apam.range_weights(v, 3.0, 3.0, clip=clip), np.ones(5))
+    # A span below one (the generalist's scores are fractions of the largest task reward)
+    # is divided by like any other.
+    np.testing.assert_allclose(apam.range_weights(jnp.array([0.1, 0.3, 0.5]), 0.1, 0.5, clip=False),
+                               [0.0, 0.5, 1.0], rtol=1e-6)
 
 
 def test_auv_matrices_by_hand():
@@ -622,6 +626,17 @@ def test_amendment_by_hand():
     np.testing.assert_allclose(p[0], (1 / 17) / z, rtol=1e-6)  # stay: factor 1
     np.testing.assert_allclose(p.sum(), 1.0, rtol=1e-6)
     assert p[1] == p[9] == p.max() and p[3] == p[0] and p[5] == p[0]
+    # The last subtask (j = N_m - 1) reads the last column.
+    last = jnp.stack([jnp.zeros(3), jnp.zeros(3), col], axis=1)
+    np.testing.assert_allclose(amended(jnp.zeros(17), last, 2, pos, targets, is_open, True),
+                               want / 17 / z, rtol=1e-6)
+    # A target closer than a metre points the same way as a far one (the cosine of the unit
+    # direction, whatever the distance): north alone is raised, by 1 + 0.6.
+    near, far = (np.asarray(amendment_factors(jnp.array([0.6]), jnp.array([1.0, 1.0]),
+                                              jnp.array([[1.0, y]]), jnp.array([True])))
+                 for y in (1.5, 6.0))
+    np.testing.assert_allclose(near, far, rtol=1e-6)
+    assert near[1] == pytest.approx(1.6) and near[0] == 1.0 and near[5] == 1.0
     # Inactive, or past the last subtask (j >= N_m): softmax(Q) unchanged.
     q = jnp.asarray(np.linspace(-1, 2, 17))
     for j, active in ((1, False), (3, True), (7, True)):

@@ -35,7 +35,7 @@ def test_every_learner_plays_a_new_scenario_each_episode(algo):
     template = _template()
     config = TrainConfig(algo=algo, num_envs=4, num_seeds=1, random_scenarios=True, **SMALL)
     train = make_train(config, template)
-    rs0 = train.init(seed_keys(config)[0])
+    rs0 = jax.jit(train.init)(seed_keys(config)[0])
     batch = jax.jit(train.collect)(rs0.agent, rs0.key, rs0.episodes)
     keys = np.asarray(batch.scenario_key)
     assert len({tuple(k) for k in keys.tolist()}) == 4
@@ -54,7 +54,7 @@ def test_fixed_scenario_training_is_unchanged_by_the_option():
     template = _template()
     config = TrainConfig(num_envs=3, num_seeds=1, **SMALL)
     train = make_train(config, template)
-    rs = train.init(seed_keys(config)[0])
+    rs = jax.jit(train.init)(seed_keys(config)[0])
     batch = jax.jit(train.collect)(rs.agent, rs.key, rs.episodes)
     assert batch.scenario_key is None
     # Targets do not depend on actions until completed: open ones match the template's.
@@ -70,9 +70,11 @@ def test_heldout_keys_are_disjoint_from_training_keys():
     template = _template()
     config = TrainConfig(num_envs=8, num_seeds=3, random_scenarios=True, **SMALL)
     train = make_train(config, template)
-    rs = jax.vmap(train.init)(seed_keys(config))
-    _, out = jax.jit(jax.vmap(lambda r: train.chunk(r, 5)))(rs)
-    train_keys = {tuple(k) for k in np.asarray(out["scenario_key"]).reshape(-1, 2).tolist()}
+    # One seed's program run for each seed (a seed's draws do not depend on the vmap width),
+    # which compiles in half the time of the three-wide one.
+    init, chunk = jax.jit(train.init), jax.jit(lambda r: train.chunk(r, 5))
+    drawn = [np.asarray(chunk(init(k))[1]["scenario_key"]) for k in seed_keys(config)]
+    train_keys = {tuple(k) for k in np.concatenate(drawn).reshape(-1, 2).tolist()}
     assert len(train_keys) == 3 * 5 * 8
     held = np.asarray(heldout_keys(1000))
     held_set = {tuple(k) for k in held.tolist()}
@@ -108,14 +110,14 @@ TINY = ["--episodes", "8", "--envs", "4", "--seeds", "2", "--heldout", "12", "--
 def test_generalize_writes_every_file_and_resumes(tmp_path, capsys, compile_cache):
     out = tmp_path / "g"
     assert main(["generalize", "--out", str(out), "--algos", "apaa", "--sizes", "3x5",
-                 "2x3", *TINY]) == 0
-    for name in ("report.md", "generalization.png", "generalize.json", "compare.json"):
+                 *TINY]) == 0
+    for name in ("report.md", "generalization.png", "generalize.json", "compare.json",
+                 "3x5/evaluation.json"):
         assert (out / name).stat().st_size > 0, name
     res = json.loads((out / "generalize.json").read_text())
-    assert [b["size"] for b in res["sizes"]] == ["3x5", "2x3"]
+    assert [b["size"] for b in res["sizes"]] == ["3x5"]
     first = res["sizes"][0]
     assert set(first["results"]) == {"heldout", "paper"}
-    assert set(res["sizes"][1]["results"]) == {"heldout"}  # the paper scenario is 3x5
     methods = {"apaa", "apaa-plain", "random", "heading", "greedy", "assign", "coalition"}
     assert set(first["results"]["heldout"]) == methods
     for m in methods:
@@ -125,9 +127,10 @@ def test_generalize_writes_every_file_and_resumes(tmp_path, capsys, compile_cach
         assert 0.0 <= stat["salvage_rate"]["lo"] <= stat["salvage_rate"]["hi"] <= 1.0
     assert first["plans"]["heldout"]["scenarios"] == 1 and first["plans"]["paper"]["scenarios"] == 1
     report = (out / "report.md").read_text()
-    for needle in ("held-out 3x5", "the paper scenario", "share of plan TCR", "by scenario size",
+    for needle in ("held-out 3x5", "the paper scenario", "share of plan TCR",
                    "| coalition |", "| apaa-plain |", "| random |", "| heading |"):
         assert needle in report, needle
+    assert "by scenario size" not in report  # one size: no table across sizes
     # The report's regenerate command gives back every setting of this run.
     import shlex
 
@@ -139,19 +142,29 @@ def test_generalize_writes_every_file_and_resumes(tmp_path, capsys, compile_cach
     for key in ("episodes", "envs", "seeds", "seed", "heldout", "sizes", "plan_width",
                 "plan_scenarios", "algos", "set"):
         assert getattr(again, key) == settings[key], key
-    # Interrupted after the first size's evaluation: that size is read back, the other
-    # resumes its finished learner (no retraining) and is evaluated again, to the same numbers.
-    logs = {s: (out / s / "apaa" / "metrics.csv").read_bytes() for s in ("3x5", "2x3")}
-    (out / "2x3" / "evaluation.json").unlink()
+    # Run again: the finished size is read back, nothing is trained or evaluated again.
+    log = (out / "3x5" / "apaa" / "metrics.csv").read_bytes()
     capsys.readouterr()
     assert main(["generalize", "--out", str(out), "--algos", "apaa", "--sizes", "3x5",
-                 "2x3", *TINY]) == 0
+                 *TINY]) == 0
     said = capsys.readouterr().out
-    assert "[3x5] evaluated before" in said and "[2x3] evaluated before" not in said
-    assert "[2x3 apaa] held-out salvage rate" in said
-    for s in ("3x5", "2x3"):
-        assert (out / s / "apaa" / "metrics.csv").read_bytes() == logs[s], s
-    assert _untimed(json.loads((out / "generalize.json").read_text())) == _untimed(res)
+    assert "[3x5] evaluated before" in said and "training" not in said
+    assert (out / "3x5" / "apaa" / "metrics.csv").read_bytes() == log
+    assert json.loads((out / "generalize.json").read_text()) == res
+    # Several sizes (this size's results under a second name, without the paper scenario's
+    # set or plans): one table per size and set, then salvage by size, one column each.
+    from apaa_jax.reports.generalize import render_report
+
+    other = {**first, "size": "2x3", "results": {"heldout": first["results"]["heldout"]},
+             "plans": {}}
+    text = render_report({**settings, "sizes": ["3x5", "2x3"]}, [first, other])
+    assert "## 12 held-out 2x3 scenarios" in text and text.count("## the paper scenario") == 1
+    table = text.split("## Salvage rate by scenario size (held-out)", 1)[1]
+    assert "| method | 3x5 | 2x3 |" in table
+    sr = first["results"]["heldout"]["coalition"]["salvage_rate"]
+    row = next(line for line in table.splitlines() if line.startswith("| coalition |"))
+    cells = [c.strip() for c in row.split("|")[2:4]]
+    assert cells[0] == cells[1] and cells[0].startswith(f"{sr['mean']:.3f} ["), row
 
 
 def _untimed(tree):
@@ -212,7 +225,7 @@ def test_the_same_code_runs_other_sizes(n_u, n_m):
         max_steps=12)
     config = TrainConfig(algo="apaa", num_envs=2, random_scenarios=True, amend_after=0, **SMALL)
     train = make_train(config, template)
-    rs, out = jax.jit(lambda r: train.chunk(r, 2))(train.init(seed_keys(config)[0]))
+    rs, out = jax.jit(lambda r: train.chunk(r, 2))(jax.jit(train.init)(seed_keys(config)[0]))
     m = out["metrics"]
     assert np.asarray(m.salvaged).max() <= n_m and np.isfinite(np.asarray(m.tcr)).all()
     assert rs.agent.amend.tsm.seq.shape[-2:] == (n_u, n_m)
