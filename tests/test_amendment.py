@@ -234,6 +234,24 @@ def test_renormalize_where_p_tcr_is_zero():
     np.testing.assert_allclose(compute_apam(tsm, lo, hi, ETA)[0], norm, rtol=1e-6)
 
 
+def test_p_tcr_weights_are_unclipped_and_combine_renormalises_by_default():
+    # Eq. 20 has no clip (Eq. 27 does): with MIN_R, MAX_R = 4, 8 a row at V_R = 10 weighs
+    # 1.5 against 0.5 for a row at 6, so position 0 is T0 with 0.75 and T1 with 0.25
+    # (clipped weights 1 and 0.5 would give 2/3 and 1/3).
+    tsm = make_tsm([[[0, 1]], [[1, 0]]], [10.0, 6.0], [[[5.0, 5.0]], [[5.0, 5.0]]],
+                   np.ones((2, 1)))
+    p_tcr, _, p_sr, w1 = auv_matrices(*auv_slice(tsm, 0), 4.0, 8.0, ETA)
+    np.testing.assert_allclose(p_tcr, [[0.75, 0.25], [0.25, 0.75]], rtol=1e-6)
+    np.testing.assert_array_equal(w1, [0.0, 0.0])  # var(5, 5) = 0
+    # Renormalised by default, over the indicators whose column is defined: with P_e empty
+    # (a direct call; the package's w_e = exp(.) > 0 never leaves it so) the mass is that of
+    # the other two, 1/2, and the column is (w1 P_sr + (1 - w1) P_tcr) / 2 / (1/2) = P_tcr.
+    got = combine(p_tcr, jnp.zeros_like(p_tcr), p_sr, w1)
+    np.testing.assert_allclose(got, p_tcr, rtol=1e-6)
+    np.testing.assert_allclose(combine(p_tcr, jnp.zeros_like(p_tcr), p_sr, w1,
+                                       renormalize=False), p_tcr / 2, rtol=1e-6)
+
+
 # ------------------------------------------------------------------ entropy, Eqs. 23-25
 
 
