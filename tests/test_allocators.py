@@ -381,3 +381,27 @@ def test_replay_reproduces_allocator_rollouts_bit_for_bit():
         np.testing.assert_array_equal(np.asarray(traj.state.auv_pos), np.asarray(traj2.state.auv_pos),
                                       err_msg=name)
         assert float(fin.metrics.tcr) == float(fin2.metrics.tcr), name
+
+
+# --------------------------------------------------------------------------- the floor
+
+
+def test_random_policy_draws_every_action_uniformly_from_its_key():
+    """One int32 action in ``0..16`` per AUV, uniform (chi-square over 17 bins), a function
+    of the key alone."""
+    from scipy import stats
+
+    from apaa_jax.policies.baselines import random_policy
+
+    params = params_for([[1.0, 1.0], [2.0, 2.0], [3.0, 3.0]], [[9.0, 9.0]])
+    s = state_of(params)
+    draw = jax.jit(jax.vmap(lambda k: random_policy(k, s, params)))
+    acts = np.asarray(draw(jax.random.split(jax.random.PRNGKey(3), 4000)))
+    assert acts.shape == (4000, 3) and acts.dtype == np.int32
+    counts = np.bincount(acts.ravel(), minlength=17)
+    assert counts.size == 17 and counts.min() > 0
+    assert stats.chisquare(counts).pvalue > 1e-4
+    again = np.asarray(draw(jax.random.split(jax.random.PRNGKey(3), 4000)))
+    np.testing.assert_array_equal(acts, again)
+    assert not np.array_equal(acts[0], acts[1]) or not np.array_equal(acts[1], acts[2])
+
