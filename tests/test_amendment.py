@@ -512,6 +512,17 @@ def test_degenerate_inputs_are_finite():
     up, _ = insert_episode(part, jnp.array(SEQ[2], jnp.int32), jnp.float32(1e6),
                                 jnp.asarray(V_SR[2]))
     np.testing.assert_allclose(up.w_e[2], np.exp([10.0, 10.0]), rtol=1e-6)  # entropy rose
+    # The clip is the caller's (TrainConfig.entropy_clip), not only the default 10.
+    up2, _ = insert_episode(part, jnp.array(SEQ[2], jnp.int32), jnp.float32(1e6),
+                            jnp.asarray(V_SR[2]), entropy_clip=2.0)
+    np.testing.assert_allclose(up2.w_e[2], np.exp([2.0, 2.0]), rtol=1e-6)
+    # By default a sequence the TSM already holds is admitted again (Eq. 19 compares the TCR
+    # only); tsm_unique refuses it.
+    for unique, admitted in ((None, True), (True, False)):
+        kw = {} if unique is None else {"unique": unique}
+        _, changed = insert_episode(up, jnp.array(SEQ[2], jnp.int32), jnp.float32(2e6),
+                                    jnp.asarray(V_SR[2]), **kw)
+        assert bool(changed) == admitted, unique
     down, _ = insert_episode(HAND, jnp.array([[2, 1, 0], [1, -1, -1]], jnp.int32),
                                   jnp.float32(1e6), jnp.zeros((2, 3)))
     np.testing.assert_allclose(down.w_e[1], np.exp([-10.0, -10.0]), rtol=1e-6)  # it fell

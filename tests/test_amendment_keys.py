@@ -4,6 +4,7 @@ the paper's index key on a fixed scenario."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from apaa_jax.amendment.keys import apam_by_target, sequences_to_ranks, target_ranks
 from apaa_jax.env import make_scenario, paper_params
@@ -26,6 +27,17 @@ def test_ranks_hand_computed():
     np.testing.assert_array_equal(target_ranks(sc, "index"), [0, 1, 2, 3])
     sc2 = _scenario([7.0, 9.0, 8.0], [5.0, 2.0, 3.0])
     np.testing.assert_array_equal(target_ranks(sc2, "weight"), [0, 2, 1])
+    np.testing.assert_array_equal(target_ranks(sc2, "emergency"), [2, 0, 1])  # orders differ
+    # A batch of scenarios (leading axis) is ranked scenario by scenario.
+    sc3 = _scenario([9.0, 8.0, 7.0], [1.0, 2.0, 3.0])
+    both = jax.tree.map(lambda a, b: jnp.stack([a, b]), sc2, sc3)
+    for key in ("emergency", "weight", "index"):
+        got = np.asarray(target_ranks(both, key))
+        assert got.shape == (2, 3) and got.dtype == np.int32, key
+        np.testing.assert_array_equal(got[0], target_ranks(sc2, key), err_msg=key)
+        np.testing.assert_array_equal(got[1], target_ranks(sc3, key), err_msg=key)
+    with pytest.raises(ValueError, match=r"amend key must be one of .*got 'rank'"):
+        target_ranks(sc2, "rank")
 
 
 def test_sequences_and_apam_rows_follow_the_ranks():
