@@ -44,6 +44,11 @@ def test_sequences_and_apam_rows_follow_the_ranks():
     ranks = jnp.array([2, 0, 1])
     seq = jnp.array([[0, 2, -1], [1, -1, -1]])
     np.testing.assert_array_equal(sequences_to_ranks(seq, ranks), [[2, 1, -1], [0, -1, -1]])
+    # A batch of episodes (leading axis), each with its own ranks.
+    other = jnp.array([0, 2, 1])
+    batch = sequences_to_ranks(jnp.stack([seq, seq[::-1]]), jnp.stack([ranks, other]))
+    np.testing.assert_array_equal(batch, [[[2, 1, -1], [0, -1, -1]],
+                                          [[2, -1, -1], [0, 1, -1]]])
     apam = jnp.arange(18, dtype=jnp.float32).reshape(2, 3, 3)
     by_target = apam_by_target(apam, ranks)
     for t in range(3):

@@ -78,6 +78,27 @@ def test_macro_amendment_hand_computed():
     np.testing.assert_allclose(p, [[0.2, 0.5, 0.3, 0.0]], atol=1e-6)
     off = amended_macro_distributions(q, apam, ranks, jnp.array([0]), is_open, jnp.asarray(False))
     np.testing.assert_allclose(off, [[0.25, 0.5, 0.25, 0.0]], atol=1e-6)
+    # The last subtask (j = N_m - 1) reads the last column (all zero here: no change).
+    np.testing.assert_allclose(macro_amendment_factors(by_tgt, 2, is_open), [1.0] * 4)
+    # Two AUVs, each renormalised on its own row: the second at subtask 1 with
+    # softmax [1, 1, 3, 0] / 5 and factors [1, 1, 1.1, 1] gets [1, 1, 3.3, 0] / 5.3.
+    q2 = jnp.concatenate([q, jnp.array([[0.0, 0.0, jnp.log(3.0), NEG_INF]])])
+    p2 = amended_macro_distributions(q2, jnp.concatenate([apam, apam]), ranks,
+                                     jnp.array([0, 1]), is_open, jnp.asarray(True))
+    np.testing.assert_allclose(p2, [[0.2, 0.5, 0.3, 0.0], np.array([1, 1, 3.3, 0]) / 5.3],
+                               atol=1e-6)
+
+
+def test_episode_score_divides_by_the_largest_task_reward():
+    """TCR and subtask rewards over ``N_u * sum(e0)``, here 2 x 0.4 = 0.8 (a sum of
+    emergencies below one is divided by too)."""
+    params = size_template(2, 3)
+    params = params.replace(scenario=params.scenario.replace(
+        target_emergency=jnp.array([0.1, 0.2, 0.1], jnp.float32)))
+    tcr, sr = episode_score(jnp.float32(2.0), jnp.array([[0.4, 0.8, 0.0], [1.6, 0.0, 0.0]]),
+                            params)
+    assert float(tcr) == pytest.approx(2.5)
+    np.testing.assert_allclose(sr, [[0.5, 1.0, 0.0], [2.0, 0.0, 0.0]], rtol=1e-6)
 
 
 def test_observe_finished_takes_exactly_the_episodes_that_ended():
