@@ -190,6 +190,10 @@ def test_assign_beats_nearest_target_greedy():
     assert np.asarray(jax.jit(heading_policy)(KEY, s, p)).tolist() == [N, SW]
     assert np.asarray(jax.jit(greedy_policy)(KEY, s, p)).tolist()[0] == N
     assert np.asarray(jax.jit(assign_policy)(KEY, s, p)).tolist() == [N, N]
+    # The same with the targets listed the other way round: AUV 1's assignment is target 0
+    # (B) although its nearest is target 1 (A), and it keeps it.
+    p = params_for([[5.0, 3.0], [6.0, 6.0]], [[5.0, 9.0], [5.0, 5.0]])
+    assert np.asarray(jax.jit(assign_plan)(state_of(p), p)).tolist() == [1, 0]
 
 
 def test_assign_leftovers_help_and_no_target_stays():
@@ -198,6 +202,7 @@ def test_assign_leftovers_help_and_no_target_stays():
     s = state_of(p).replace(completed=jnp.asarray([False, True]))
     assert np.asarray(jax.jit(assign_plan)(s, p)).tolist() == [0, 0, 0]
     s = s.replace(completed=jnp.asarray([True, True]))
+    assert np.asarray(jax.jit(assign_plan)(s, p)).tolist() == [-1, -1, -1]  # none open
     for pol in ALL_POLICIES.values():
         assert np.asarray(jax.jit(pol)(KEY, s, p)).tolist() == [STAY] * 3
 
