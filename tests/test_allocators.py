@@ -194,6 +194,12 @@ def test_assign_beats_nearest_target_greedy():
     # (B) although its nearest is target 1 (A), and it keeps it.
     p = params_for([[5.0, 3.0], [6.0, 6.0]], [[5.0, 9.0], [5.0, 5.0]])
     assert np.asarray(jax.jit(assign_plan)(state_of(p), p)).tolist() == [1, 0]
+    # Both are nearest to A, now target 1 (not the first open one): heading as before.
+    assert np.asarray(jax.jit(heading_policy)(KEY, state_of(p), p)).tolist() == [N, SW]
+    # The steering goes to the assigned target itself: target 0 east (target 1, west, closed).
+    p = params_for([[5.0, 5.0]], [[9.0, 5.0], [1.0, 5.0]])
+    s = state_of(p).replace(completed=jnp.asarray([False, True]))
+    assert np.asarray(jax.jit(assign_policy)(KEY, s, p)).tolist()[0] in (E, E + SLOW)
 
 
 def test_assign_leftovers_help_and_no_target_stays():
