@@ -416,3 +416,21 @@ def test_random_policy_draws_every_action_uniformly_from_its_key():
     np.testing.assert_array_equal(acts, again)
     assert not np.array_equal(acts[0], acts[1]) or not np.array_equal(acts[1], acts[2])
 
+
+
+def test_allocators_read_a_moving_field_at_the_episode_time():
+    """On drifting eddies every allocator evaluates the field at the episode time (leaving
+    the time out of a time-varying field is an error), and ``assign_plan`` without a current
+    plans with the one at the AUVs then."""
+    from apaa_jax.env.current import MovingEddies, current_at, episode_time
+
+    p = params_for([[4.0, 5.0], [6.0, 2.0]], [[5.0, 8.0], [8.0, 5.0]],
+                   eddy_center=((5.0, 5.0),), eddy_strength=(1.5,))
+    p = dataclasses.replace(p, current_model="moving_eddies",
+                            current=MovingEddies(velocity=jnp.asarray([[0.2, -0.1]])))
+    s = state_of(p).replace(t=jnp.int32(7))
+    cur = current_at(s.auv_pos, p, episode_time(s, p))
+    np.testing.assert_array_equal(jax.jit(assign_plan)(s, p), jax.jit(assign_plan)(s, p, cur))
+    for name, pol in ALL_POLICIES.items():
+        acts = np.asarray(jax.jit(pol)(KEY, s, p))
+        assert acts.shape == (2,) and ((0 <= acts) & (acts <= 16)).all(), name
