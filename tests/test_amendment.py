@@ -967,3 +967,18 @@ def test_tsm_table_counts_distinct_rows_and_shows_the_top_ones():
                     [True, False, False])
     amend = types.SimpleNamespace(tsm=jax.tree.map(lambda x: np.asarray(x)[None], half))
     assert distinct_rows(amend, 0) == 1 and tsm_table(amend, 0)[0] == "1 filled row, 1 different sequence."
+
+
+def test_record_step_writes_each_subtask_reward_at_its_own_slot():
+    """An AUV that salvages target 1 and then target 0: slot 0 holds T1 with the reward up
+    to that step (1 + 2), slot 1 holds T0 with the reward since (0.5 + 4)."""
+    from apaa_jax.amendment.sequences import init_sequences, record_step
+
+    none, t1, t0 = (jnp.asarray(x) for x in ([[False, False]], [[False, True]], [[True, False]]))
+    seqs = init_sequences(1, 2)
+    for salvaged, r in ((none, 1.0), (t1, 2.0), (none, 0.5), (t0, 4.0)):
+        seqs = record_step(seqs, salvaged, jnp.asarray([r]), jnp.asarray(True))
+    np.testing.assert_array_equal(seqs.seq, [[1, 0]])
+    np.testing.assert_array_equal(seqs.count, [2])
+    np.testing.assert_allclose(seqs.subtask_reward, [[3.0, 4.5]], rtol=1e-6)
+    np.testing.assert_array_equal(seqs.since, [0.0])
