@@ -22,6 +22,8 @@ from pathlib import Path
 
 from bench_env import NO_YNN_REDUCE
 
+from apaa_jax.reports.files import write_json
+
 ALGOS = ("ddqn", "apaa", "per", "ppo")
 
 CHILD = """
@@ -74,7 +76,7 @@ def main(argv=None) -> dict:
               "rows": rows}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1))
+    write_json(out, result)
     print(f"wrote {out}")
     return result
 

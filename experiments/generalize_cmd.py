@@ -110,8 +110,9 @@ def _evaluate_size(args, n_u: int, n_m: int, out: Path) -> dict:
             "training": training, "plans": plans}
 
 
-def _size_settings(args, size: str) -> dict:
-    return {**_settings(args), "policy": getattr(args, "policy", None), "size": size}
+def _report_settings(args) -> dict:
+    """The settings with ``--policy``: what the report and a size's record depend on."""
+    return {**_settings(args), "policy": getattr(args, "policy", None)}
 
 
 def _finished(folder: Path, settings: dict) -> dict | None:
@@ -129,7 +130,7 @@ def _finished(folder: Path, settings: dict) -> dict | None:
 
 
 def _size_results(args, n_u: int, n_m: int, folder: Path) -> dict:
-    settings = _size_settings(args, f"{n_u}x{n_m}")
+    settings = {**_report_settings(args), "size": f"{n_u}x{n_m}"}
     done = _finished(folder, settings)
     if done is not None:
         print(f"[{n_u}x{n_m}] evaluated before: read {folder / EVALUATION}", flush=True)
@@ -157,6 +158,6 @@ def run_generalize(args) -> dict:
     write_json(out / "generalize.json", result)
     report.plot_generalization(per_size[0], out / "generalization.png")
     (out / "report.md").write_text(report.render_report(
-        {**_settings(args), "policy": getattr(args, "policy", None)}, per_size))
+        _report_settings(args), per_size))
     print(f"wrote {out}/report.md, generalization.png and generalize.json")
     return result

@@ -120,7 +120,7 @@ order = seen.ids
 cover = Watch()
 set_mutant_under_test("stats")
 set_dependency_tracking_depth(-1)
-pytest.main([*order, *opts[1:]], plugins=[cover])
+pytest.main([*order, *(o for o in opts if o != "-x")], plugins=[cover])
 covering = {}
 for nodeid in order:
     for fn in cover.hits.get(nodeid, ()):
@@ -161,7 +161,7 @@ it). A mutant then runs only the tests that call its function (none: mutmut's "n
 mostly fall to the same test, so with ``-x`` a killed mutant costs one test. A function that
 only a module fixture calls is credited to the first test that builds the fixture, so a
 mutant there may be reported surviving that a later test would kill; rerunning the
-survivors with ``--tests`` on whole files settles those (it can only under-count kills)."""
+survivors with ``--every-test`` settles those (it can only under-count kills)."""
 
 TIMEOUT_EXIT_CODE = 36
 """mutmut's exit code for a timeout (counted as killed)."""
