@@ -165,6 +165,8 @@ survivors with ``--every-test`` settles those (it can only under-count kills).""
 
 TIMEOUT_EXIT_CODE = 36
 """mutmut's exit code for a timeout (counted as killed)."""
+CLEAN_TIMEOUT_FACTOR = 20
+"""The clean and forced-fail runs may take this many ``--timeout``s."""
 
 
 def _toml_list(items) -> str:
@@ -223,11 +225,39 @@ def _meta_files(workdir: Path) -> list[Path]:
     return sorted((workdir / "mutants").rglob("*.py.meta"))
 
 
+def sample_mutants(names: list[str], fraction: float, seed: int) -> list[str]:
+    """A uniform random share of each file's mutants, the same for the same seed: a file
+    too slow to test whole is measured on this sample (``--sample``), and its score gets a
+    binomial interval (:func:`score_interval`)."""
+    import random
+    import re
+
+    by_file: dict[str, list[str]] = {}
+    for n in names:
+        by_file.setdefault(re.split(r"\.x[_\u01c1]", n, maxsplit=1)[0], []).append(n)
+    rng = random.Random(seed)
+    picked = set()
+    for group in by_file.values():
+        picked.update(rng.sample(group, max(1, round(fraction * len(group)))))
+    return [n for n in names if n in picked]
+
+
+def score_interval(killed: int, scored: int, level: float = 0.95) -> tuple[float, float]:
+    """Clopper-Pearson interval of the kill rate behind ``killed`` of ``scored`` sampled
+    non-equivalent mutants."""
+    from scipy.stats import binomtest  # noqa: PLC0415
+
+    ci = binomtest(killed, scored).proportion_ci(confidence_level=level, method="exact")
+    return float(ci.low), float(ci.high)
+
+
 def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict,
-                  patterns: list[str] | None = None, select: bool = True) -> int:
+                  patterns: list[str] | None = None, select: bool = True,
+                  sample: float | None = None, sample_seed: int = 0) -> int:
     """Generate the mutants with mutmut, then test them all in one process (module doc).
-    With ``patterns``, only the mutants whose names match one; the others are left out of
-    the ``.meta`` files' results (``not checked``)."""
+    With ``patterns``, only the mutants whose names match one; with ``sample``, that share
+    of each file's (:func:`sample_mutants`). The others are left out of the ``.meta``
+    files' results (``not checked``)."""
     import fnmatch
 
     subprocess.run([sys.executable, "-c", GENERATE], cwd=workdir, env=env, check=True)
@@ -237,6 +267,8 @@ def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict,
         names = [n for n in names if any(fnmatch.fnmatch(n, p) or n.endswith(p) for p in patterns)]
         if not names:
             raise SystemExit(f"no mutant matches {patterns}")
+    if sample is not None:
+        names = sample_mutants(names, sample, sample_seed)
     print(f"{len(names)} mutants in {len(metas)} files; tests: {' '.join(tests)}", flush=True)
     log = workdir / "inprocess.jsonl"
     log.unlink(missing_ok=True)
@@ -261,9 +293,14 @@ def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict,
                 elif "start" in rec and rec["start"] not in results:
                     if rec["start"] != current:
                         current, started = rec["start"], rec["t"]
-            if current is not None and current not in results and time.time() - started > timeout:
+            # The clean run records every test's coverage over the whole subset: it is
+            # allowed what the whole subset may need on a busy machine, not one mutant's time.
+            limit = timeout * CLEAN_TIMEOUT_FACTOR if current in ("clean", "fail") else timeout
+            if current is not None and current not in results and time.time() - started > limit:
                 proc.kill()
                 proc.wait()
+                if current in ("clean", "fail"):
+                    raise SystemExit(f"the {current} run took over {limit:.0f} s: raise --timeout")
                 results[current] = TIMEOUT_EXIT_CODE
                 print(f"  {current}: timeout after {timeout:.0f} s", flush=True)
         for line in log.read_text().splitlines() if log.exists() else []:
@@ -301,9 +338,17 @@ def main(argv=None) -> int:
     ap.add_argument("--every-test", action="store_true",
                     help="run every test of the subset for each mutant, not only the tests "
                          "that call its function (inprocess runner)")
+    ap.add_argument("--sample", type=float, default=None, metavar="FRACTION",
+                    help="test only this random share (0 < FRACTION <= 1) of each file's "
+                         "mutants, e.g. 0.25 where a whole file does not fit the machine "
+                         "(inprocess runner)")
+    ap.add_argument("--sample-seed", type=int, default=0,
+                    help="the seed that picks --sample's mutants")
     ap.add_argument("--timeout", type=float, default=120.0,
                     help="seconds one mutant's tests may take (inprocess runner)")
     args = ap.parse_args(argv)
+    if args.sample is not None and not 0 < args.sample <= 1:
+        ap.error(f"--sample must be in (0, 1], got {args.sample}")
     if args.list or not args.module:
         base = tomllib.loads((ROOT / "pyproject.toml").read_text())
         for k, v in base["tool"]["apaa_mutation"]["modules"].items():
@@ -317,7 +362,8 @@ def main(argv=None) -> int:
         base = tomllib.loads((ROOT / "pyproject.toml").read_text())
         tests = args.tests or base["tool"]["apaa_mutation"]["modules"][args.module]["tests"]
         rc = run_inprocess(workdir, tests, args.timeout, env, args.mutants,
-                           select=not args.every_test)
+                           select=not args.every_test, sample=args.sample,
+                           sample_seed=args.sample_seed)
     else:
         rc = subprocess.call([str(mutmut), "run", "--max-children", str(args.max_children)],
                              cwd=workdir, env=env)
@@ -331,7 +377,12 @@ def main(argv=None) -> int:
             print(diff)
         unchecked = sum(s == "not checked" for s in f["other"].values())
         if unchecked:
-            print(f"    {unchecked} not checked (left out by --mutants)")
+            tested = f["mutants"] - unchecked
+            print(f"    {unchecked} not checked (left out by --mutants or --sample)")
+            if tested:
+                low, high = score_interval(f["killed"], tested)
+                print(f"    kill rate of the {tested} tested: {f['killed'] / tested:.1%} "
+                      f"(95% interval {low:.1%}-{high:.1%}, before equivalents)")
         for name, s in f["other"].items():
             if s != "not checked":
                 print(f"    {name}: {s}")
