@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from apaa_jax.env import paper_params
+from apaa_jax.env.scenario_io import params_to_dict
 from apaa_jax.policies import POLICIES
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.evaluation import (
@@ -21,7 +22,7 @@ from apaa_jax.training.evaluation import (
     summarize_evaluation,
 )
 from apaa_jax.training.generalist import make_generalist_train, size_template
-from apaa_jax.training.generalist_loop import load_generalist, run_generalist
+from apaa_jax.training.generalist_loop import _fractions, _programs, load_generalist, run_generalist
 from apaa_jax.training.rollout import rollout
 from apaa_jax.training.runs import PRETRAINED_DIR, policy_from_spec
 from experiments.run import main
@@ -31,12 +32,6 @@ pytestmark = pytest.mark.xdist_group("generalist")  # one worker builds the modu
 TINY = dict(algo="ppo", network="attention", interface="macro", sizes="2x3", num_envs=8,
             rollout_steps=16, attention_dim=16, attention_heads=2, ppo_minibatches=2,
             ppo_epochs=2, lr=1e-3, eval_scenarios=16, iters_per_call=2)
-
-
-def _heldout_task_fraction(train, net_params, count=32):
-    batch = evaluation_scenarios(train.templates[0], count, 11)
-    per = evaluate_policy(train.policy(net_params), batch)
-    return float(per["task_fraction"].mean())
 
 
 @pytest.mark.parametrize("name, allowed", [
@@ -131,12 +126,23 @@ def test_tiny_macro_run_improves_on_its_initial_policy(tiny_runs):
     """The tiny macro run (4 imitation + 2 PPO iterations) beats its initial network on
     held-out task reward."""
     config, root, *_ = tiny_runs
-    train = make_generalist_train(config, paper_params())
-    initial = jax.jit(train.init)(jax.random.PRNGKey(config.seed)).params
+    # The run's own programs, kept per configuration in the process: its initial state and
+    # its held-out evaluation are already compiled.
+    progs = _programs(config, paper_params(), params_to_dict(paper_params()))
+    initial = progs["init"](jax.random.PRNGKey(config.seed)).params
     _, _, trained = load_generalist(root / "full")
-    before = _heldout_task_fraction(train, initial)
-    after = _heldout_task_fraction(train, trained)
+
+    def heldout(net_params):
+        ev = jax.device_get(progs["eval"](net_params))
+        return np.mean([_fractions(ev[k], b)["task_fraction"] for k, b in progs["batches"].items()])
+
+    before, after = heldout(initial), heldout(trained)
     assert after > before + 0.1, (before, after)
+    # The run's last curve row is the same evaluation of its final weights.
+    last = (root / "full" / "curve.csv").read_text().splitlines()
+    header, row = last[0].split(","), dict(zip(last[0].split(","), map(float, last[-1].split(","))))
+    held = [row[c] for c in header if c.startswith("heldout_") and c.endswith("_task_fraction")]
+    assert after == pytest.approx(np.mean(held), abs=1e-6)
 
 
 def test_tiny_motion_ppo_improves_its_training_reward(compile_cache):
