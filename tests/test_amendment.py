@@ -942,6 +942,9 @@ def test_state_after_recomputes_the_runs_early_state(runs):
     early, matches = state_after(result, 8)
     assert matches
     assert_trees_equal(early, runs["half"])
+    # 6 episodes = 3 iterations: one chunk of the run's K = 2, then one of 1, each chunk's
+    # rows numbered from where it starts.
+    assert state_after(result, 6)[1]
     # A run whose log disagrees with its program is reported as such.
     metrics = dict(result.metrics)
     metrics["tcr"] = metrics["tcr"] + (metrics["episode"] == 3)

@@ -31,9 +31,18 @@ def state_after(result, episodes: int):
     layout = SeedLayout.of(config, groups=pl.groups)
     B, threads = config.seed_block, config.seed_threads
     rs = pl.vmap_jit(train.init, B, threads)(pl.put_keys(seed_keys(config, layout.indices())))
-    rs, outs = pl.vmap_jit(lambda r: train.chunk(r, episodes // E), B, threads)(rs)
-    outs = layout.select(pl.to_host(outs))
-    ours = format_rows(training_rows(outs["metrics"], outs["epsilon"], 0))
+    # The run's own chunk lengths (K iterations per call, then the rest): the same programs
+    # the run compiled, so the persistent compilation cache serves them and the replay takes
+    # exactly the run's path.
+    K, done, target, fns, ours = config.chunk_iterations, 0, episodes // E, {}, []
+    while done < target:
+        k = min(K, target - done)
+        if k not in fns:
+            fns[k] = pl.vmap_jit(lambda r, k=k: train.chunk(r, k), B, threads)
+        rs, outs = fns[k](rs)
+        outs = layout.select(pl.to_host(outs))
+        ours += list(format_rows(training_rows(outs["metrics"], outs["epsilon"], done * E)))
+        done += k
     logged = result.metrics
     sel = logged["episode"] <= episodes
     theirs = format_rows(zip(*(logged[c][sel] for c in logged)))
