@@ -113,21 +113,46 @@ class Watch:
             self.failed = report.nodeid
 
 
-seen = Watch()
-set_mutant_under_test("")
-pytest.main([*tests, "--collect-only", *opts], plugins=[seen])
-order = seen.ids
-cover = Watch()
-set_mutant_under_test("stats")
-set_dependency_tracking_depth(-1)
-pytest.main([*order, *(o for o in opts if o != "-x")], plugins=[cover])
-covering = {}
-for nodeid in order:
-    for fn in cover.hits.get(nodeid, ()):
-        covering.setdefault(fn, []).append(nodeid)
-killer = {}
+def _recorded():
+    # The coverage and the killers an earlier process of this run logged: after a timeout
+    # the process restarts, and the coverage run is not repeated.
+    cov, kills = None, {}
+    with open(log) as f:
+        for line in f:
+            rec = json.loads(line)
+            if "covering" in rec:
+                cov = rec
+            elif rec.get("by"):
+                kills[rec["name"].rsplit("__mutmut_", 1)[0]] = rec["by"]
+    return cov, kills
+
+
+cov, killer = _recorded() if os.path.exists(log) else (None, {})
+if cov is None:
+    seen = Watch()
+    set_mutant_under_test("")
+    pytest.main([*tests, "--collect-only", *opts], plugins=[seen])
+    order = seen.ids
+    cover = Watch()
+    set_mutant_under_test("stats")
+    set_dependency_tracking_depth(-1)
+    t0 = time.time()
+    # In "stats" mode every trampoline runs the unmutated code, so this run is also the
+    # clean run: its exit code is the "clean" result.
+    stats_rc = int(pytest.main([*order, *(o for o in opts if o != "-x")], plugins=[cover]))
+    covering = {}
+    for nodeid in order:
+        for fn in cover.hits.get(nodeid, ()):
+            covering.setdefault(fn, []).append(nodeid)
+    cov = {"covering": covering, "order": order, "stats_rc": stats_rc, "s": time.time() - t0}
+    with open(log, "a") as out:
+        out.write(json.dumps(cov) + "\\n")
+order, covering = cov["order"], cov["covering"]
 with open(log, "a") as out:
-    out.write(json.dumps({"coverage": {k: len(v) for k, v in covering.items()}}) + "\\n")
+    if "clean" in names:
+        out.write(json.dumps({"name": "clean", "rc": cov["stats_rc"], "s": cov["s"], "by": None,
+                              "tests": len(order)}) + "\\n")
+        names = [n for n in names if n != "clean"]
     for name in names:
         out.write(json.dumps({"start": name, "t": time.time()}) + "\\n")
         out.flush()
@@ -156,7 +181,8 @@ select]``.
 The subset is collected once into node ids and run once with mutmut's trampolines recording
 which mutated functions each test calls (``stats``; the copy's conftest clears JAX's trace
 caches before each test, so a jitted function is traced, and seen, in every test that calls
-it). A mutant then runs only the tests that call its function (none: mutmut's "no tests",
+it); that run is also the clean run, and its coverage is logged, so a process restarted
+after a timeout does not repeat it. A mutant then runs only the tests that call its function (none: mutmut's "no tests",
 33), and the test that killed the function's last mutant runs first: mutants of one function
 mostly fall to the same test, so with ``-x`` a killed mutant costs one test. A function that
 only a module fixture calls is credited to the first test that builds the fixture, so a
