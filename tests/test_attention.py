@@ -102,6 +102,17 @@ def test_masked_attention_hand_computed():
     assert float(masked_attention(q, k, v, jnp.zeros((1, 3), bool))[0, 0, 0]) == 0.0
 
 
+def test_masked_attention_scales_by_the_head_width_and_keeps_heads_apart():
+    # d = 4 per head, H = 2 heads: logits are q . k / sqrt(4). Key 1 is ln 3 / 2 in every
+    # component, so q . k = 2 ln 3 and the logit is ln 3: weights (1/4, 3/4) in both heads.
+    q = jnp.ones((1, 2, 4))
+    k = jnp.stack([jnp.zeros((2, 4)), jnp.full((2, 4), jnp.log(3.0) / 2)])[None]
+    v = jnp.array([[[1.0, 2.0], [5.0, 6.0]]])[..., None] * jnp.ones((1, 2, 2, 4))
+    out = np.asarray(masked_attention(q, k, v, jnp.array([[True, True]])))
+    # Head 0: 1/4 + 15/4 = 4; head 1: 2/4 + 18/4 = 5; the same in every component.
+    np.testing.assert_allclose(out, np.broadcast_to([[[4.0], [5.0]]], (1, 2, 4)), rtol=1e-6)
+
+
 def _permute_targets(state, params, perm):
     sc = params.scenario
     sc = sc.replace(target_pos=sc.target_pos[perm], target_weight=sc.target_weight[perm],

@@ -331,6 +331,21 @@ def test_ddqn_weighted_loss_round_trip():
     assert float(new.max_priority) == pytest.approx(max(1.0, expect.max()), rel=1e-6)
 
 
+def test_per_learner_starts_with_an_empty_prioritized_pool():
+    """``algo='per'`` builds the DDQN learner on a prioritized pool of ``buffer_size`` rows,
+    each field the shape of one transition; plain DDQN gets the uniform pool."""
+    cfg = TrainConfig(algo="per", hidden=8, layers=1, batch_size=8, buffer_size=24)
+    state = make_ddqn(cfg, OBS, 4).init(jax.random.PRNGKey(0))
+    buf = state.buffer
+    assert isinstance(buf, per.PrioritizedBuffer)
+    assert int(buf.pool.size) == 0 and int(buf.pool.ptr) == 0
+    assert buf.priorities.shape == (24,) and float(buf.priorities.sum()) == 0.0
+    assert buf.pool.data.obs.shape == buf.pool.data.next_obs.shape == (24, OBS)
+    assert buf.pool.data.obs.dtype == jnp.float32
+    plain = make_ddqn(TrainConfig(algo="ddqn", hidden=8, layers=1, buffer_size=24), OBS, 4)
+    assert isinstance(plain.init(jax.random.PRNGKey(0)).buffer, rb.ReplayBuffer)
+
+
 def test_per_agent_trains_in_the_shared_loop():
     """``algo='per'``: the pool is prioritized, stored rows get priorities, updates rewrite them
     from |td|, and beta anneals over the run's updates."""
