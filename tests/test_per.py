@@ -342,6 +342,8 @@ def test_per_learner_starts_with_an_empty_prioritized_pool():
     assert buf.priorities.shape == (24,) and float(buf.priorities.sum()) == 0.0
     assert buf.pool.data.obs.shape == buf.pool.data.next_obs.shape == (24, OBS)
     assert buf.pool.data.obs.dtype == jnp.float32
+    # The update counter is an integer (the target copy and beta's schedule count it).
+    assert state.updates.dtype == jnp.int32 and int(state.updates) == 0
     plain = make_ddqn(TrainConfig(algo="ddqn", hidden=8, layers=1, buffer_size=24), OBS, 4)
     assert isinstance(plain.init(jax.random.PRNGKey(0)).buffer, rb.ReplayBuffer)
 
