@@ -357,3 +357,25 @@ def test_l2_is_added_to_the_kernel_gradient_before_adam():
     want = one_step(optax.adam(1e-2), params, shifted)
     for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+def test_make_ddqn_passes_every_field_through():
+    """Each learner field comes from its own config field (all set away from the defaults);
+    PER anneals beta over ceil(30 / 4) = 8 iterations x 4 / 2 = 2 rounds x G = 3 updates."""
+    cfg = TrainConfig(algo="per", hidden=12, layers=3, batch_size=7, gamma=0.77, buffer_size=99,
+                      target_period=13, eps0=0.66, eps_decay=0.91, eps_min=0.03,
+                      updates_per_round=3, per_alpha=0.55, per_beta0=0.2, per_beta1=0.8,
+                      per_eps=0.02, episodes=1000, per_beta_episodes=30, num_envs=4,
+                      train_every=2)
+    ln = make_ddqn(cfg, OBS, ACT)
+    got = {f: getattr(ln, f) for f in ("obs_dim", "num_actions", "batch_size", "gamma",
+                                       "buffer_size", "target_period", "eps0", "eps_decay",
+                                       "eps_min", "updates_per_round", "prioritized", "per_alpha",
+                                       "per_beta0", "per_beta1", "per_eps", "total_updates")}
+    assert got == {"obs_dim": OBS, "num_actions": ACT, "batch_size": 7, "gamma": 0.77,
+                   "buffer_size": 99, "target_period": 13, "eps0": 0.66, "eps_decay": 0.91,
+                   "eps_min": 0.03, "updates_per_round": 3, "prioritized": True,
+                   "per_alpha": 0.55, "per_beta0": 0.2, "per_beta1": 0.8, "per_eps": 0.02,
+                   "total_updates": 8 * 2 * 3}
+    assert (ln.network.outputs, ln.network.hidden, ln.network.layers) == (ACT, 12, 3)
+    assert not make_ddqn(TrainConfig(algo="ddqn"), OBS, ACT).prioritized

@@ -6,6 +6,8 @@ sampling test checks frequencies with a chi-square statistic and checks the stat
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -369,3 +371,73 @@ def test_per_agent_trains_in_the_shared_loop():
     # Updated rows hold (|td| + eps)^alpha, which differ from the entry priority max_priority.
     assert len(np.unique(np.round(pr[:size], 6))) > 10
     assert int(final.agent.updates) == 24
+
+
+# ------------------------------------------------------- the PER learner's own update
+
+PER_CFG = TrainConfig(algo="per", hidden=8, layers=1, batch_size=6, buffer_size=16, gamma=0.9,
+                      target_period=100, eps0=0.5, eps_decay=0.8, updates_per_round=3, lr=1e-2,
+                      per_alpha=0.7, per_eps=0.05, per_beta0=0.3, per_beta1=0.9)
+
+
+@pytest.fixture(scope="module")
+def per_learner_state():
+    """The PER learner on a pool of 12 stored rows, 5 updates into a 20-update anneal, with a
+    target network apart from the online one."""
+    learner = dataclasses.replace(make_ddqn(PER_CFG, OBS, 4), total_updates=20)
+    state = learner.init(jax.random.PRNGKey(0))
+    data = rows(0, 12).replace(action=jnp.arange(12, dtype=jnp.int32) % 4)
+    state = learner.store(state, data, jnp.ones((12,), bool))
+    other = learner.network.init(jax.random.PRNGKey(9), jnp.zeros((OBS,)))
+    return learner, state.replace(updates=jnp.asarray(5, jnp.int32), target_params=other)
+
+
+def _hand_update(learner, state, key):
+    """One PER update from its pieces: beta at 5/20 of the anneal, a prioritized batch with
+    its importance weights, the weighted double-Q gradient, the new priorities."""
+    beta = per.beta_schedule(5 / 20, PER_CFG.per_beta0, PER_CFG.per_beta1)
+    batch, idx, w = per.sample_prioritized(state.buffer, key, PER_CFG.batch_size, beta)
+    grads, td = jax.grad(learner.loss, has_aux=True)(state.params, state.target_params, batch, w)
+    pool = per.update_priorities(state.buffer, idx, td, PER_CFG.per_alpha, PER_CFG.per_eps)
+    return learner.apply_gradients(state.replace(buffer=pool), grads), idx, td
+
+
+def _assert_trees_equal(a, b):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_per_update_is_its_pieces_composed(per_learner_state):
+    learner, state = per_learner_state
+    key = jax.random.PRNGKey(4)
+    got = jax.jit(learner.update)(state, key)
+    want, idx, td = jax.jit(lambda s, k: _hand_update(learner, s, k))(state, key)
+    _assert_trees_equal(got, want)
+    # The sampled rows now hold (|td| + eps)^alpha with this config's alpha and eps.
+    idx, td = np.asarray(idx), np.asarray(td)
+    uniq, first = np.unique(idx, return_index=True)
+    once = np.bincount(idx, minlength=16)[uniq] == 1
+    np.testing.assert_allclose(np.asarray(got.buffer.priorities)[uniq[once]],
+                               (np.abs(td[first[once]]) + 0.05) ** 0.7, rtol=1e-5)
+    assert int(got.updates) == 6
+    # The online network moved; the target network did not (its period is 100).
+    assert not np.allclose(np.asarray(jax.tree.leaves(got.params)[0]),
+                           np.asarray(jax.tree.leaves(state.params)[0]))
+    _assert_trees_equal(got.target_params, state.target_params)
+
+
+def test_per_round_is_g_updates_on_the_split_keys_then_the_decay(per_learner_state):
+    learner, state = per_learner_state
+    key = jax.random.PRNGKey(5)
+
+    def by_hand(s, k):
+        for kk in jax.random.split(k, 3):  # G = 3 updates_per_round
+            s = learner.update(s, kk)
+        return s.replace(epsilon=jnp.maximum(s.epsilon * 0.8, learner.eps_min))
+
+    got, want = jax.jit(learner.train_round)(state, key), jax.jit(by_hand)(state, key)
+    # A scan and the unrolled loop may round the Adam step differently in the last bit.
+    for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-8)
+    _assert_trees_equal(got.buffer.pool, want.buffer.pool)
+    assert int(got.updates) == 8
