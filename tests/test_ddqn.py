@@ -379,3 +379,19 @@ def test_make_ddqn_passes_every_field_through():
                    "total_updates": 8 * 2 * 3}
     assert (ln.network.outputs, ln.network.hidden, ln.network.layers) == (ACT, 12, 3)
     assert not make_ddqn(TrainConfig(algo="ddqn"), OBS, ACT).prioritized
+
+
+@pytest.mark.parametrize(("algo", "phases"), [
+    ("ddqn", {"sample", "gradient", "optimizer", "target_copy"}),
+    ("per", {"sample", "gradient", "optimizer", "target_copy", "priorities"}),
+])
+def test_a_round_is_attributed_to_the_profilers_phases(algo, phases):
+    """``benchmarks/profile_train.py`` splits a round's time by these named scopes; every
+    one the learner opens must reach the compiled program under its phase's name."""
+    from benchmarks.profile_train import thunk_scopes
+
+    ln = make_ddqn(TrainConfig(algo=algo, hidden=8, layers=1, batch_size=4, buffer_size=16),
+                   OBS, ACT)
+    state = ln.init(jax.random.PRNGKey(0))
+    text = jax.jit(ln.train_round).lower(state, jax.random.PRNGKey(1)).compile().as_text()
+    assert set(thunk_scopes(text).values()) - {None, "other"} == phases
