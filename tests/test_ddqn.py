@@ -379,6 +379,18 @@ def test_make_ddqn_passes_every_field_through():
                    "total_updates": 8 * 2 * 3}
     assert (ln.network.outputs, ln.network.hidden, ln.network.layers) == (ACT, 12, 3)
     assert not make_ddqn(TrainConfig(algo="ddqn"), OBS, ACT).prioritized
+    # One update per run: beta's anneal is that one update long.
+    one = TrainConfig(algo="per", episodes=1, num_envs=1, updates_per_round=1)
+    assert make_ddqn(one, OBS, ACT).total_updates == 1
+    # lr and l2 reach the optimizer: on a zero gradient only the decay moves a kernel, by
+    # Adam's first step, lr in size.
+    params = mlp_params()
+    zero = jax.tree.map(jnp.zeros_like, params)
+    moved = one_step(make_ddqn(dataclasses.replace(cfg, lr=0.1, l2=0.5), OBS, ACT).optimizer,
+                     params, zero)
+    w = np.asarray(params["params"]["Dense_0"]["kernel"], np.float64)
+    np.testing.assert_allclose(moved["params"]["Dense_0"]["kernel"], w - 0.1 * np.sign(w),
+                               rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize(("algo", "phases"), [
