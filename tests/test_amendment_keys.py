@@ -73,3 +73,20 @@ def test_rank_key_is_a_relabelling_on_a_fixed_scenario():
     np.testing.assert_array_equal(a.tsm.v_r, b.tsm.v_r)
     np.testing.assert_allclose(apam_by_target(b.apam, ranks), a.apam, atol=1e-6)
     np.testing.assert_array_equal(runs["index"][1].salvaged, runs["emergency"][1].salvaged)
+
+
+def test_index_key_needs_no_scenario_and_rank_keys_say_they_do():
+    """The index key never ranks (greedy evaluation may pass no params); a rank key ranks the
+    scenario it is given and names what is missing without one."""
+    from apaa_jax.env.actions import NUM_ACTIONS
+    from apaa_jax.env.observation import obs_dim
+    from apaa_jax.training.agents import make_agent
+
+    params = paper_params()
+    base = dict(algo="apaa", hidden=8, layers=1)
+    index = make_agent(TrainConfig(**base, apaa_key="index"), obs_dim(3, 5), NUM_ACTIONS)
+    assert index.ranks(None) is None and index.ranks(params) is None
+    rank = make_agent(TrainConfig(**base, apaa_key="emergency"), obs_dim(3, 5), NUM_ACTIONS)
+    np.testing.assert_array_equal(rank.ranks(params), target_ranks(params.scenario, "emergency"))
+    with pytest.raises(ValueError, match="apaa_key='emergency' needs the scenario params"):
+        rank.ranks(None)

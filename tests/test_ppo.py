@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -132,6 +133,9 @@ def test_make_ppo_defaults_and_network_shapes():
     assert "Dense_3" not in p["actor"]
     logits, value = jax.eval_shape(ppo.apply, state.params, jnp.zeros((3, 6)))
     assert logits.shape == (3, 17) and value.shape == (3,)
+    # A caller may give another observation width (the adapters' wrapped observations).
+    wide = jax.eval_shape(lambda k: ppo.init(k, obs_dim=9), jax.random.PRNGKey(0))
+    assert wide.params["params"]["actor"]["Dense_0"]["kernel"].shape == (9, 64)
 
 
 def _ppo(**kw):
@@ -215,6 +219,28 @@ def test_loss_at_old_policy():
     np.testing.assert_allclose(m["value_loss"], 0.75, rtol=1e-5)
     np.testing.assert_allclose(total, -0.625 + 0.5 * 0.75 - 0.01 * ent, rtol=1e-5)
     np.testing.assert_allclose(m["approx_kl"], 0.0, atol=1e-6)
+
+
+def test_loss_diagnostics_by_hand():
+    """approx_kl = mean(r - 1 - log r) and clip_frac = share of |r - 1| > clip over the valid
+    rows, for ratios r = 2, 1/2, 1, e^0.1 (and a masked row of ratio 10)."""
+    ppo = PPO_SMALL
+    state = _init(jax.random.PRNGKey(0))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (5, 4))
+    actions = jnp.array([0, 3, 16, 3, 7])
+    logits, values = ppo.apply(state.params, obs)
+    logp = jax.nn.log_softmax(logits)[jnp.arange(5), actions]
+    log_ratio = jnp.log(jnp.array([2.0, 0.5, 1.0, np.exp(0.1), 10.0]))
+    log_ratio = log_ratio.at[2].set(0.0)  # exactly 1
+    mask = jnp.array([1.0, 1.0, 1.0, 1.0, 0.0])
+    args = (obs, actions, logp - log_ratio, jnp.ones(5), values, mask)
+    _, m = jax.jit(ppo.loss)(state.params, *args)
+    kl = ((2 - 1 - np.log(2)) + (0.5 - 1 + np.log(2)) + 0.0 + (np.exp(0.1) - 1.1)) / 4
+    np.testing.assert_allclose(m["approx_kl"], kl, rtol=1e-4)
+    np.testing.assert_allclose(m["clip_frac"], 2 / 4)  # |1|, |-0.5| > 0.2; 0, 0.105 not
+    # At clip 0 the ratio-1 row is not clipped (strictly greater): 3 of 4.
+    _, m0 = jax.jit(dataclasses.replace(ppo, clip=0.0).loss)(state.params, *args)
+    np.testing.assert_allclose(m0["clip_frac"], 3 / 4)
 
 
 def test_update_jit_vmap_over_seeds_changes_params():
