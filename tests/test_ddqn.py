@@ -7,6 +7,7 @@ the network's own outputs; nothing is read back from the function under test.
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import jax
 import jax.numpy as jnp
@@ -407,3 +408,9 @@ def test_a_round_is_attributed_to_the_profilers_phases(algo, phases):
     state = ln.init(jax.random.PRNGKey(0))
     text = jax.jit(ln.train_round).lower(state, jax.random.PRNGKey(1)).compile().as_text()
     assert set(thunk_scopes(text).values()) - {None, "other"} == phases
+    # "sample" is opened in two places for the uniform pool, each must keep its name: the
+    # round's index draw before its scan, and each update's gather inside it.
+    names = re.findall(r'op_name="([^"]*)"', text)
+    in_scan = [n.split("/while/body/", 1)[1] for n in names if "/while/body/" in n]
+    assert any(n.split("/")[-2:-1] == ["sample"] for n in in_scan)
+    assert (algo == "per") or any(n.startswith("jit(train_round)/sample/") for n in names)
