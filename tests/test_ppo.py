@@ -138,6 +138,19 @@ def test_make_ppo_defaults_and_network_shapes():
     assert wide.params["params"]["actor"]["Dense_0"]["kernel"].shape == (9, 64)
 
 
+def test_make_ppo_passes_its_fields_and_lr_through():
+    cfg = TrainConfig(algo="ppo", gamma=0.8, ppo_lambda=0.7, ppo_clip=0.3, ppo_epochs=3,
+                      ppo_minibatches=2, ppo_ent_coef=0.05, ppo_vf_coef=0.25,
+                      ppo_max_grad_norm=1e6, lr=0.1, hidden=8, layers=1)
+    ppo = make_ppo(cfg, obs_dim=2, num_actions=3)
+    assert (ppo.gamma, ppo.lam, ppo.clip, ppo.epochs, ppo.minibatches, ppo.ent_coef,
+            ppo.vf_coef) == (0.8, 0.7, 0.3, 3, 2, 0.05, 0.25)
+    # Adam's first step on a unit gradient is lr in size (the clip norm is far above it).
+    params = {"w": jnp.zeros((4,))}
+    upd, _ = ppo.optimizer.update({"w": jnp.ones((4,))}, ppo.optimizer.init(params), params)
+    np.testing.assert_allclose(upd["w"], -0.1 * np.ones(4), rtol=1e-5)
+
+
 def _ppo(**kw):
     cfg = TrainConfig(algo="ppo", hidden=16, layers=2, **kw)
     return make_ppo(cfg, obs_dim=4, num_actions=17)
