@@ -885,6 +885,12 @@ def test_agent_distribution_applies_eqs_32_and_33(direct):
     np.testing.assert_array_equal(agent.plain_greedy(state, view), np.argmax(q, axis=1))
 
 
+def test_greedy_plays_the_first_odd_episode_past_m():
+    from apaa_jax.training.agents import greedy_episode
+
+    assert [greedy_episode(m) for m in (0, 3, 4, 49, 50)] == [1, 5, 5, 51, 51]
+
+
 def test_resume_restores_the_amendment_state(runs, direct):
     base = runs["base"]
     full, resumed = base / "full", base / "resumed"

@@ -382,20 +382,23 @@ PER_CFG = TrainConfig(algo="per", hidden=8, layers=1, batch_size=6, buffer_size=
 
 @pytest.fixture(scope="module")
 def per_learner_state():
-    """The PER learner on a pool of 12 stored rows, 5 updates into a 20-update anneal, with a
-    target network apart from the online one."""
+    """The PER learner on a pool of 12 stored rows of priorities 1..12, 5 updates into a
+    20-update anneal, with a target network apart from the online one."""
     learner = dataclasses.replace(make_ddqn(PER_CFG, OBS, 4), total_updates=20)
     state = learner.init(jax.random.PRNGKey(0))
     data = rows(0, 12).replace(action=jnp.arange(12, dtype=jnp.int32) % 4)
     state = learner.store(state, data, jnp.ones((12,), bool))
     other = learner.network.init(jax.random.PRNGKey(9), jnp.zeros((OBS,)))
-    return learner, state.replace(updates=jnp.asarray(5, jnp.int32), target_params=other)
+    # Unequal priorities, so the importance weights depend on beta (equal ones give 1s).
+    pr = state.buffer.priorities.at[:12].set(jnp.arange(1.0, 13.0))
+    return learner, state.replace(updates=jnp.asarray(5, jnp.int32), target_params=other,
+                                  buffer=state.buffer.replace(priorities=pr))
 
 
-def _hand_update(learner, state, key):
+def _hand_update(learner, state, key, progress=5 / 20):
     """One PER update from its pieces: beta at 5/20 of the anneal, a prioritized batch with
     its importance weights, the weighted double-Q gradient, the new priorities."""
-    beta = per.beta_schedule(5 / 20, PER_CFG.per_beta0, PER_CFG.per_beta1)
+    beta = per.beta_schedule(progress, PER_CFG.per_beta0, PER_CFG.per_beta1)
     batch, idx, w = per.sample_prioritized(state.buffer, key, PER_CFG.batch_size, beta)
     grads, td = jax.grad(learner.loss, has_aux=True)(state.params, state.target_params, batch, w)
     pool = per.update_priorities(state.buffer, idx, td, PER_CFG.per_alpha, PER_CFG.per_eps)
@@ -420,6 +423,11 @@ def test_per_update_is_its_pieces_composed(per_learner_state):
     np.testing.assert_allclose(np.asarray(got.buffer.priorities)[uniq[once]],
                                (np.abs(td[first[once]]) + 0.05) ** 0.7, rtol=1e-5)
     assert int(got.updates) == 6
+    # beta is read at 5/20 of the anneal: at its end (beta1) the weighted gradient, kept in
+    # Adam's first moment, differs (Adam's first step itself is lr * sign(g) either way).
+    late = jax.jit(lambda s, k: _hand_update(learner, s, k, progress=1.0))(state, key)[0]
+    assert not all(np.allclose(np.asarray(x), np.asarray(y)) for x, y in
+                   zip(jax.tree.leaves(late.opt_state), jax.tree.leaves(got.opt_state)))
     # The online network moved; the target network did not (its period is 100).
     assert not np.allclose(np.asarray(jax.tree.leaves(got.params)[0]),
                            np.asarray(jax.tree.leaves(state.params)[0]))

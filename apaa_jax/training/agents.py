@@ -175,8 +175,7 @@ class APAAAgent:
     def greedy(self, state: APAAState, view: AgentView, params=None):
         """The APAA policy at eps = 0: argmax of the amended distribution (APAM without the
         momentum term, i.e. an odd episode past ``M``)."""
-        m = self.amendment.amend_after
-        episode = jnp.asarray(m + 1 if (m + 1) % 2 else m + 2, jnp.int32)
+        episode = jnp.asarray(greedy_episode(self.amendment.amend_after), jnp.int32)
         p = self.distribution(state, view, episode, params=params)
         return jnp.argmax(p, axis=-1).astype(jnp.int32)
 
@@ -233,6 +232,12 @@ class PPOAgent:
     def epsilon(self, state: PPOState):
         del state
         return jnp.zeros((), jnp.float32)
+
+
+def greedy_episode(amend_after: int) -> int:
+    """The episode the greedy APAA policy plays as: the first odd one past ``M =
+    amend_after``, where the choice is amended by the APAM alone (Eq. 33, no momentum)."""
+    return amend_after + 1 if (amend_after + 1) % 2 else amend_after + 2
 
 
 def make_agent(config, obs_dim: int, num_actions: int, num_auvs: int = 3, num_targets: int = 5):
