@@ -215,13 +215,20 @@ def test_prepare_matches_per_trajectory_gae_and_normalises_over_valid_entries():
     np.testing.assert_allclose(masked_mean(adv**2, mask), 1.0, rtol=1e-4)
 
 
-def test_loss_at_old_policy():
-    ppo = PPO_SMALL
+def _five_rows():
+    """PPO_SMALL's initial state on five random observations: the actions taken, their
+    log-probabilities, the logits and values."""
     state = _init(jax.random.PRNGKey(0))
     obs = jax.random.normal(jax.random.PRNGKey(1), (5, 4))
     actions = jnp.array([0, 3, 16, 3, 7])
-    logits, values = ppo.apply(state.params, obs)
+    logits, values = PPO_SMALL.apply(state.params, obs)
     logp = jax.nn.log_softmax(logits)[jnp.arange(5), actions]
+    return state, obs, actions, logits, values, logp
+
+
+def test_loss_at_old_policy():
+    ppo = PPO_SMALL
+    state, obs, actions, logits, values, logp = _five_rows()
     adv = jnp.array([1.0, -2.0, 0.5, 3.0, 100.0])
     ret = values + jnp.array([1.0, 0.0, -1.0, 2.0, 100.0])
     mask = jnp.array([1.0, 1.0, 1.0, 1.0, 0.0])
@@ -238,11 +245,7 @@ def test_loss_diagnostics_by_hand():
     """approx_kl = mean(r - 1 - log r) and clip_frac = share of |r - 1| > clip over the valid
     rows, for ratios r = 2, 1/2, 1, e^0.1 (and a masked row of ratio 10)."""
     ppo = PPO_SMALL
-    state = _init(jax.random.PRNGKey(0))
-    obs = jax.random.normal(jax.random.PRNGKey(1), (5, 4))
-    actions = jnp.array([0, 3, 16, 3, 7])
-    logits, values = ppo.apply(state.params, obs)
-    logp = jax.nn.log_softmax(logits)[jnp.arange(5), actions]
+    state, obs, actions, logits, values, logp = _five_rows()
     log_ratio = jnp.log(jnp.array([2.0, 0.5, 1.0, np.exp(0.1), 10.0]))
     log_ratio = log_ratio.at[2].set(0.0)  # exactly 1
     mask = jnp.array([1.0, 1.0, 1.0, 1.0, 0.0])
