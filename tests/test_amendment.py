@@ -42,6 +42,7 @@ from apaa_jax.training.loop import run_training
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.seed_blocks import blocked
 from experiments.run import main
+from tests.trees import assert_trees_equal, host
 
 pytestmark = pytest.mark.xdist_group("amendment")  # one worker builds the module's shared fixtures
 
@@ -57,18 +58,6 @@ def make_tsm(seq, v_r, v_sr, w_e, filled=None) -> TSM:
     return TSM(seq=jnp.asarray(seq), v_r=jnp.asarray(v_r, jnp.float32),
                v_sr=jnp.asarray(np.where(seq >= 0, v_sr, 0.0), jnp.float32),
                w_e=jnp.asarray(w_e, jnp.float32), filled=jnp.asarray(filled, bool))
-
-
-def host(tree):
-    return jax.tree.map(np.asarray, tree)
-
-
-def assert_trees_equal(a, b):
-    la, ta = jax.tree.flatten(host(a))
-    lb, tb = jax.tree.flatten(host(b))
-    assert ta == tb
-    for x, y in zip(la, lb):
-        np.testing.assert_array_equal(x, y)
 
 
 def assert_finite(tree):

@@ -13,6 +13,7 @@ import pytest
 from apaa_jax.env import paper_params
 from apaa_jax.env.scenario_io import params_to_dict
 from apaa_jax.policies import POLICIES
+from apaa_jax.training import metrics_log
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.evaluation import (
     evaluate_batch,
@@ -139,9 +140,9 @@ def test_tiny_macro_run_improves_on_its_initial_policy(tiny_runs):
     before, after = heldout(initial), heldout(trained)
     assert after > before + 0.1, (before, after)
     # The run's last curve row is the same evaluation of its final weights.
-    last = (root / "full" / "curve.csv").read_text().splitlines()
-    header, row = last[0].split(","), dict(zip(last[0].split(","), map(float, last[-1].split(","))))
-    held = [row[c] for c in header if c.startswith("heldout_") and c.endswith("_task_fraction")]
+    curve = metrics_log.read_csv(root / "full" / "curve.csv")
+    held = [v[-1] for c, v in curve.items()
+            if c.startswith("heldout_") and c.endswith("_task_fraction")]
     assert after == pytest.approx(np.mean(held), abs=1e-6)
 
 

@@ -17,6 +17,7 @@ from apaa_jax.learners import prioritized as per
 from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.ddqn import make_ddqn
 from apaa_jax.training.config import TrainConfig
+from tests.trees import assert_trees_equal
 
 OBS = 3
 # chi-square upper critical values at p = 0.001 (standard table).
@@ -405,17 +406,12 @@ def _hand_update(learner, state, key, progress=5 / 20):
     return learner.apply_gradients(state.replace(buffer=pool), grads), idx, td
 
 
-def _assert_trees_equal(a, b):
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-
-
 def test_per_update_is_its_pieces_composed(per_learner_state):
     learner, state = per_learner_state
     key = jax.random.PRNGKey(4)
     got = jax.jit(learner.update)(state, key)
     want, idx, td = jax.jit(lambda s, k: _hand_update(learner, s, k))(state, key)
-    _assert_trees_equal(got, want)
+    assert_trees_equal(got, want)
     # The sampled rows now hold (|td| + eps)^alpha with this config's alpha and eps.
     idx, td = np.asarray(idx), np.asarray(td)
     uniq, first = np.unique(idx, return_index=True)
@@ -431,7 +427,7 @@ def test_per_update_is_its_pieces_composed(per_learner_state):
     # The online network moved; the target network did not (its period is 100).
     assert not np.allclose(np.asarray(jax.tree.leaves(got.params)[0]),
                            np.asarray(jax.tree.leaves(state.params)[0]))
-    _assert_trees_equal(got.target_params, state.target_params)
+    assert_trees_equal(got.target_params, state.target_params)
 
 
 def test_per_round_is_g_updates_on_the_split_keys_then_the_decay(per_learner_state):
@@ -447,5 +443,5 @@ def test_per_round_is_g_updates_on_the_split_keys_then_the_decay(per_learner_sta
     # A scan and the unrolled loop may round the Adam step differently in the last bit.
     for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-8)
-    _assert_trees_equal(got.buffer.pool, want.buffer.pool)
+    assert_trees_equal(got.buffer.pool, want.buffer.pool)
     assert int(got.updates) == 8

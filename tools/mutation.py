@@ -182,8 +182,8 @@ The subset is collected once into node ids and run once with mutmut's trampoline
 which mutated functions each test calls (``stats``; the copy's conftest clears JAX's trace
 caches before each test, so a jitted function is traced, and seen, in every test that calls
 it); that run is also the clean run, and its coverage is logged, so a process restarted
-after a timeout does not repeat it. A mutant then runs only the tests that call its function (none: mutmut's "no tests",
-33), and the test that killed the function's last mutant runs first: mutants of one function
+after a timeout does not repeat it. A mutant then runs only the tests that call its
+function (none: mutmut's "no tests", 33), and the test that killed the function's last mutant runs first: mutants of one function
 mostly fall to the same test, so with ``-x`` a killed mutant costs one test. A function that
 only a module fixture calls is credited to the first test that builds the fixture, so a
 mutant there may be reported surviving that a later test would kill; rerunning the
@@ -319,8 +319,8 @@ def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict,
                 elif "start" in rec and rec["start"] not in results:
                     if rec["start"] != current:
                         current, started = rec["start"], rec["t"]
-            # The clean run records every test's coverage over the whole subset: it is
-            # allowed what the whole subset may need on a busy machine, not one mutant's time.
+            # The forced-fail run (and the clean run, when its result is not the coverage
+            # run's) covers the whole subset: it gets what that may need on a busy machine.
             limit = timeout * CLEAN_TIMEOUT_FACTOR if current in ("clean", "fail") else timeout
             if current is not None and current not in results and time.time() - started > limit:
                 proc.kill()
