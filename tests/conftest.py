@@ -7,6 +7,15 @@ processes build (a tiny training chunk, an allocator's rollout, the CLI's twin o
 compiled once. Compilation dominates the suite at its small sizes. A cache entry is keyed by
 the program and the compiler, so it cannot change a result; a racing or unreadable entry only
 costs a recompilation.
+
+The suite compiles with XLA's cheap optimisation tier (``jax_disable_most_optimizations``):
+at test sizes a program runs in well under a second and compiles in seconds, so compiling
+is most of the suite's CPU, and the cheap tier cuts it by about a third. It is set before
+any test module is imported, and exported for the subprocesses tests start, so every
+program of a test session (fixtures, test bodies, sweep workers) is built the same way and
+bit-equality between them still holds. A test whose own cost is running long programs (the
+real-length invariance runs, about 2.5x slower unoptimised) is marked ``full_optimization``
+and runs, subprocesses included, under XLA's default optimisation, which is what users run.
 """
 
 import os
@@ -14,6 +23,31 @@ from pathlib import Path
 
 import jax
 import pytest
+
+OPT_FLAG = "jax_disable_most_optimizations"
+OPT_ENV = "JAX_DISABLE_MOST_OPTIMIZATIONS"
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers", "full_optimization: compile this test's programs with XLA's default "
+        "optimisation (the suite otherwise uses the cheap tier; see tests/conftest.py)")
+    jax.config.update(OPT_FLAG, True)
+    os.environ[OPT_ENV] = "1"
+
+
+@pytest.fixture(autouse=True)
+def _optimization_tier(request):
+    if request.node.get_closest_marker("full_optimization") is None:
+        yield
+        return
+    jax.config.update(OPT_FLAG, False)
+    os.environ[OPT_ENV] = "0"
+    try:
+        yield
+    finally:
+        jax.config.update(OPT_FLAG, True)
+        os.environ[OPT_ENV] = "1"
 
 
 def _session_cache_dir(config) -> Path:

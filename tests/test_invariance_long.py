@@ -48,6 +48,7 @@ def _train(out, algo, episodes, **changes):
     return out
 
 
+@pytest.mark.full_optimization
 @pytest.mark.parametrize("algo", list(LENGTH))
 def test_seed_is_the_same_run_alone_in_sweeps_and_extended(tmp_path, algo):
     n = LENGTH[algo]

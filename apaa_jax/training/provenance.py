@@ -17,7 +17,8 @@ import sys
 from pathlib import Path
 
 JAX_FLAGS = ("jax_enable_x64", "jax_default_matmul_precision", "jax_default_prng_impl",
-             "jax_threefry_partitionable", "jax_numpy_dtype_promotion", "jax_disable_jit")
+             "jax_threefry_partitionable", "jax_numpy_dtype_promotion", "jax_disable_jit",
+             "jax_disable_most_optimizations")
 """``jax.config`` flags that can change the numbers a program computes."""
 
 CPUINFO = Path("/proc/cpuinfo")
