@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -119,6 +120,22 @@ def test_chunk_is_one_program_with_the_loop_inside(chunked):
     # The target network copies every 20 updates; 400 is a multiple, so it equals the online one.
     for a, b in zip(jax.tree.leaves(rs.agent.params), jax.tree.leaves(rs.agent.target_params)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_iteration_names_the_profilers_phases():
+    """``benchmarks/profile_train.py`` attributes an iteration's time by named scopes: every
+    phase of the step loop and of the learner must reach the program under its name (read
+    off the lowered program's debug locations: naming needs no compile). APAA's iteration
+    has every phase of DDQN's and its own."""
+    from benchmarks.profile_train import scope_of
+
+    train = make_train(dataclasses.replace(CFG, algo="apaa"), PARAMS)
+    text = jax.jit(train.iteration).lower(train.init(jax.random.PRNGKey(0))).as_text(
+        debug_info=True)
+    phases = {scope_of(n) for n in re.findall(r'loc\("([^"]*/[^"]*)"', text)}
+    want = {"draw", "act", "env_step", "record", "step_loop", "store", "sample", "gradient",
+            "optimizer", "target_copy", "task_sequences", "amendment"}
+    assert want <= phases, want - phases
 
 
 @pytest.fixture(scope="module")
