@@ -19,6 +19,7 @@ import pytest
 from apaa_jax.env import EnvParams, make_scenario, reset
 from apaa_jax.policies.assign import assign_plan
 from apaa_jax.policies.coalition import coalition_plan
+from apaa_jax.policies.macro import STAY_MACRO, macro_from_targets
 
 KEY = jax.random.PRNGKey(0)
 RESET = jax.jit(reset)
@@ -147,3 +148,12 @@ def test_assign_leftover_ignores_closed_targets():
     s = s.replace(completed=s.completed.at[1].set(True))
     assert np.asarray(ASSIGN(s, p)).tolist() == [0, 0, 0]
     assert np.asarray(COALITION["coalition"](s, p)).tolist() == [0, 0, 0]
+
+
+def test_macro_from_targets_shifts_targets_and_maps_none_to_stay():
+    """A plan's target ``j`` is macro action ``1 + j`` and ``-1`` (none) is stay, as int32
+    action indices (the generalist's teacher labels index Q-values with them)."""
+    got = macro_from_targets(np.array([-1, 0, 2, -1, 1]))
+    assert got.dtype == np.int32
+    np.testing.assert_array_equal(got, [STAY_MACRO, 1, 3, STAY_MACRO, 2])
+    assert STAY_MACRO == 0
