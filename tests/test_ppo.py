@@ -249,14 +249,23 @@ def test_loss_diagnostics_by_hand():
     log_ratio = jnp.log(jnp.array([2.0, 0.5, 1.0, np.exp(0.1), 10.0]))
     log_ratio = log_ratio.at[2].set(0.0)  # exactly 1
     mask = jnp.array([1.0, 1.0, 1.0, 1.0, 0.0])
-    args = (obs, actions, logp - log_ratio, jnp.ones(5), values, mask)
-    _, m = jax.jit(ppo.loss)(state.params, *args)
+
+    def diagnostics(learner):
+        # The old log-probs are the loss's own ones, computed in the same program, so the
+        # ratio-1 row is exactly 1 whatever rounding the compiler picks.
+        def f(params):
+            now = learner.apply(params, obs)[0]
+            logp_now = jax.nn.log_softmax(now)[jnp.arange(5), actions]
+            return learner.loss(params, obs, actions, logp_now - log_ratio, jnp.ones(5), values,
+                                mask)[1]
+        return jax.jit(f)(state.params)
+
+    m = diagnostics(ppo)
     kl = ((2 - 1 - np.log(2)) + (0.5 - 1 + np.log(2)) + 0.0 + (np.exp(0.1) - 1.1)) / 4
     np.testing.assert_allclose(m["approx_kl"], kl, rtol=1e-4)
     np.testing.assert_allclose(m["clip_frac"], 2 / 4)  # |1|, |-0.5| > 0.2; 0, 0.105 not
     # At clip 0 the ratio-1 row is not clipped (strictly greater): 3 of 4.
-    _, m0 = jax.jit(dataclasses.replace(ppo, clip=0.0).loss)(state.params, *args)
-    np.testing.assert_allclose(m0["clip_frac"], 3 / 4)
+    np.testing.assert_allclose(diagnostics(dataclasses.replace(ppo, clip=0.0))["clip_frac"], 3 / 4)
 
 
 def test_update_jit_vmap_over_seeds_changes_params():
