@@ -17,9 +17,11 @@ import numpy as np
 import pytest
 
 from apaa_jax.env import EnvParams, make_scenario, reset
+from apaa_jax.env.current import current_at, episode_time
 from apaa_jax.policies.assign import assign_plan
 from apaa_jax.policies.coalition import coalition_plan
 from apaa_jax.policies.macro import STAY_MACRO, macro_from_targets
+from apaa_jax.policies.steering import next_target_pos
 
 KEY = jax.random.PRNGKey(0)
 RESET = jax.jit(reset)
@@ -157,3 +159,20 @@ def test_macro_from_targets_shifts_targets_and_maps_none_to_stay():
     assert got.dtype == np.int32
     np.testing.assert_array_equal(got, [STAY_MACRO, 1, 3, STAY_MACRO, 2])
     assert STAY_MACRO == 0
+
+
+def test_next_target_pos_clips_at_both_walls():
+    """Eq. 11's prediction is clipped to ``[0, L]`` on each axis: one eddy at the centre of
+    the region pushes each of four targets just inside the corners out across one wall."""
+    e = 0.01
+    corners = [[10 - e, 10 - e], [10 - e, e], [e, 10 - e], [e, e]]
+    sc = make_scenario(auv_pos=[[5.0, 5.0]], auv_speed=[1.0], auv_power=[1.0],
+                       auv_energy=[600.0], target_pos=corners, target_weight=[1.0] * 4,
+                       target_emergency=[8.0] * 4, eddy_center=[[5.0, 5.0]], eddy_strength=[5.0])
+    params = EnvParams(scenario=sc)
+    state = RESET(KEY, params)[1]
+    raw = np.asarray(state.target_pos) + params.dt * np.asarray(
+        current_at(state.target_pos, params, episode_time(state, params)))
+    assert (raw > params.region).sum() == 2 and (raw < 0).sum() == 2  # both walls crossed
+    np.testing.assert_allclose(next_target_pos(state, params), np.clip(raw, 0.0, params.region),
+                               rtol=1e-6)
