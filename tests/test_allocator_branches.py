@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 
 from apaa_jax.env import EnvParams, make_scenario, reset
+from apaa_jax.env.actions import NUM_ACTIONS, action_directions, action_speed_fractions
 from apaa_jax.env.current import current_at, episode_time
 from apaa_jax.policies.assign import assign_plan
 from apaa_jax.policies.coalition import coalition_plan
 from apaa_jax.policies.macro import STAY_MACRO, macro_from_targets
-from apaa_jax.policies.steering import next_target_pos
+from apaa_jax.policies.steering import affordable_speed, next_target_pos, steer
 
 KEY = jax.random.PRNGKey(0)
 RESET = jax.jit(reset)
@@ -176,3 +177,26 @@ def test_next_target_pos_clips_at_both_walls():
     assert (raw > params.region).sum() == 2 and (raw < 0).sum() == 2  # both walls crossed
     np.testing.assert_allclose(next_target_pos(state, params), np.clip(raw, 0.0, params.region),
                                rtol=1e-6)
+
+
+def test_steer_can_take_every_action():
+    """With no current, a goal exactly where action ``k`` lands one AUV is reached by ``k``
+    alone (arrival radius 0.05 m; the nearest other landing is 0.3 m away), so ``steer``
+    returns each of the 16 moves, the slow ones included."""
+    params = params_for([[5.0, 5.0]], [[9.0, 9.0]])
+    state = RESET(KEY, params)[1]
+    land = (5.0 + params.dt * action_directions()[:, None, :]
+            * action_speed_fractions(params.slow_fraction)[:, None, None])  # (17, 1, 2)
+    pick = jax.jit(lambda g: steer(state, params, g, arrive_radius=0.05))
+    got = [int(pick(land[k])[0]) for k in range(1, NUM_ACTIONS)]
+    assert got == list(range(1, NUM_ACTIONS))
+
+
+def test_affordable_speed_charges_one_step_of_dt():
+    """Eq. 5 at ``dt = 2``: a full-speed step costs ``k v^3 dt = 2k``, a slow one
+    ``0.343 * 2k = 0.686k``. Energies 3k, k, k/2 afford full, slow and no speed."""
+    params = params_for([[1.0, 1.0]] * 3, [[9.0, 9.0]]).replace(dt=2.0)
+    k = params.drag
+    state = RESET(KEY, params)[1]
+    state = state.replace(auv_energy=np.array([3 * k, k, k / 2], np.float32))
+    np.testing.assert_allclose(affordable_speed(state, params), [1.0, 0.7, 0.0], rtol=1e-6)
