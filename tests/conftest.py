@@ -10,7 +10,8 @@ costs a recompilation.
 
 The suite compiles with XLA's cheap optimisation tier (``jax_disable_most_optimizations``):
 at test sizes a program runs in well under a second and compiles in seconds, so compiling
-is most of the suite's CPU, and the cheap tier cuts it by about a third. It is set before
+is most of the suite's CPU: the cheap tier cut the whole suite's CPU by a quarter
+(docs/testing.md). It is set before
 any test module is imported, and exported for the subprocesses tests start, so every
 program of a test session (fixtures, test bodies, sweep workers) is built the same way and
 bit-equality between them still holds. A test whose own cost is running long programs (the

@@ -21,7 +21,7 @@ from apaa_jax.env.actions import NUM_ACTIONS, action_directions, action_speed_fr
 from apaa_jax.env.current import current_at, episode_time
 from apaa_jax.policies.assign import assign_plan
 from apaa_jax.policies.coalition import coalition_plan
-from apaa_jax.policies.macro import STAY_MACRO, macro_from_targets
+from apaa_jax.policies.macro import macro_from_targets
 from apaa_jax.policies.steering import affordable_speed, next_target_pos, steer
 
 KEY = jax.random.PRNGKey(0)
@@ -158,8 +158,7 @@ def test_macro_from_targets_shifts_targets_and_maps_none_to_stay():
     action indices (the generalist's teacher labels index Q-values with them)."""
     got = macro_from_targets(np.array([-1, 0, 2, -1, 1]))
     assert got.dtype == np.int32
-    np.testing.assert_array_equal(got, [STAY_MACRO, 1, 3, STAY_MACRO, 2])
-    assert STAY_MACRO == 0
+    np.testing.assert_array_equal(got, [0, 1, 3, 0, 2])  # STAY_MACRO is 0
 
 
 def test_next_target_pos_clips_at_both_walls():
@@ -185,8 +184,8 @@ def test_steer_can_take_every_action():
     returns each of the 16 moves, the slow ones included."""
     params = params_for([[5.0, 5.0]], [[9.0, 9.0]])
     state = RESET(KEY, params)[1]
-    land = (5.0 + params.dt * action_directions()[:, None, :]
-            * action_speed_fractions(params.slow_fraction)[:, None, None])  # (17, 1, 2)
+    speed = action_speed_fractions(params.slow_fraction) * params.scenario.auv_speed[0]
+    land = 5.0 + params.dt * action_directions()[:, None, :] * speed[:, None, None]  # (17, 1, 2)
     pick = jax.jit(lambda g: steer(state, params, g, arrive_radius=0.05))
     got = [int(pick(land[k])[0]) for k in range(1, NUM_ACTIONS)]
     assert got == list(range(1, NUM_ACTIONS))

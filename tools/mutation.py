@@ -183,9 +183,9 @@ which mutated functions each test calls (``stats``; the copy's conftest clears J
 caches before each test, so a jitted function is traced, and seen, in every test that calls
 it); that run is also the clean run, and its coverage is logged, so a process restarted
 after a timeout does not repeat it. A mutant then runs only the tests that call its
-function (none: mutmut's "no tests", 33), and the test that killed the function's last mutant runs first: mutants of one function
-mostly fall to the same test, so with ``-x`` a killed mutant costs one test. A function that
-only a module fixture calls is credited to the first test that builds the fixture, so a
+function (none: mutmut's "no tests", 33), and the test that killed the function's last
+mutant runs first: mutants of one function mostly fall to the same test, so with ``-x`` a
+killed mutant costs one test. A function that only a module fixture calls is credited to the first test that builds the fixture, so a
 mutant there may be reported surviving that a later test would kill; rerunning the
 survivors with ``--every-test`` settles those (it can only under-count kills)."""
 
