@@ -8,18 +8,23 @@ compiled once. Compilation dominates the suite at its small sizes. A cache entry
 the program and the compiler, so it cannot change a result; a racing or unreadable entry only
 costs a recompilation.
 
-The suite compiles with XLA's cheap optimisation tier (``jax_disable_most_optimizations``):
-at test sizes a program runs in well under a second and compiles in seconds, so compiling
-is most of the suite's CPU: the cheap tier cut the whole suite's CPU by a quarter
-(docs/testing.md). It is set before
-any test module is imported, and exported for the subprocesses tests start, so every
-program of a test session (fixtures, test bodies, sweep workers) is built the same way and
-bit-equality between them still holds. A test whose own cost is running long programs (the
-real-length invariance runs, about 2.5x slower unoptimised) is marked ``full_optimization``
-and runs, subprocesses included, under XLA's default optimisation, which is what users run.
+The suite compiles with XLA's cheap tier: JAX's ``jax_disable_most_optimizations`` (the
+backend at optimisation level 0, without its expensive LLVM passes) and XLA:CPU's classic
+fusion code generator (``--xla_cpu_use_fusion_emitters=false``). At test sizes a program runs
+in well under a second and compiles in seconds, so compiling is most of the suite's CPU: the
+first cut it by a quarter, the second by about 40 % more (docs/testing.md). Both are set
+before any test module is imported and exported (``JAX_DISABLE_MOST_OPTIMIZATIONS``,
+``XLA_FLAGS``) to the subprocesses tests start, so every program of a test session
+(fixtures, test bodies, sweep workers) is built the same way and bit-equality between them
+still holds. A test whose own cost is running long programs, or that must check what users
+run (the real-length invariance runs), is marked ``full_optimization``: it runs alone in a
+fresh interpreter with the environment the suite was started with, so XLA's defaults build
+its programs and those of the processes it starts.
 """
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -27,28 +32,46 @@ import pytest
 
 OPT_FLAG = "jax_disable_most_optimizations"
 OPT_ENV = "JAX_DISABLE_MOST_OPTIMIZATIONS"
+CHEAP_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
+# Set in the fresh interpreter that runs one ``full_optimization`` test: its node id.
+CLEAN_RUN_ENV = "APAA_TEST_CLEAN_RUN"
+# The environment the suite was started with, before the cheap tier was exported.
+_ORIGINAL_ENV = dict(os.environ)
 
 
 def pytest_configure(config):
     config.addinivalue_line(
-        "markers", "full_optimization: compile this test's programs with XLA's default "
-        "optimisation (the suite otherwise uses the cheap tier; see tests/conftest.py)")
+        "markers", "full_optimization: run this test in a fresh interpreter with XLA's "
+        "default optimisation (the suite otherwise uses the cheap tier; see tests/conftest.py)")
+    if os.environ.get(CLEAN_RUN_ENV):
+        return
     jax.config.update(OPT_FLAG, True)
     os.environ[OPT_ENV] = "1"
+    flags = os.environ.get("XLA_FLAGS", "")
+    if CHEAP_XLA_FLAGS not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {CHEAP_XLA_FLAGS}".strip()
 
 
-@pytest.fixture(autouse=True)
-def _optimization_tier(request):
-    if request.node.get_closest_marker("full_optimization") is None:
-        yield
-        return
-    jax.config.update(OPT_FLAG, False)
-    os.environ[OPT_ENV] = "0"
-    try:
-        yield
-    finally:
-        jax.config.update(OPT_FLAG, True)
-        os.environ[OPT_ENV] = "1"
+@pytest.hookimpl(tryfirst=True)
+def pytest_pyfunc_call(pyfuncitem):
+    """A ``full_optimization`` test's body runs in a child ``pytest`` on its node id alone,
+    started with the suite's original environment (XLA's flags, no cheap tier)."""
+    if pyfuncitem.get_closest_marker("full_optimization") is None:
+        return None
+    if os.environ.get(CLEAN_RUN_ENV) == pyfuncitem.nodeid:
+        return None  # the child: run the body here
+    env = {k: v for k, v in _ORIGINAL_ENV.items()
+           if not k.startswith(("PYTEST_XDIST", "PYTEST_ADDOPTS", "PYTEST_CURRENT_TEST"))}
+    env[CLEAN_RUN_ENV] = pyfuncitem.nodeid
+    base = pyfuncitem.config._tmp_path_factory.mktemp("clean-run")  # noqa: SLF001
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:xdist",
+         f"--basetemp={base}", pyfuncitem.nodeid],
+        cwd=pyfuncitem.config.rootpath, env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        pytest.fail(f"{pyfuncitem.nodeid} under XLA's defaults (exit {proc.returncode}):\n"
+                    f"{proc.stdout[-6000:]}\n{proc.stderr[-3000:]}", pytrace=False)
+    return True
 
 
 def _session_cache_dir(config) -> Path:

@@ -122,3 +122,22 @@ def test_default_sources_stay_free_of_jax():
                     if isinstance(n, (ast.Import, ast.ImportFrom))
                     for a in (n.names if isinstance(n, ast.Import) else [ast.alias(n.module or "")])}
         assert not imported & {"jax", "flax", "optax", "distrax"}, module.__name__
+
+
+def test_field_docs_are_every_fields_docstring():
+    """The help text's field docs (read with ``tokenize``, which is thread-safe) equal the
+    docstrings the syntax tree gives, for every field; every field has one."""
+    from apaa_jax.training.config import describe_fields, field_docs
+
+    body = ast.parse(inspect.getsource(TrainConfig)).body[0].body
+    expected = {node.target.id: " ".join(nxt.value.value.split())
+                for node, nxt in zip(body, body[1:])
+                if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr)
+                and isinstance(nxt.value, ast.Constant)}
+    names = [f.name for f in dataclasses.fields(TrainConfig)]
+    assert set(expected) == set(names)
+    assert field_docs() == expected
+    assert all(expected.values())
+    text = describe_fields().splitlines()
+    assert [line.split(" = ")[0].strip() for line in text] == names
+    assert text[names.index("gamma")].endswith(expected["gamma"])

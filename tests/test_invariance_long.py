@@ -17,12 +17,15 @@ into a different run (it did, at episode 57 to 211, before seed blocks).
 from __future__ import annotations
 
 import csv
+import os
 
+import jax
 import pytest
 
 from apaa_jax.env import paper_params
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training
+from tests.conftest import CHEAP_XLA_FLAGS
 
 LENGTH = {"ddqn": 1000, "apaa": 1000, "per": 500, "ppo": 500}
 
@@ -51,6 +54,9 @@ def _train(out, algo, episodes, **changes):
 @pytest.mark.full_optimization
 @pytest.mark.parametrize("algo", list(LENGTH))
 def test_seed_is_the_same_run_alone_in_sweeps_and_extended(tmp_path, algo):
+    # Built as users build it: no cheap tier here (nor in the sweep's worker processes).
+    assert not jax.config.read("jax_disable_most_optimizations")
+    assert CHEAP_XLA_FLAGS not in os.environ.get("XLA_FLAGS", "")
     n = LENGTH[algo]
     sweep = _train(tmp_path / "sweep", algo, n, num_seeds=3, eval_every=250)
     alone = _train(tmp_path / "alone", algo, n, num_seeds=1, seed_offset=1, eval_every=500)

@@ -25,6 +25,14 @@ def test_provenance_records_versions_flags_and_machine(monkeypatch):
     assert p["xla_flags"] == "--xla_cpu_multi_thread_eigen=false"
     assert p["jax_config"]["jax_enable_x64"] is False
     assert "jax_default_matmul_precision" in p["jax_config"]
+    # The optimisation tier changes a run's numbers: its actual value, both ways.
+    tier = jax.config.read("jax_disable_most_optimizations")
+    assert p["jax_config"]["jax_disable_most_optimizations"] is tier
+    jax.config.update("jax_disable_most_optimizations", not tier)
+    try:
+        assert provenance()["jax_config"]["jax_disable_most_optimizations"] is (not tier)
+    finally:
+        jax.config.update("jax_disable_most_optimizations", tier)
     assert p["backend"] == jax.default_backend() and p["devices"] >= 1
     assert p["cpu_model"] and len(p["cpu_flags_sha256"]) == 16
     assert p["cpu_flags"] == sorted(p["cpu_flags"])

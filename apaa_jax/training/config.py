@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import typing
+from pathlib import Path
 
 from apaa_jax.amendment.config import AMEND_KEYS, TERMS, AmendmentConfig
 from apaa_jax.learners.defaults import EPS_MIN, PERConfig, PPOConfig
@@ -349,20 +350,54 @@ def parse_sizes(text: str) -> tuple[tuple[int, int], ...]:
     return tuple(sizes)
 
 
+def field_docs() -> dict[str, str]:
+    """Each :class:`TrainConfig` field's docstring (whitespace folded), read from this
+    module's source with :mod:`tokenize`.
+
+    Not with :mod:`ast` or :func:`inspect.getsource`: CPython 3.11's ``ast.parse`` can fail
+    with "AST constructor recursion depth mismatch" while another thread builds a syntax tree,
+    and the command line builds its help text in processes that have such threads.
+    """
+    import io
+    import tokenize
+
+    src = Path(__file__).read_text()
+    docs: dict[str, str] = {}
+    depth, in_class, field, line = 0, False, None, []
+    for tok in tokenize.generate_tokens(io.StringIO(src).readline):
+        if tok.type == tokenize.INDENT:
+            depth += 1
+        elif tok.type == tokenize.DEDENT:
+            depth -= 1
+            in_class = in_class and depth > 0
+        elif tok.type == tokenize.NEWLINE:
+            words = [t for t in line if t.type not in (tokenize.COMMENT, tokenize.NL)]
+            if depth == 0:
+                in_class = [t.string for t in words[:2]] == ["class", "TrainConfig"]
+            elif in_class and depth == 1:
+                if len(words) == 1 and words[0].type == tokenize.STRING and field:
+                    docs[field] = " ".join(_string_body(words[0].string).split())
+                    field = None
+                elif len(words) > 1 and words[0].type == tokenize.NAME and words[1].string == ":":
+                    field = words[0].string
+                else:
+                    field = None
+            line = []
+        elif tok.type not in (tokenize.NL, tokenize.COMMENT):
+            line.append(tok)
+    return docs
+
+
+def _string_body(literal: str) -> str:
+    """The text of a plain (optionally ``r``-prefixed) string literal, quotes removed."""
+    body = literal.lstrip("rRuU")
+    quote = body[:3] if body[:3] in ('"""', "'''") else body[0]
+    return body[len(quote):-len(quote)]
+
+
 def describe_fields() -> str:
     """``name (default): docstring`` per field, for ``--help``."""
-    import ast
-    import inspect
-
-    src = inspect.getsource(TrainConfig)
-    tree = ast.parse(src)
-    docs = {}
-    body = tree.body[0].body
-    for node, nxt in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(
-            getattr(nxt, "value", None), ast.Constant
-        ):
-            docs[node.target.id] = " ".join(str(nxt.value.value).split())
+    docs = field_docs()
     lines = []
     for f in dataclasses.fields(TrainConfig):
         lines.append(f"  {f.name} = {f.default!r}: {docs.get(f.name, '')}")

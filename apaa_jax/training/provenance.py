@@ -50,6 +50,18 @@ def _cpu(cpuinfo: Path = CPUINFO) -> tuple[str, list[str]]:
     return model or platform.processor() or platform.machine(), flags
 
 
+def _flag(name: str):
+    """A ``jax.config`` flag's value, ``None`` if this JAX has no such flag. Read with
+    ``jax.config.read``: attribute access misses flags defined outside ``jax.config``'s own
+    module (``jax_disable_most_optimizations`` is defined by the compiler's)."""
+    import jax
+
+    try:
+        return jax.config.read(name)
+    except (AttributeError, KeyError, LookupError):
+        return None
+
+
 def provenance() -> dict:
     """What the numbers of a run computed now depend on, as JSON.
 
@@ -75,7 +87,7 @@ def provenance() -> dict:
         "jax": jax.__version__,
         "jaxlib": getattr(jaxlib, "__version__", None) or jaxlib.version.__version__,
         "xla_flags": os.environ.get("XLA_FLAGS"),
-        "jax_config": {name: _jsonable(getattr(jax.config, name, None)) for name in JAX_FLAGS},
+        "jax_config": {name: _jsonable(_flag(name)) for name in JAX_FLAGS},
         "backend": jax.default_backend(),
         "devices": len(devices),
         "device_kind": devices[0].device_kind if devices else None,
