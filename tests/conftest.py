@@ -22,6 +22,7 @@ fresh interpreter with the environment the suite was started with, so XLA's defa
 its programs and those of the processes it starts.
 """
 
+import json
 import os
 import subprocess
 import sys
@@ -35,8 +36,10 @@ OPT_ENV = "JAX_DISABLE_MOST_OPTIMIZATIONS"
 CHEAP_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
 # Set in the fresh interpreter that runs one ``full_optimization`` test: its node id.
 CLEAN_RUN_ENV = "APAA_TEST_CLEAN_RUN"
-# The environment the suite was started with, before the cheap tier was exported.
-_ORIGINAL_ENV = dict(os.environ)
+# The variables the cheap tier sets, as the suite was started with them (JSON, null: unset).
+# Kept in the environment because xdist workers start from the controller's, tier included.
+TIER_VARS = (OPT_ENV, "XLA_FLAGS")
+SAVED_ENV = "APAA_TEST_ENV_BEFORE_TIER"
 
 
 def pytest_configure(config):
@@ -45,11 +48,25 @@ def pytest_configure(config):
         "default optimisation (the suite otherwise uses the cheap tier; see tests/conftest.py)")
     if os.environ.get(CLEAN_RUN_ENV):
         return
+    if SAVED_ENV not in os.environ:
+        os.environ[SAVED_ENV] = json.dumps({k: os.environ.get(k) for k in TIER_VARS})
     jax.config.update(OPT_FLAG, True)
     os.environ[OPT_ENV] = "1"
     flags = os.environ.get("XLA_FLAGS", "")
     if CHEAP_XLA_FLAGS not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} {CHEAP_XLA_FLAGS}".strip()
+
+
+def clean_env() -> dict:
+    """This process's environment with the cheap tier's variables as the suite found them."""
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("PYTEST_XDIST", "PYTEST_ADDOPTS", "PYTEST_CURRENT_TEST"))}
+    for k, v in json.loads(os.environ.get(SAVED_ENV, "{}")).items():
+        if v is None:
+            env.pop(k, None)
+        else:
+            env[k] = v
+    return env
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -60,8 +77,7 @@ def pytest_pyfunc_call(pyfuncitem):
         return None
     if os.environ.get(CLEAN_RUN_ENV) == pyfuncitem.nodeid:
         return None  # the child: run the body here
-    env = {k: v for k, v in _ORIGINAL_ENV.items()
-           if not k.startswith(("PYTEST_XDIST", "PYTEST_ADDOPTS", "PYTEST_CURRENT_TEST"))}
+    env = clean_env()
     env[CLEAN_RUN_ENV] = pyfuncitem.nodeid
     base = pyfuncitem.config._tmp_path_factory.mktemp("clean-run")  # noqa: SLF001
     proc = subprocess.run(

@@ -206,6 +206,9 @@ def test_grid_reproduces_its_nodes_and_holds_edges(files):
     np.testing.assert_array_equal(np.asarray(CURRENT(far, p)), np.asarray(CURRENT(edge, p)))
 
 
+# Two programs (a steady and a framed grid) agreeing to the last bit is the code generator's
+# choice of fused multiply-adds: checked as users compile, with XLA's defaults.
+@pytest.mark.full_optimization
 def test_time_axis_of_identical_frames_equals_static_grid(files):
     static = params_from_dict(paper_dict(model="grid", path=files["coarse"]))
     framed = params_from_dict(paper_dict(model="grid", path=files["frames"]))

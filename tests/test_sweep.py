@@ -10,9 +10,12 @@ import pytest
 
 from experiments.run import main
 from experiments.sweep_cmd import split_seeds
+from tests.tiny import tiny_scenario
 
 pytestmark = pytest.mark.xdist_group("sweep")  # one worker builds the module's shared fixtures
 
+# On the two-AUV tiny scenario: its programs compile in about half the paper scenario's time,
+# and how seeds are split over processes does not depend on the scenario.
 TINY = ["--episodes", "12", "--envs", "4", "--set", "buffer_size=1000", "--set", "batch_size=16",
         "--set", "eval_every=8"]
 COLUMNS = ("tcr", "task_reward", "energy_used", "collisions", "salvaged", "epsilon")
@@ -47,39 +50,49 @@ def _same_runs(path_a, path_b, count, columns=COLUMNS, exact=False, keep=None):
 
 
 @pytest.fixture(scope="module")
-def one_process(tmp_path_factory):
+def tiny(tmp_path_factory):
+    """The command-line settings of every run here, the scenario file included."""
+    path = tiny_scenario(tmp_path_factory.mktemp("scenario") / "tiny.json")
+    return [*TINY, "--scenario", str(path)]
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory, tiny):
     """Four seeds trained by one ``train`` process: the reference for every split."""
     out = tmp_path_factory.mktemp("one") / "run"
     assert main(["train", "--algo", "ddqn", "--seeds", "4", "--out", str(out), "--no-progress",
-                 *TINY]) == 0
+                 *tiny]) == 0
+    # Every seed's run is its own, so a split that swapped or repeated seeds would show.
+    rows = _rows(out / "metrics.csv")
+    assert len({tuple(r["tcr"] for r in rows if int(r["seed"]) == s) for s in range(4)}) == 4
     return out
 
 
-def test_two_worker_sweep_equals_one_process(tmp_path, one_process):
+def test_two_worker_sweep_equals_one_process(tmp_path, one_process, tiny):
     sweep = tmp_path / "sweep"
     assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--out", str(sweep),
-                 *TINY]) == 0
+                 *tiny]) == 0
     _same_runs(one_process / "metrics.csv", sweep / "metrics.csv", 4 * 12, exact=True)
     info = json.loads((sweep / "sweep.json").read_text())
     assert info["workers"] == 2 and info["rows"] == 48
     assert sorted({int(r["seed"]) for r in _rows(sweep / "eval.csv")}) == [0, 1, 2, 3]
 
 
-def test_two_process_distributed_sweep_equals_one_process(tmp_path, one_process):
+def test_two_process_distributed_sweep_equals_one_process(tmp_path, one_process, tiny):
     """jax.distributed on localhost (gloo), 3 seeds on 2 processes (the seed axis padded to
     two whole blocks each: seeds 0-1 and 2 + a padding seed), stopped after 8 episodes and
     resumed to 12: the same numbers, bit for bit, as seeds 0-2 of one uninterrupted process,
     and one run directory in ``train``'s format. (Two distributed runs, not three: the
     uninterrupted distributed run would only repeat the reference.)"""
     out = tmp_path / "dist"
-    short = [x if x != "12" else "8" for x in TINY]
+    short = [x if x != "12" else "8" for x in tiny]
     first3 = lambda r: int(r["seed"]) < 3  # noqa: E731
     assert main(["sweep", "--algo", "ddqn", "--seeds", "3", "--workers", "2", "--runtime",
                  "distributed", "--out", str(out), *short]) == 0
     _same_runs(one_process / "metrics.csv", out / "metrics.csv", 3 * 8, exact=True,
                keep=lambda r: int(r["episode"]) <= 8 and first3(r))  # episodes count from 1
     assert main(["sweep", "--algo", "ddqn", "--seeds", "3", "--workers", "2", "--runtime",
-                 "distributed", "--out", str(out), "--resume", *TINY]) == 0
+                 "distributed", "--out", str(out), "--resume", *tiny]) == 0
     _same_runs(one_process / "metrics.csv", out / "metrics.csv", 3 * 12, exact=True, keep=first3)
     _same_runs(one_process / "eval.csv", out / "eval.csv", 3 * 2, columns=("tcr", "task_reward"),
                exact=True, keep=first3)
@@ -92,12 +105,12 @@ def test_two_process_distributed_sweep_equals_one_process(tmp_path, one_process)
     assert (out / "learning_curves.png").stat().st_size > 0
 
 
-def test_sweep_refuses_an_existing_directory(tmp_path, capsys):
+def test_sweep_refuses_an_existing_directory(tmp_path, capsys, tiny):
     out = tmp_path / "s"
     out.mkdir()
     (out / "keep.txt").write_text("x")
-    assert main(["sweep", "--seeds", "2", "--out", str(out), *TINY]) == 2
+    assert main(["sweep", "--seeds", "2", "--out", str(out), *tiny]) == 2
     assert "--overwrite" in capsys.readouterr().err
     assert (out / "keep.txt").read_text() == "x"
-    assert main(["sweep", "--seeds", "2", "--runtime", "distributed", "--out", str(out), *TINY]) == 2
+    assert main(["sweep", "--seeds", "2", "--runtime", "distributed", "--out", str(out), *tiny]) == 2
     assert (out / "keep.txt").read_text() == "x"

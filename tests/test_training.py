@@ -314,6 +314,31 @@ def test_overwrite_then_resume_equals_uninterrupted(fresh_run, copy_of):
     assert json.loads((run / "config.json").read_text())["config"] == CFG.to_dict()
 
 
+def test_a_rerun_in_the_process_reuses_its_programs(fresh_run, tmp_path):
+    """The same configuration and scenario trained again in one process reuses the compiled
+    programs (nothing is compiled) and gives the same files; any other configuration,
+    scenario or JAX flag gets programs of its own."""
+    from apaa_jax.training import loop
+    from apaa_jax.training.placement import LocalPlacement
+
+    first = run_training(CFG, PARAMS, tmp_path / "a", **QUIET)
+    again = run_training(CFG, PARAMS, tmp_path / "b", **QUIET)
+    assert again.train is first.train and again.summary["compile_s"] == 0.0
+    for name in ("metrics.csv", "eval.csv"):
+        assert (tmp_path / "b" / name).read_bytes() == (fresh_run[0] / name).read_bytes()
+    pl = LocalPlacement()
+    same = loop._programs(CFG, tiny_params(), pl)  # an equal scenario, built anew
+    assert same["train"] is first.train
+    assert loop._programs(dataclasses.replace(CFG, lr=2e-3), PARAMS, pl)["train"] is not first.train
+    assert loop._programs(CFG, tiny_params(max_steps=21), pl)["train"] is not first.train
+    flag = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", not flag)
+    try:
+        assert loop._programs(CFG, PARAMS, pl)["train"] is not first.train
+    finally:
+        jax.config.update("jax_disable_most_optimizations", flag)
+
+
 def test_resume_with_a_changed_field_names_it(copy_of):
     run = copy_of()
     before = snapshot(run)

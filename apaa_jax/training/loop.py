@@ -7,11 +7,14 @@ happens inside an iteration.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import shutil
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from apaa_jax.env.scenario_io import params_to_dict
@@ -21,7 +24,7 @@ from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.placement import LocalPlacement
 from apaa_jax.training.progress import Bar, train_fields
-from apaa_jax.training.provenance import provenance, provenance_differences
+from apaa_jax.training.provenance import jax_config, provenance, provenance_differences
 from apaa_jax.training.result import RunResult
 from apaa_jax.training.resume import RESUMABLE as _RESUMABLE
 from apaa_jax.training.resume import config_differences
@@ -77,6 +80,47 @@ def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite
     out.mkdir(parents=True, exist_ok=True)
     cfg_path.write_text(json.dumps(record, indent=1))
     return record
+
+
+PROGRAM_CACHE_SIZE = 4
+"""How many configurations' programs :func:`run_training` keeps in memory."""
+_PROGRAMS: dict = {}
+
+
+def _params_key(env_params) -> str:
+    """A digest of everything in ``env_params``: its structure and every array's bytes."""
+    leaves, treedef = jax.tree.flatten(env_params)
+    h = hashlib.sha256(str(treedef).encode())
+    for x in leaves:
+        a = np.asarray(x)
+        h.update(f"{a.dtype}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _programs(config: TrainConfig, env_params, pl) -> dict:
+    """The trainer and its block programs (``init``, ``eval`` and the compiled ``chunks`` by
+    length) for one configuration and scenario, built once per process: resuming or re-running
+    the same configuration in one process (``compare --resume``, a notebook, the tests) skips
+    tracing and compiling. The programs are pure functions of the configuration, the scenario
+    and the JAX and XLA flags, which make the key, so reuse cannot change a result. A
+    distributed placement builds its own each time (its programs hold the placement)."""
+    B, threads = config.seed_block, config.seed_threads
+
+    def build():
+        train = make_train(config, env_params)
+        return {"train": train, "init": pl.vmap_jit(train.init, B, threads),
+                "eval": pl.vmap_jit(train.evaluate, B, threads), "chunks": {}}
+
+    if getattr(pl, "distributed", False):
+        return build()
+    key = (config, _params_key(env_params), json.dumps(jax_config(), sort_keys=True),
+           os.environ.get("XLA_FLAGS"), type(pl).__name__)
+    progs = _PROGRAMS.pop(key, None) or build()
+    _PROGRAMS[key] = progs  # most recently used last
+    while len(_PROGRAMS) > PROGRAM_CACHE_SIZE:
+        _PROGRAMS.pop(next(iter(_PROGRAMS)))
+    return progs
 
 
 def _scheduled_eval(prev_episodes: int, episodes: int, eval_every: int) -> bool:
@@ -137,14 +181,15 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         check_available()  # before anything is written
     record = _prepare(out, config, env_params, resume, overwrite, pl, layout, meta)
     pl.sync("apaa_jax:prepared")
-    train = make_train(config, env_params)
+    progs = _programs(config, env_params, pl)
+    train = progs["train"]
     E, S, K = config.num_envs, config.num_seeds, config.chunk_iterations
     total = config.iterations
     ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
 
     B, threads = config.seed_block, config.seed_threads
     # Every computed seed (whole blocks, docs/training.md), through the block program.
-    rs = pl.vmap_jit(train.init, B, threads)(pl.put_keys(seed_keys(config, layout.indices())))
+    rs = progs["init"](pl.put_keys(seed_keys(config, layout.indices())))
     done = 0
     episodes_done = 0
     if resume:
@@ -200,14 +245,11 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
                 sel = cols["episode"] >= first if cols else None
                 board.add_columns(kind, {c: v[sel] for c, v in cols.items()})
 
-    chunk_fns = {}
+    chunk_fns = progs["chunks"]  # compiled, by chunk length
+    eval_fn = progs["eval"]
 
-    def chunk_fn(k):
-        if k not in chunk_fns:
-            chunk_fns[k] = pl.vmap_jit(lambda r: train.chunk(r, k), B, threads)
-        return chunk_fns[k]
-
-    eval_fn = pl.vmap_jit(train.evaluate, B, threads)
+    def chunk_program(k):
+        return pl.vmap_jit(lambda r: train.chunk(r, k), B, threads)
     last_eval = None
     if _agreed(pl, interrupt.requested()):  # Ctrl-C before the first chunk
         if ck.latest_step() is None:
@@ -231,8 +273,7 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         t0 = time.perf_counter()
         if k not in chunk_fns:
             t_c = time.perf_counter()
-            fn = chunk_fn(k).lower(rs).compile()
-            chunk_fns[k] = fn
+            chunk_fns[k] = chunk_program(k).lower(rs).compile()
             compile_s += time.perf_counter() - t_c
             t0 = time.perf_counter()
         rs, outs = chunk_fns[k](rs)

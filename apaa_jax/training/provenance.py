@@ -50,6 +50,11 @@ def _cpu(cpuinfo: Path = CPUINFO) -> tuple[str, list[str]]:
     return model or platform.processor() or platform.machine(), flags
 
 
+def jax_config() -> dict:
+    """``{flag: value}`` of :data:`JAX_FLAGS` now (JSON values; ``None``: no such flag)."""
+    return {name: _jsonable(_flag(name)) for name in JAX_FLAGS}
+
+
 def _flag(name: str):
     """A ``jax.config`` flag's value, ``None`` if this JAX has no such flag. Read with
     ``jax.config.read``: attribute access misses flags defined outside ``jax.config``'s own
@@ -87,7 +92,7 @@ def provenance() -> dict:
         "jax": jax.__version__,
         "jaxlib": getattr(jaxlib, "__version__", None) or jaxlib.version.__version__,
         "xla_flags": os.environ.get("XLA_FLAGS"),
-        "jax_config": {name: _jsonable(_flag(name)) for name in JAX_FLAGS},
+        "jax_config": jax_config(),
         "backend": jax.default_backend(),
         "devices": len(devices),
         "device_kind": devices[0].device_kind if devices else None,
