@@ -12,7 +12,8 @@ The suite compiles with XLA's cheap tier: JAX's ``jax_disable_most_optimizations
 backend at optimisation level 0, without its expensive LLVM passes) and XLA:CPU's classic
 fusion code generator (``--xla_cpu_use_fusion_emitters=false``). At test sizes a program runs
 in well under a second and compiles in seconds, so compiling is most of the suite's CPU: the
-first cut it by a quarter, the second by about 40 % more (docs/testing.md). Both are set
+first cut the whole suite's CPU by a quarter, the second two compile-bound files' by 39 %
+(docs/testing.md). Both are set
 before any test module is imported and exported (``JAX_DISABLE_MOST_OPTIMIZATIONS``,
 ``XLA_FLAGS``) to the subprocesses tests start, so every program of a test session
 (fixtures, test bodies, sweep workers) is built the same way and bit-equality between them

@@ -63,7 +63,7 @@ def _flag(name: str):
 
     try:
         return jax.config.read(name)
-    except (AttributeError, KeyError, LookupError):
+    except (AttributeError, LookupError):
         return None
 
 
