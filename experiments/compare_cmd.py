@@ -20,7 +20,7 @@ from apaa_jax.reports.training import greedy_evaluation, metric_bounds, write_ev
 from apaa_jax.training.config import ALGOS
 from apaa_jax.training.fingerprint import run_record
 from apaa_jax.training.provenance import provenance
-from apaa_jax.training.rollout import rollout
+from apaa_jax.training.rollout import play
 from apaa_jax.training.runs import policy_from_spec
 from experiments.common import UsageError, scenario_from_args, write_json
 from experiments.suite import checkpoint_here, config_for, prepare, train_all
@@ -107,8 +107,7 @@ def run_compare(args) -> dict:
     allocators, alloc_traj, alloc_terms = {}, {}, {}
     split = jax.jit(reward_terms)
     for name in (*ALLOCATORS, *(getattr(args, "policy", None) or [])):
-        s0, final, traj = jax.jit(lambda k, p, pol=policy_from_spec(name): rollout(k, p, pol))(
-            jax.random.PRNGKey(0), params)
+        s0, final, traj = play(jax.random.PRNGKey(0), params, policy_from_spec(name))
         allocators[name] = metrics_to_dict(final.metrics)
         alloc_traj[name] = trajectory_to_dict(s0, traj, final)
         alloc_terms[name] = split(params, traj.actions)

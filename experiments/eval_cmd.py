@@ -29,7 +29,7 @@ def run_eval(args) -> dict:
     if not getattr(args, "overwrite", False):
         for name in reports.EVAL_FILES:
             check_new_file(run / name, False)
-    steps = 3 + hasattr(result.train.agent, "plain_greedy")
+    steps = 2 + hasattr(result.train.agent, "plain_greedy")  # programs, then files
     bar = Bar(steps, unit="step", desc=f"eval {config.algo}",
               enabled=not getattr(args, "no_progress", True))
     ev = reports.greedy_evaluation(result, bar.advance)

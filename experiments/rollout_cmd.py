@@ -10,7 +10,7 @@ from apaa_jax.env.scenario_io import save_scenario
 from apaa_jax.env.trajectory import trajectory_to_dict
 from apaa_jax.reports.plots import plot_trajectory
 from apaa_jax.reports.text import metrics_line, metrics_title
-from apaa_jax.training.rollout import replay, rollout
+from apaa_jax.training.rollout import play, replay
 from apaa_jax.training.runs import policy_from_spec
 from experiments.common import (
     UsageError,
@@ -34,10 +34,9 @@ def run_rollout(args) -> dict:
         policy = policy_from_spec(args.policy)
     except (ValueError, RuntimeError) as err:
         raise UsageError(str(err)) from None
-    # params traced, not baked in as constants: XLA would fold them differently from
+    # params traced, not baked in as constants (`play`): XLA would fold them differently from
     # `replay`'s program and the replayed steps could differ by an ulp.
-    run = jax.jit(lambda k, p: rollout(k, p, policy))
-    s0, sf, traj = run(jax.random.PRNGKey(args.seed), params)
+    s0, sf, traj = play(jax.random.PRNGKey(args.seed), params, policy)
     data = trajectory_to_dict(s0, traj, sf)
     n = len(data["steps"])
     save_scenario(out / "scenario.json", params)

@@ -112,12 +112,12 @@ def evaluate_learner(result, sets: dict, first: dict, bounds: dict) -> dict:
 def evaluate_baseline(policy, sets: dict, first: dict, bounds: dict) -> dict:
     """``{set: summary}`` of a non-learning policy (one run) on each scenario set, with its
     evaluation time ``eval_s``."""
-    from apaa_jax.training.evaluation import evaluate_batch
+    from apaa_jax.training.evaluation import evaluate_jit
 
     out = {}
     for set_name, batch in sets.items():
         t0 = time.perf_counter()
-        metrics = jax.jit(lambda b, pol=policy: evaluate_batch(pol, b))(batch)
+        metrics = evaluate_jit(policy, batch)
         out[set_name] = summarise([per_episode(metrics, batch)], first[set_name],
                                   bounds[set_name])
         out[set_name]["eval_s"] = time.perf_counter() - t0

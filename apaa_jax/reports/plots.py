@@ -24,6 +24,13 @@ _AUV_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "
                "tab:pink", "tab:olive")
 
 
+
+@jax.jit
+def _field_at(params, pts, t):
+    """The current at ``pts`` at time ``t``, one program per scenario shape (module level, so a
+    process that draws many figures traces it once per shape)."""
+    return current_at(pts, params, t)
+
 def _auv_color(i: int) -> str:
     return _AUV_COLORS[i % len(_AUV_COLORS)]
 
@@ -54,7 +61,7 @@ def draw_trajectory(ax, params, traj: dict, title: str | None = None, grid: int 
     gx, gy = np.meshgrid(xs, xs)
     pts = jnp.asarray(np.stack([gx.ravel(), gy.ravel()], axis=-1), jnp.float32)
     # One compiled call (eager, the field's many small ops would each compile on its own).
-    cur = np.asarray(jax.jit(lambda p, x, t: current_at(x, p, t))(params, pts, current_time))
+    cur = np.asarray(_field_at(params, pts, current_time))
     states = [traj["initial"]] + traj["steps"]
     auv = np.array([s["auv_pos"] for s in states])  # (T+1, N_u, 2)
     tgt = np.array([s["target_pos"] for s in states])

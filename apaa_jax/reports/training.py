@@ -169,6 +169,47 @@ def train_and_report(config, params, out, scenario_label: str, *, resume=False,
     return write_run_reports(result, scenario_label, say)
 
 
+_EPISODE_PROGRAMS: dict = {}
+"""``id(train) -> (train, {(plain, with_terms): jitted program})`` for the newest trainers:
+a report made again in the process (``compare --resume``, ``eval`` of a run trained in the
+same process) reuses the traced program. The entry holds the trainer, so its id stays its own."""
+EPISODE_PROGRAM_TRAINERS = 8
+"""How many trainers' evaluation programs :data:`_EPISODE_PROGRAMS` keeps."""
+
+
+def _episodes_program(train, plain: bool, with_terms: bool):
+    """``jit(vmap(one))`` over seeds: ``one(agent_state)`` plays the greedy (``plain``: the
+    plain argmax's) episode on the trainer's scenario and returns ``(initial state, final
+    state, trajectory, reward terms or None)``."""
+    import jax
+
+    from apaa_jax.training.evaluation import agent_policy
+    from apaa_jax.training.rollout import rollout
+
+    entry = _EPISODE_PROGRAMS.pop(id(train), None)
+    if entry is None or entry[0] is not train:
+        entry = (train, {})
+    _EPISODE_PROGRAMS[id(train)] = entry  # newest last
+    while len(_EPISODE_PROGRAMS) > EPISODE_PROGRAM_TRAINERS:
+        _EPISODE_PROGRAMS.pop(next(iter(_EPISODE_PROGRAMS)))
+    programs = entry[1]
+    if (plain, with_terms) not in programs:
+        params = train.env_params
+        greedy = train.agent.plain_greedy if plain else None
+
+        def one(agent_state):
+            policy = agent_policy(train.agent, agent_state, greedy)
+            s0, sf, traj = rollout(jax.random.PRNGKey(0), params, policy)
+            if not with_terms:
+                return s0, sf, traj, None
+            from apaa_jax.analysis.terms import reward_terms
+
+            return s0, sf, traj, reward_terms(params, traj.actions)
+
+        programs[(plain, with_terms)] = jax.jit(jax.vmap(one))
+    return programs[(plain, with_terms)]
+
+
 def greedy_evaluation(result, advance=None, with_plain_trajectory: bool = False,
                       with_terms: bool = False) -> dict:
     """One greedy (``eps = 0``) episode of every seed on the run's scenario, and the best
@@ -180,52 +221,44 @@ def greedy_evaluation(result, advance=None, with_plain_trajectory: bool = False,
     ``plain_trajectory``, the plain argmax's best seed; with ``with_terms``, ``terms`` (and
     for APAA ``plain_terms``): every seed's team totals of the four reward terms of the same
     episode (:func:`apaa_jax.analysis.terms.reward_terms`, ``{term: (S,) array}``).
-    ``advance(1)`` is called after each of its compiled steps (a progress bar)."""
+
+    Each policy's episodes are one compiled program over the seeds (final metrics, every
+    step's state and, with ``with_terms``, the terms), so the metrics, the trajectory drawn
+    and the terms come from the same episode. ``advance(1)`` is called after each program
+    (a progress bar): once, and once more for APAA's plain argmax."""
     import jax
 
     from apaa_jax.env.trajectory import trajectory_to_dict
-    from apaa_jax.training.evaluation import agent_policy
-    from apaa_jax.training.rollout import rollout
 
     step = advance or (lambda n: None)
-    train, rs, params = result.train, result.state, result.env_params
-    finals = jax.jit(jax.vmap(train.evaluate))(rs.agent)
-    step(1)
-    plain = None
-    if hasattr(train.agent, "plain_greedy"):
-        plain = jax.jit(jax.vmap(lambda a: train.evaluate(a, train.agent.plain_greedy)))(rs.agent)
-        step(1)
-    def best_trajectory(metrics, greedy=None):
-        best = int(np.argmax(np.asarray(metrics.tcr)))
-        policy = agent_policy(train.agent, jax.tree.map(lambda x: x[best], rs.agent), greedy)
-        s0, sf, traj = jax.jit(lambda k: rollout(k, params, policy))(jax.random.PRNGKey(0))
-        step(1)
-        return best, trajectory_to_dict(s0, traj, sf)
+    train, rs = result.train, result.state
 
-    best, trajectory = best_trajectory(finals.metrics)
+    def episodes(plain=False):
+        out = _episodes_program(train, plain, with_terms)(rs.agent)
+        step(1)
+        return out
+
+    def best_of(s0, sf, traj):
+        best = int(np.argmax(np.asarray(sf.metrics.tcr)))
+        pick = (lambda tree: jax.tree.map(lambda x: x[best], tree))  # noqa: E731
+        return best, trajectory_to_dict(pick(s0), pick(traj), pick(sf))
+
+    s0, sf, traj, terms = episodes()
+    best, trajectory = best_of(s0, sf, traj)
     label = ("policy (amended argmax, eps = 0)" if result.config.algo == "apaa"
              else "greedy policy (eps = 0)")
-    out = {"metrics": finals.metrics, "plain": None if plain is None else plain.metrics,
-           "best_seed": best, "episodes": int(np.asarray(rs.episodes)[0]), "label": label,
+    out = {"metrics": sf.metrics, "plain": None, "best_seed": best,
+           "episodes": int(np.asarray(rs.episodes)[0]), "label": label,
            "trajectory": trajectory}
-    if plain is not None and with_plain_trajectory:
-        out["plain_best_seed"], out["plain_trajectory"] = best_trajectory(
-            plain.metrics, train.agent.plain_greedy)
     if with_terms:
-        from apaa_jax.analysis.terms import reward_terms
-
-        def seed_terms(greedy=None):
-            def one(agent_state):
-                policy = agent_policy(train.agent, agent_state, greedy)
-                actions = rollout(jax.random.PRNGKey(0), params, policy)[2].actions
-                return reward_terms(params, actions)
-            terms = jax.jit(jax.vmap(one))(rs.agent)
-            step(1)
-            return {t: np.asarray(v) for t, v in terms.items()}
-
-        out["terms"] = seed_terms()
-        if plain is not None:
-            out["plain_terms"] = seed_terms(train.agent.plain_greedy)
+        out["terms"] = {t: np.asarray(v) for t, v in terms.items()}
+    if hasattr(train.agent, "plain_greedy"):
+        p0, pf, ptraj, pterms = episodes(plain=True)
+        out["plain"] = pf.metrics
+        if with_plain_trajectory:
+            out["plain_best_seed"], out["plain_trajectory"] = best_of(p0, pf, ptraj)
+        if with_terms:
+            out["plain_terms"] = {t: np.asarray(v) for t, v in pterms.items()}
     return out
 
 

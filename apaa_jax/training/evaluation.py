@@ -50,6 +50,12 @@ def evaluate_batch(policy, params_batch, key=None):
     return jax.vmap(lambda p: rollout(key, p, policy)[1].metrics)(params_batch)
 
 
+evaluate_jit = jax.jit(evaluate_batch, static_argnums=0)
+""":func:`evaluate_batch` compiled with the policy static (hashable: the allocators of
+:data:`apaa_jax.policies.POLICIES` are module functions), so every evaluation of one policy
+on one batch shape in the process shares a program."""
+
+
 def max_task_reward(params):
     """Upper bound of the task reward: every AUV receives each target's ``e0`` (Eq. 17 with
     ``emerg <= e0``), so ``N_u * sum(e0)`` (124.47 on the paper scenario). Batched params
@@ -109,11 +115,10 @@ def evaluate_policy(policy, params_batch, chunk: int = 250, progress=None) -> di
     import numpy as np
 
     total = params_batch.scenario.auv_pos.shape[0]
-    run = jax.jit(lambda b: evaluate_batch(policy, b))
     parts = []
     for start in range(0, total, chunk):
         part = jax.tree.map(lambda x, s=start: x[s:s + chunk], params_batch)
-        parts.append(per_scenario(run(part), part))
+        parts.append(per_scenario(evaluate_jit(policy, part), part))
         if progress is not None:
             progress(min(start + chunk, total), total)
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}

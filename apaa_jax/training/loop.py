@@ -123,6 +123,23 @@ def _programs(config: TrainConfig, env_params, pl) -> dict:
     return progs
 
 
+def programs(config: TrainConfig, env_params, placement=None) -> dict:
+    """The trainer and block programs :func:`run_training` uses for ``config`` on
+    ``env_params`` (the same objects while they are in this process's cache)."""
+    return _programs(config, env_params, LocalPlacement() if placement is None else placement)
+
+
+def chunk_fn(progs: dict, config: TrainConfig, k: int, rs, pl):
+    """The compiled ``k``-iteration chunk of ``progs`` (compiled for ``rs``'s shapes on first
+    use, then kept): a run, and a replay of its first episodes, call the same executable."""
+    fns = progs["chunks"]
+    if k not in fns:
+        train = progs["train"]
+        fns[k] = pl.vmap_jit(lambda r: train.chunk(r, k), config.seed_block,
+                             config.seed_threads).lower(rs).compile()
+    return fns[k]
+
+
 def _scheduled_eval(prev_episodes: int, episodes: int, eval_every: int) -> bool:
     """A chunk that ends past a multiple of ``eval_every`` is followed by an evaluation."""
     return episodes // eval_every > prev_episodes // eval_every
@@ -187,7 +204,6 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
     total = config.iterations
     ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
 
-    B, threads = config.seed_block, config.seed_threads
     # Every computed seed (whole blocks, docs/training.md), through the block program.
     rs = progs["init"](pl.put_keys(seed_keys(config, layout.indices())))
     done = 0
@@ -247,9 +263,6 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
 
     chunk_fns = progs["chunks"]  # compiled, by chunk length
     eval_fn = progs["eval"]
-
-    def chunk_program(k):
-        return pl.vmap_jit(lambda r: train.chunk(r, k), B, threads)
     last_eval = None
     if _agreed(pl, interrupt.requested()):  # Ctrl-C before the first chunk
         if ck.latest_step() is None:
@@ -273,7 +286,7 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         t0 = time.perf_counter()
         if k not in chunk_fns:
             t_c = time.perf_counter()
-            chunk_fns[k] = chunk_program(k).lower(rs).compile()
+            chunk_fn(progs, config, k, rs, pl)
             compile_s += time.perf_counter() - t_c
             t0 = time.perf_counter()
         rs, outs = chunk_fns[k](rs)

@@ -17,7 +17,7 @@ from apaa_jax.training import metrics_log
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.evaluation import agent_policy
-from apaa_jax.training.loop import RunDirError
+from apaa_jax.training.loop import RunDirError, programs
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.result import RunResult
 from apaa_jax.training.seed_blocks import SeedLayout
@@ -52,7 +52,8 @@ def load_train_run(run_dir, computed: bool = False):
         raise RunDirError(f"'{run}' is a network={config.network} (generalist) run: load its "
                           "policy with policy_from_run")
     params = params_from_dict(stored["scenario"])
-    train = make_train(config, params)
+    # The trainer run_training built for this config and scenario, if this process ran it.
+    train = programs(config, params)["train"]
     # Shapes only: the restore fills them (running init eagerly would compile each of its
     # small ops on its own, seconds of work for arrays that are overwritten).
     # The checkpoint holds every computed seed of the run's layout (whole seed blocks).

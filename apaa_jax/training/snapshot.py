@@ -10,6 +10,7 @@ with the run's own logged ones, as the log writes them.
 
 from __future__ import annotations
 
+from apaa_jax.training.loop import chunk_fn, programs
 from apaa_jax.training.make_train import seed_keys
 from apaa_jax.training.metrics_log import format_rows, training_rows
 from apaa_jax.training.placement import LocalPlacement
@@ -22,24 +23,22 @@ def state_after(result, episodes: int):
 
     ``episodes`` must be a positive multiple of the run's ``num_envs`` and at most its length.
     """
-    config, train = result.config, result.train
+    config = result.config
     E = config.num_envs
     if not (isinstance(episodes, int) and 0 < episodes <= result.episodes and episodes % E == 0):
         raise ValueError(f"episodes must be a multiple of num_envs = {E} in 1..{result.episodes} "
                          f"(the run's length), got {episodes!r}")
     pl = LocalPlacement()
     layout = SeedLayout.of(config, groups=pl.groups)
-    B, threads = config.seed_block, config.seed_threads
-    rs = pl.vmap_jit(train.init, B, threads)(pl.put_keys(seed_keys(config, layout.indices())))
-    # The run's own chunk lengths (K iterations per call, then the rest): the same programs
-    # the run compiled, so the persistent compilation cache serves them and the replay takes
-    # exactly the run's path.
-    K, done, target, fns, ours = config.chunk_iterations, 0, episodes // E, {}, []
+    # The run's own programs and chunk lengths (K iterations per call, then the rest): in the
+    # process that trained, the very executables it ran (nothing traced or compiled again),
+    # else the same programs built anew, so the replay takes exactly the run's path.
+    progs = programs(config, result.env_params, pl)
+    rs = progs["init"](pl.put_keys(seed_keys(config, layout.indices())))
+    K, done, target, ours = config.chunk_iterations, 0, episodes // E, []
     while done < target:
         k = min(K, target - done)
-        if k not in fns:
-            fns[k] = pl.vmap_jit(lambda r, k=k: train.chunk(r, k), B, threads)
-        rs, outs = fns[k](rs)
+        rs, outs = chunk_fn(progs, config, k, rs, pl)(rs)
         outs = layout.select(pl.to_host(outs))
         ours += list(format_rows(training_rows(outs["metrics"], outs["epsilon"], done * E)))
         done += k
