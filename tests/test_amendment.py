@@ -34,7 +34,7 @@ from apaa_jax.amendment.state import (
     observe_episode,
     observe_episodes,
 )
-from apaa_jax.amendment.tsm import TSM, choose_row, init_tsm
+from apaa_jax.amendment.tsm import TSM, choose_row, init_tsm, mean_reward, write_row
 from apaa_jax.env import agent_view, observe_view, paper_params, reset
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import TrainConfig
@@ -308,6 +308,18 @@ def test_first_row_has_w_e_one():
     np.testing.assert_array_equal(tsm.w_e[0], [1.0, 1.0])
     np.testing.assert_array_equal(tsm.filled, [True, False, False])
     np.testing.assert_array_equal(tsm.seq[0], SEQ[0])
+
+
+def test_mean_reward_averages_the_filled_rows_and_is_0_when_empty():
+    # er of Eq. 25: the mean V_R of the filled rows only; an empty TSM has none, and its er is
+    # 0 (the first episode's entropy weight compares against that).
+    empty = init_tsm(3, 2, 3)
+    assert float(mean_reward(empty)) == 0.0
+    seq, sr = jnp.array(SEQ[0], jnp.int32), jnp.asarray(V_SR[0])
+    one = write_row(empty, 2, seq, jnp.float32(-6.0), sr, jnp.ones(2))
+    assert float(mean_reward(one)) == -6.0  # rows 0 and 1 (V_R 0, unfilled) do not count
+    two = write_row(one, 0, seq, jnp.float32(9.0), sr, jnp.ones(2))
+    assert float(mean_reward(two)) == 1.5  # (9 - 6) / 2
 
 
 # ------------------------------------------------------------------------- Eq. 19
