@@ -84,6 +84,28 @@ OWNED = {"num_seeds": "--seeds", "seed_offset": "the sweep (it splits --seeds ov
 """Config fields the sweep sets itself (no ``--set`` may)."""
 
 
+def resumed_config(args, stored: dict):
+    """``(config, changes)`` of ``sweep --resume``: the sweep's stored config with the resumable
+    fields this command gives (``--episodes``, ``--log`` or ``--set``, e.g. to extend it), and
+    those changes as ``field=value`` items for the workers' ``train --resume``. A resumable
+    field the command does not give keeps the sweep's value, never the option's default."""
+    from apaa_jax.training.config import TrainConfig
+    from apaa_jax.training.resume import RESUMABLE
+
+    base = TrainConfig.from_dict(stored["config"])
+    items = [f"{field}={getattr(args, dest)}" for dest, field in options.FLAG_FIELDS.items()
+             if field in RESUMABLE and options.given(args, dest)]
+    items += [f"{name}={raw}" for name, raw, _ in options.parse_sets(args.set)
+              if name in RESUMABLE]
+    try:
+        config = base.with_overrides(items) if items else base
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    changes = [f"{name}={getattr(config, name)}" for name in sorted(RESUMABLE)
+               if getattr(config, name) != getattr(base, name)]
+    return config, changes
+
+
 def run_sweep(args) -> dict:
     if args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
@@ -101,8 +123,10 @@ def run_sweep(args) -> dict:
     params = scenario_from_args(args)
     blocks = split_seeds(args.seeds, min(args.workers, args.seeds), config.seed_block)
     out = Path(args.out)
+    changes, stored = [], None
     if args.resume:
-        check_resume(out, config, params, len(blocks), args.workers)  # a ValueError: exit 2
+        stored = check_resume(out, config, params, len(blocks), args.workers)  # ValueError: 2
+        config, changes = resumed_config(args, stored)
     else:
         out = prepare_out_dir(args.out, args.overwrite)
         write_record(out, config, params, args.scenario, blocks)
@@ -111,10 +135,11 @@ def run_sweep(args) -> dict:
         wdir = out / f"worker-{w}"
         cmd = [sys.executable, str(RUN_PY), "train", "--out", str(wdir)]
         if args.resume and any((wdir / "checkpoints").glob("[0-9]*")):
-            cmds.append([*cmd, "--resume", "--no-progress"])
+            cmds.append([*cmd, "--resume", "--no-progress",
+                         *sum((["--set", c] for c in changes), [])])
         else:
             cmds.append([*cmd[:3], "--algo", args.algo, "--scenario", args.scenario, "--seed",
-                         str(args.seed), "--episodes", str(args.episodes), "--envs",
+                         str(args.seed), "--episodes", str(config.episodes), "--envs",
                          str(args.envs), "--seeds", str(count), "--set", f"seed_offset={offset}",
                          *cmd[3:], "--no-progress", "--overwrite", "--auvs", str(args.auvs),
                          "--targets", str(args.targets),
@@ -129,6 +154,9 @@ def run_sweep(args) -> dict:
         f"{len(blocks)} workers")
     if failed:
         raise UsageError(f"sweep workers {failed} failed; see {out}/worker-<w>.log")
+    if stored is not None and changes:  # the record follows its workers once they resumed
+        stored["config"] = config.to_dict()
+        write_json(out / "config.json", stored)
     # Merge the workers into `out`, a folder that reads like one `train` run.
     info = merge_workers(out, blocks, config, wall, args.scenario)
     info = {"algo": args.algo, **info}

@@ -9,9 +9,12 @@ learner, compared on every ``metrics.csv`` and ``eval.csv`` number of the seeds 
 - ``extended``: seeds 1-2, trained to half the length, then extended by a resume (PER's beta
   horizon fixed to the full length from the start, as docs/training.md asks).
 
-DDQN also runs a two-worker ``sweep`` (worker processes) of seeds 0-1. Short chaotic runs agree
-by luck more often than long ones; at these lengths a one-ulp difference has had time to grow
-into a different run (it did, at episode 57 to 211, before seed blocks).
+DDQN's ``extended`` run is a two-worker ``sweep`` of seeds 0-1 (worker processes, one seed each), extended
+by ``sweep --resume``: the same comparison, through the multi-process path (the other learners
+check the one-process resume at real length, ``test_sweep.py`` the one-process sweep against
+workers at test size). Short chaotic runs agree by luck more often than long ones; at these
+lengths a one-ulp difference has had time to grow into a different run (it did, at episode 57
+to 211, before seed blocks).
 """
 
 from __future__ import annotations
@@ -60,27 +63,29 @@ def test_seed_is_the_same_run_alone_in_sweeps_and_extended(tmp_path, algo):
     n = LENGTH[algo]
     sweep = _train(tmp_path / "sweep", algo, n, num_seeds=3, eval_every=250)
     alone = _train(tmp_path / "alone", algo, n, num_seeds=1, seed_offset=1, eval_every=500)
-    # PER anneals beta over per_beta_episodes (0: the run's episodes): a run meant to be
-    # extended to n fixes that horizon from its start (other learners ignore the field).
-    ext = _train(tmp_path / "ext", algo, n // 2, num_seeds=2, seed_offset=1, eval_every=250,
-                 per_beta_episodes=n)
-    cfg = TrainConfig(algo=algo, episodes=n, num_seeds=2, seed_offset=1, eval_every=250,
-                      per_beta_episodes=n)
-    run_training(cfg, paper_params(), ext, resume=True, progress=False, log=lambda *a: None)
+    ext = tmp_path / "ext"
+    if algo == "ddqn":
+        from experiments.run import main
 
-    train = {name: _rows(d / "metrics.csv", off)
-             for name, d, off in (("sweep", sweep, 0), ("alone", alone, 1), ("ext", ext, 1))}
-    evals = {name: _rows(d / "eval.csv", off)
-             for name, d, off in (("sweep", sweep, 0), ("alone", alone, 1), ("ext", ext, 1))}
+        # Seeds 0-1 (a sweep splits its own seeds over the workers, from seed 0).
+        args = ["sweep", "--algo", algo, "--scenario", "paper", "--seeds", "2", "--workers", "2",
+                "--set", "eval_every=250", "--out", str(ext), "--no-progress"]
+        assert main([*args, "--episodes", str(n // 2)]) == 0
+        assert main([*args, "--episodes", str(n), "--resume"]) == 0
+    else:
+        # PER anneals beta over per_beta_episodes (0: the run's episodes): a run meant to be
+        # extended to n fixes that horizon from its start (other learners ignore the field).
+        _train(ext, algo, n // 2, num_seeds=2, seed_offset=1, eval_every=250,
+               per_beta_episodes=n)
+        cfg = TrainConfig(algo=algo, episodes=n, num_seeds=2, seed_offset=1, eval_every=250,
+                          per_beta_episodes=n)
+        run_training(cfg, paper_params(), ext, resume=True, progress=False, log=lambda *a: None)
+
+    # The logs' seed column is the run's own seed index (0 for a run's first seed).
+    runs = (("sweep", sweep, 0), ("alone", alone, 1), ("ext", ext, 0 if algo == "ddqn" else 1))
+    train = {name: _rows(d / "metrics.csv", off) for name, d, off in runs}
+    evals = {name: _rows(d / "eval.csv", off) for name, d, off in runs}
     _assert_shared_rows_equal(train["sweep"], train["alone"], n)
     _assert_shared_rows_equal(train["sweep"], train["ext"], 2 * n)
     _assert_shared_rows_equal(evals["sweep"], evals["alone"], n // 500)
     _assert_shared_rows_equal(evals["sweep"], evals["ext"], 2 * (n // 250))
-    if algo == "ddqn":
-        from experiments.run import main
-
-        out = tmp_path / "workers"
-        assert main(["sweep", "--algo", algo, "--scenario", "paper", "--episodes", str(n),
-                     "--seeds", "2", "--workers", "2", "--out", str(out), "--no-progress"]) == 0
-        _assert_shared_rows_equal(train["sweep"], _rows(out / "metrics.csv"), 2 * n)
-        _assert_shared_rows_equal(evals["sweep"], _rows(out / "eval.csv"), 2 * (n // 250))

@@ -69,12 +69,19 @@ def one_process(tmp_path_factory, tiny):
 
 
 def test_two_worker_sweep_equals_one_process(tmp_path, one_process, tiny):
+    """Trained to 8 episodes, then extended to 12 by ``--resume --episodes 12``: the numbers
+    of one uninterrupted process (its workers' ``train --resume`` get the new length: they
+    once resumed at the old one while the sweep reported the new)."""
     sweep = tmp_path / "sweep"
-    assert main(["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--out", str(sweep),
-                 *tiny]) == 0
+    short = [x if x != "12" else "8" for x in tiny]
+    args = ["sweep", "--algo", "ddqn", "--seeds", "4", "--workers", "2", "--out", str(sweep)]
+    assert main([*args, *short]) == 0
+    assert main([*args, "--resume", *tiny]) == 0
     _same_runs(one_process / "metrics.csv", sweep / "metrics.csv", 4 * 12, exact=True)
     info = json.loads((sweep / "sweep.json").read_text())
     assert info["workers"] == 2 and info["rows"] == 48
+    assert json.loads((sweep / "config.json").read_text())["config"]["episodes"] == 12
+    assert json.loads((sweep / "summary.json").read_text())["episodes"] == 12
     assert sorted({int(r["seed"]) for r in _rows(sweep / "eval.csv")}) == [0, 1, 2, 3]
 
 
@@ -114,3 +121,30 @@ def test_sweep_refuses_an_existing_directory(tmp_path, capsys, tiny):
     assert (out / "keep.txt").read_text() == "x"
     assert main(["sweep", "--seeds", "2", "--runtime", "distributed", "--out", str(out), *tiny]) == 2
     assert (out / "keep.txt").read_text() == "x"
+
+
+def test_a_resumed_sweep_keeps_what_the_command_does_not_change():
+    """``sweep --resume`` starts from the sweep's stored config: a resumable field the command
+    does not give keeps the stored value (not the option's default), one it gives changes."""
+    from apaa_jax.training.config import TrainConfig
+    from experiments.options import explicit_options
+    from experiments.run import build_parser
+    from experiments.sweep_cmd import resumed_config
+
+    stored = {"config": TrainConfig(episodes=8, num_envs=4, log="none").to_dict()}
+
+    def resumed(argv):
+        argv = ["--out", "s", *argv]
+        parser = build_parser()
+        args = parser.parse_args(["sweep", *argv])
+        args._explicit = explicit_options(parser, ["sweep", *argv])
+        return resumed_config(args, stored)
+
+    config, changes = resumed(["--resume"])
+    assert (config.episodes, config.log, changes) == (8, "none", [])
+    config, changes = resumed(["--resume", "--episodes", "12"])
+    assert config.episodes == 12 and changes == ["episodes=12"]
+    config, changes = resumed(["--resume", "--set", "episodes=16", "--set", "seed_threads=1"])
+    assert (config.episodes, config.seed_threads) == (16, 1)
+    assert changes == ["episodes=16", "seed_threads=1"]
+    assert config.num_envs == 4  # not resumable: left to check_resume, kept here
