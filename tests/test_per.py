@@ -114,6 +114,31 @@ def test_stratified_equal_priorities_one_draw_per_segment():
         np.testing.assert_allclose(np.asarray(w), np.ones(n), rtol=1e-6)
 
 
+def test_each_segment_draws_its_own_uniform():
+    # Draw k is u_k = (k + U_k) * total / B with U = uniform(key, (B,)), one per segment, found
+    # by searchsorted(cumsum, u, side="right"): rebuilt in NumPy from the same uniforms. (One
+    # uniform for every segment would put the draws at one offset in each.)
+    prio = np.array([0.5, 2.0, 1.0, 3.0, 0.25, 1.25], np.float32)  # total 8, cumsum exact
+    buf = buffer_with(prio, capacity=8)
+    B = 4
+    for seed in range(4):
+        key = jax.random.PRNGKey(seed)
+        _, idx, _ = sample(buf, key, B, 0.5)
+        u = (np.arange(B, dtype=np.float32) + np.asarray(jax.random.uniform(key, (B,)))) * 2.0
+        np.testing.assert_array_equal(np.asarray(idx),
+                                      np.searchsorted(np.cumsum(prio), u, side="right"))
+
+
+def test_importance_weights_when_the_priorities_sum_below_one():
+    # p = [0.1, 0.3] (small TD errors), total 0.4: B = 4 segments of 0.1 on the cumsum
+    # [0.1, 0.4] put draw 0 on slot 0 and draws 1-3 on slot 1, so N P = [0.5, 1.5] and
+    # w = (N P)^-beta / max = [1, 3^-beta, 3^-beta, 3^-beta]: weights apply at any total.
+    buf = buffer_with(np.array([0.1, 0.3], np.float32), capacity=4)
+    _, idx, w = sample(buf, jax.random.PRNGKey(0), 4, 0.5)
+    np.testing.assert_array_equal(np.asarray(idx), [0, 1, 1, 1])
+    np.testing.assert_allclose(np.asarray(w), [1.0, *[3 ** -0.5] * 3], rtol=1e-6)
+
+
 def test_zero_priority_slots_inside_filled_region_never_sampled():
     prio = np.array([0.0, 1.0, 0.0, 0.0, 2.0, 0.0], np.float32)
     buf = buffer_with(prio, capacity=8)
