@@ -33,11 +33,6 @@ NEG_INF = -1e9
 """Logit of a masked choice: far below any real logit, finite so softmax stays exact."""
 
 
-def macro_action_count(num_targets: int) -> int:
-    """Macro actions of an ``N_m``-target scenario: ``0`` = stay, ``1 + j`` = target ``j``."""
-    return num_targets + 1
-
-
 class _Block(nn.Module):
     """Two ``Dense + gelu`` layers."""
 
