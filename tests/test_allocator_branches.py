@@ -199,3 +199,25 @@ def test_affordable_speed_charges_one_step_of_dt():
     state = RESET(KEY, params)[1]
     state = state.replace(auv_energy=np.array([3 * k, k, k / 2], np.float32))
     np.testing.assert_allclose(affordable_speed(state, params), [1.0, 0.7, 0.0], rtol=1e-6)
+
+
+def test_macro_to_motion_reads_a_time_varying_current_at_the_episode_time():
+    # The macro policy steers with the current of the state's episode time (t * dt): given
+    # none, it reads the field there itself, the same actions as with that current passed
+    # in. On a double gyre the field changes with time, and at t = 0 it is another field.
+    from apaa_jax.env import paper_params
+    from apaa_jax.env.current import DoubleGyre
+    from apaa_jax.policies.macro import macro_to_motion
+
+    gyre = DoubleGyre(amplitude=np.float32(2.0), epsilon=np.float32(0.5),
+                      omega=np.float32(2 * np.pi / 8), scale=np.float32(25.0))
+    p = paper_params(current_model="double_gyre", current=gyre)
+    _, s = RESET(KEY, p)
+    s = s.replace(t=np.int32(2))  # t = 2 steps: a quarter period in, the field at its most skewed
+    pts = np.concatenate([np.asarray(s.auv_pos), np.asarray(s.target_pos)])
+    n_m = s.target_pos.shape[0]
+    macro = np.arange(s.auv_pos.shape[0]) % (n_m + 1)  # stay and several targets
+    now = current_at(pts, p, episode_time(s, p))
+    assert not np.allclose(now, current_at(pts, p, 0.0))
+    motion = jax.jit(macro_to_motion)
+    np.testing.assert_array_equal(motion(s, p, macro), motion(s, p, macro, now))
