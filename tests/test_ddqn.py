@@ -238,6 +238,11 @@ def test_sample_uniform_only_returns_filled_slots():
     assert counts.min() > 150  # roughly uniform: 200 expected each
     np.testing.assert_array_equal(np.asarray(batch.obs)[:, 0], got)  # rows stay whole
 
+    # One filled slot: every draw is that slot (the range is the size, at least 1, never 2).
+    one = rb.add_masked(empty(10), row_batch([7]), jnp.ones(1, bool))
+    np.testing.assert_array_equal(rb.sample_indices(one, jax.random.PRNGKey(1), 64), 0)
+    np.testing.assert_array_equal(rb.sample_uniform(one, jax.random.PRNGKey(2), 64).action, 7)
+
 
 # ------------------------------------------------------- the pool after one iteration's episodes
 
