@@ -179,6 +179,17 @@ def brute_force(cost, is_open):
     return best, k
 
 
+def test_heading_policy_heads_for_the_nearest_open_target_by_distance():
+    # AUV at (9, 5): target 1 at (9, 8) is 3 m north, target 0 at (1, 5) 8 m west. Nearest
+    # is the distance |target - auv| (a sum of positions, say, would pick target 0).
+    from apaa_jax.policies.baselines import nearest_open_target
+
+    p = params_for([[9.0, 5.0]], [[1.0, 5.0], [9.0, 8.0]])
+    s = state_of(p)
+    assert np.asarray(jax.jit(nearest_open_target)(s)).tolist() == [1]
+    assert np.asarray(jax.jit(heading_policy)(KEY, s, p)).tolist() == [N]
+
+
 def test_assign_beats_nearest_target_greedy():
     # A = (5, 5), B = (5, 9). AUV 0 at (5, 3): 2 to A, 6 to B. AUV 1 at (6, 6): 1.414 to A,
     # 3.162 to B. Both are nearest to A; the optimum sends AUV 1 to B: 2 + 3.162 = 5.16 < 7.41.
