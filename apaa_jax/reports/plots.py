@@ -24,12 +24,12 @@ _AUV_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "
                "tab:pink", "tab:olive")
 
 
-
 @jax.jit
 def _field_at(params, pts, t):
     """The current at ``pts`` at time ``t``, one program per scenario shape (module level, so a
     process that draws many figures traces it once per shape)."""
     return current_at(pts, params, t)
+
 
 def _auv_color(i: int) -> str:
     return _AUV_COLORS[i % len(_AUV_COLORS)]

@@ -183,6 +183,7 @@ def _episodes_program(train, plain: bool, with_terms: bool):
     state, trajectory, reward terms or None)``."""
     import jax
 
+    from apaa_jax.analysis.terms import reward_terms
     from apaa_jax.training.evaluation import agent_policy
     from apaa_jax.training.rollout import rollout
 
@@ -200,11 +201,7 @@ def _episodes_program(train, plain: bool, with_terms: bool):
         def one(agent_state):
             policy = agent_policy(train.agent, agent_state, greedy)
             s0, sf, traj = rollout(jax.random.PRNGKey(0), params, policy)
-            if not with_terms:
-                return s0, sf, traj, None
-            from apaa_jax.analysis.terms import reward_terms
-
-            return s0, sf, traj, reward_terms(params, traj.actions)
+            return s0, sf, traj, reward_terms(params, traj.actions) if with_terms else None
 
         programs[(plain, with_terms)] = jax.jit(jax.vmap(one))
     return programs[(plain, with_terms)]

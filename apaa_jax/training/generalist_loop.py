@@ -26,6 +26,7 @@ from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.evaluation import (
     evaluate_batch,
+    evaluate_jit,
     heldout_keys,
     per_scenario,
     scenario_batch,
@@ -65,25 +66,16 @@ def _fractions(metrics, batch) -> dict:
     return {k: float(np.mean(per[k])) for k in ("salvage_rate", "task_fraction")}
 
 
-_REFERENCE_FNS: dict = {}
-
-
-def _reference_fn(name: str):
-    """One jitted evaluation per reference policy for the whole process, so a second run
-    (a resume, a test) reuses the programs traced and compiled for the first."""
-    if name not in _REFERENCE_FNS:
-        from apaa_jax.policies import POLICIES
-
-        _REFERENCE_FNS[name] = jax.jit(lambda b, p=POLICIES[name]: evaluate_batch(p, b))
-    return _REFERENCE_FNS[name]
-
-
 def reference_metrics(batches: dict) -> dict:
     """``{size: {policy: {"salvage_rate", "task_fraction"}}}`` of :data:`REFERENCE_POLICIES`
     on the learning curve's held-out scenarios."""
+    from apaa_jax.policies import POLICIES
+
+    # evaluate_jit: one program per policy and batch shape for the whole process, so a second
+    # run (a resume, a test) reuses what the first traced and compiled.
     out = {}
     for label, batch in batches.items():
-        out[label] = {name: _fractions(_reference_fn(name)(batch), batch)
+        out[label] = {name: _fractions(evaluate_jit(POLICIES[name], batch), batch)
                       for name in REFERENCE_POLICIES}
     return out
 
