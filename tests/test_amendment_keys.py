@@ -10,6 +10,7 @@ from apaa_jax.amendment.keys import apam_by_target, sequences_to_ranks, target_r
 from apaa_jax.env import make_scenario, paper_params
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train
+from tests.trees import CROSS_PROGRAM_ATOL, CROSS_PROGRAM_RTOL
 
 
 def _scenario(e0, w0):
@@ -69,8 +70,11 @@ def test_rank_key_is_a_relabelling_on_a_fixed_scenario():
     ranks = target_ranks(params.scenario, "emergency")
     a, b = runs["index"][0], runs["emergency"][0]
     assert int(a.changes) > 3
+    # Two programs (each key its own jitted train), so the floats (V_R, the APAM) agree within
+    # the cross-program tolerance; the sequences and the salvage counts are integers: exact.
     np.testing.assert_array_equal(sequences_to_ranks(a.tsm.seq, ranks), b.tsm.seq)
-    np.testing.assert_array_equal(a.tsm.v_r, b.tsm.v_r)
+    np.testing.assert_allclose(a.tsm.v_r, b.tsm.v_r, rtol=CROSS_PROGRAM_RTOL,
+                               atol=CROSS_PROGRAM_ATOL)
     np.testing.assert_allclose(apam_by_target(b.apam, ranks), a.apam, atol=1e-6)
     np.testing.assert_array_equal(runs["index"][1].salvaged, runs["emergency"][1].salvaged)
 

@@ -42,6 +42,7 @@ from apaa_jax.env.current_io import EARTH_RADIUS, GridLandWarning  # noqa: E402
 from apaa_jax.env.scenarios import random_params_like  # noqa: E402
 from apaa_jax.training.rollout import replay  # noqa: E402
 from experiments import make_current_file  # noqa: E402
+from tests.trees import CROSS_PROGRAM_ATOL, CROSS_PROGRAM_RTOL  # noqa: E402
 
 CURRENT = jax.jit(current_at)
 """One jitted field evaluation for the tests (a compile per params structure, not per op)."""
@@ -198,6 +199,8 @@ def test_grid_reproduces_its_nodes_and_holds_edges(files):
     p = params_from_dict(paper_dict(model="grid", path=files["coarse"]))
     g = p.current
     nodes = np.stack(np.meshgrid(np.asarray(g.x), np.asarray(g.y)), -1).reshape(-1, 2)
+    # Exact by construction: at a node the fractions are 0 (or 1), so the blend is the node's
+    # value itself; far and edge points clip to the same cell and fraction in one program.
     np.testing.assert_array_equal(np.asarray(CURRENT(jnp.asarray(nodes), p)),
                                   np.asarray(g.uv[0]).reshape(-1, 2))
     # Outside the grid the edge value is held.
@@ -206,19 +209,20 @@ def test_grid_reproduces_its_nodes_and_holds_edges(files):
     np.testing.assert_array_equal(np.asarray(CURRENT(far, p)), np.asarray(CURRENT(edge, p)))
 
 
-# Two programs (a steady and a framed grid) agreeing to the last bit is the code generator's
-# choice of fused multiply-adds: checked as users compile, with XLA's defaults.
-@pytest.mark.full_optimization
 def test_time_axis_of_identical_frames_equals_static_grid(files):
     static = params_from_dict(paper_dict(model="grid", path=files["coarse"]))
     framed = params_from_dict(paper_dict(model="grid", path=files["frames"]))
     assert framed.current.uv.shape[0] == 11 and static.current.uv.shape[0] == 1
     # The env reads the field only through current_at, at the episode's times t * dt: equal
-    # values there (bit for bit, at any point) make equal episodes.
+    # values there (at any point) make the same episodes. Within float32 rounding, not bit
+    # for bit: the framed and the steady grid are two programs (one gathers and blends two
+    # frames), which XLA may fuse and contract into multiply-adds differently.
     pts = jnp.asarray(np.random.default_rng(0).uniform(-1, 11, (64, 2)), jnp.float32)
     f = CURRENT
     for t in (0.0, 1.0, 3.7, 10.0, 55.5, 99.0, 100.0, 250.0):
-        np.testing.assert_array_equal(np.asarray(f(pts, framed, t)), np.asarray(f(pts, static, t)))
+        np.testing.assert_allclose(np.asarray(f(pts, framed, t)), np.asarray(f(pts, static, t)),
+                                   rtol=CROSS_PROGRAM_RTOL, atol=CROSS_PROGRAM_ATOL,
+                                   err_msg=f"t = {t}")
 
 
 def test_time_interpolation_is_linear_between_frames(tmp_path):
@@ -316,8 +320,11 @@ def test_moving_eddies_are_the_vortex_field_of_drifted_centres():
     for t in (0.0, 12.5, 80.0):
         want = vortex(pts, np.asarray(sc.eddy_center) + t * vel, sc.eddy_strength, 1.0)
         np.testing.assert_allclose(np.asarray(CURRENT(pts, p, t)), np.asarray(want), atol=1e-6)
-    np.testing.assert_array_equal(np.asarray(CURRENT(pts, p, 0.0)),
-                                  np.asarray(CURRENT(pts, paper_params())))
+    # At t = 0 the steady eddies: another program (the steady field has no centre update),
+    # so equal within float32 rounding rather than bit for bit.
+    np.testing.assert_allclose(np.asarray(CURRENT(pts, p, 0.0)),
+                               np.asarray(CURRENT(pts, paper_params())),
+                               rtol=CROSS_PROGRAM_RTOL, atol=CROSS_PROGRAM_ATOL)
 
 
 def test_speed_bounds_hold():

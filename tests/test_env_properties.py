@@ -93,6 +93,10 @@ def test_vmap_step_equals_loop_over_1024_random_envs():
         out2 = one_step(KEY, out1[1], actions[i, 1], p)
         loop.append((r, out1, out2))
     stacked = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *loop)
+    # Two programs (vmapped and single): floats within rounding, integer and boolean leaves
+    # (salvages, counts, done flags) exactly. These hang on float thresholds (R_c, tau, the
+    # dissolve threshold), so an ulp on a threshold could in principle flip one; two steps of
+    # 1024 envs have not.
     for k, what in enumerate(("reset", "step 1", "step 2")):
         _assert_trees_close(stacked[k], batched[k], what)
     # The batch is not degenerate: the envs differ and something happened in them.

@@ -5,6 +5,11 @@ the learning key, and never reused (``RunnerState.key``). These tests check it t
 the loop does: at ``eps = 1`` every action is a fresh uniform draw, so a key reused across
 steps, environments or iterations shows up as repeated actions or repeated episodes, and
 the learning step is compared with ``learn`` called on each candidate key.
+
+The fused ``iteration`` and ``learn`` compiled on its own are two XLA programs, fused and
+contracted each in its own way (on AVX2-only CPUs they differ in the last bits), so they are
+compared within ``tests.trees``' cross-program tolerance, and each wrong key is checked to
+land far outside it: the tolerance cannot hide a wrong key.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from apaa_jax.env import EnvParams, make_scenario, reset
 from apaa_jax.env.observation import agent_view
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train
+from tests.trees import assert_trees_close, trees_close
 
 E, N_U, T = 2, 2, 20
 
@@ -94,14 +100,18 @@ def test_iteration_collects_and_learns_with_separate_keys(train, compiled, rs0):
     rs1, out = compiled["iteration"](rs0)
     key, k_collect, k_learn = jax.random.split(rs0.key, 3)
     batch = compiled["collect"](rs0.agent, k_collect, rs0.episodes)
-    # The episodes of the iteration are those of the collection key...
-    assert _leaves_equal(out["metrics"], batch.final_state.metrics)
+    # The episodes of the iteration are those of the collection key (at eps = 1 the actions
+    # are the key's draws, compared exactly; the metrics within the tolerance)...
+    assert_trees_close(out["metrics"], batch.final_state.metrics)
+    other = compiled["collect"](rs0.agent, k_learn, rs0.episodes)
+    assert not trees_close(out["metrics"], other.final_state.metrics)
     # ... and the learner is that batch learned with the learning key, not the collection
-    # key (nor the runner key); learn does depend on its key, so the three differ.
+    # key (nor the runner key, nor the next runner key); learn does depend on its key, so
+    # each of those lands outside the tolerance.
     learned = compiled["learn"](rs0.agent, k_learn, batch)
-    assert _leaves_equal(rs1.agent, learned)
+    assert_trees_close(rs1.agent, learned)
     for k in (k_collect, rs0.key, key):
-        assert not _leaves_equal(rs1.agent.params, compiled["learn"](rs0.agent, k, batch).params)
+        assert not trees_close(rs1.agent.params, compiled["learn"](rs0.agent, k, batch).params)
     # The next runner key is the third part of the split, new and distinct from both.
     assert np.array_equal(np.asarray(rs1.key), np.asarray(key))
     keys = {tuple(np.asarray(k).tolist()) for k in (rs0.key, key, k_collect, k_learn)}
@@ -189,9 +199,10 @@ def test_round_samples_each_update_from_its_own_key():
     for k in jax.random.split(key, 3):
         want = update(want, k)
     want = want.replace(epsilon=jnp.maximum(want.epsilon * learner.eps_decay, learner.eps_min))
-    assert _leaves_equal(got, want)
+    # One scanned program against three calls of another: within the tolerance.
+    assert_trees_close(got, want)
     # ... and the order matters: the same keys reversed give another state.
     other = state
     for k in jax.random.split(key, 3)[::-1]:
         other = update(other, k)
-    assert not _leaves_equal(got.params, other.params)
+    assert not trees_close(got.params, other.params)

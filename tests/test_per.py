@@ -17,7 +17,7 @@ from apaa_jax.learners import prioritized as per
 from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.ddqn import make_ddqn
 from apaa_jax.training.config import TrainConfig
-from tests.trees import assert_trees_equal
+from tests.trees import assert_trees_close, assert_trees_equal, trees_close
 
 OBS = 3
 # chi-square upper critical values at p = 0.001 (standard table).
@@ -436,7 +436,9 @@ def test_per_update_is_its_pieces_composed(per_learner_state):
     key = jax.random.PRNGKey(4)
     got = jax.jit(learner.update)(state, key)
     want, idx, td = jax.jit(lambda s, k: _hand_update(learner, s, k))(state, key)
-    assert_trees_equal(got, want)
+    # Two programs (the learner's update and its pieces jitted apart), each fused on its own:
+    # floats within the cross-program tolerance, the update count and the pool's rows exact.
+    assert_trees_close(got, want)
     # The sampled rows now hold (|td| + eps)^alpha with this config's alpha and eps.
     idx, td = np.asarray(idx), np.asarray(td)
     uniq, first = np.unique(idx, return_index=True)
@@ -447,12 +449,11 @@ def test_per_update_is_its_pieces_composed(per_learner_state):
     # beta is read at 5/20 of the anneal: at its end (beta1) the weighted gradient, kept in
     # Adam's first moment, differs (Adam's first step itself is lr * sign(g) either way).
     late = jax.jit(lambda s, k: _hand_update(learner, s, k, progress=1.0))(state, key)[0]
-    assert not all(np.allclose(np.asarray(x), np.asarray(y)) for x, y in
-                   zip(jax.tree.leaves(late.opt_state), jax.tree.leaves(got.opt_state)))
+    assert not trees_close(late.opt_state, got.opt_state)  # outside the tolerance above
     # The online network moved; the target network did not (its period is 100).
     assert not np.allclose(np.asarray(jax.tree.leaves(got.params)[0]),
                            np.asarray(jax.tree.leaves(state.params)[0]))
-    assert_trees_equal(got.target_params, state.target_params)
+    assert_trees_equal(got.target_params, state.target_params)  # untouched: no arithmetic
 
 
 def test_per_round_is_g_updates_on_the_split_keys_then_the_decay(per_learner_state):
@@ -468,5 +469,5 @@ def test_per_round_is_g_updates_on_the_split_keys_then_the_decay(per_learner_sta
     # A scan and the unrolled loop may round the Adam step differently in the last bit.
     for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-8)
-    assert_trees_equal(got.buffer.pool, want.buffer.pool)
+    assert_trees_equal(got.buffer.pool, want.buffer.pool)  # stored rows, copied: exact
     assert int(got.updates) == 8

@@ -22,6 +22,7 @@ from apaa_jax.learners.ppo import (
     value_loss,
 )
 from apaa_jax.training.config import TrainConfig
+from tests.trees import trees_close
 
 REWARDS = [1.0, 0.0, 2.0, 1.0]
 VALUES = [0.5, 1.0, 0.0, 2.0]
@@ -352,7 +353,9 @@ def test_ppo_agent_trains_in_the_shared_loop():
     train = make_train(cfg, paper_params())
     init = train.init(jax.random.PRNGKey(0))
     final, out = jax.jit(train.train)(jax.random.PRNGKey(0))
-    moved = jax.tree.map(lambda a, b: bool(jnp.any(a != b)), init.agent.params, final.agent.params)
+    # init ran op by op, final's own init inside the jitted train: two programs, so "moved"
+    # means outside the cross-program tolerance (a last-bit difference is not a move).
+    moved = jax.tree.map(lambda a, b: not trees_close(a, b), init.agent.params, final.agent.params)
     assert all(jax.tree.leaves(moved))
     assert out["epsilon"].shape == (2, 2) and float(out["epsilon"].max()) == 0.0
     assert int(final.episodes) == 4

@@ -28,6 +28,7 @@ from apaa_jax.env.scenarios import (
     random_params,
     random_scenario,
 )
+from tests.trees import assert_trees_close, trees_close
 
 # ---------------------------------------------------------------------------------------------
 # Paper scenario: Tables 6-8 and docs/model.md, written out from the tables.
@@ -110,11 +111,15 @@ def test_random_is_jittable_and_vmappable(batch):
     for name, shape in shapes.items():
         assert getattr(sc, name).shape == (N_DRAWS, *shape), name
         assert getattr(sc, name).dtype == np.float32, name
-    for i in (0, 17):  # the batched, compiled draw equals the eager single draw
+    # The batched, compiled draw equals the eager single draw. Within float32 rounding, not
+    # bit for bit: they are different programs, and XLA may contract uniform's
+    # ``u * (hi - lo) + lo`` into a fused multiply-add in one and not the other. A wrong key
+    # (the neighbouring draw) is far outside that tolerance.
+    for i in (0, 17):
         one = random_scenario(keys[i])
-        jax.tree.map(lambda b, s, i=i: np.testing.assert_array_equal(b[i], s), sc, one)
-    jax.tree.map(np.testing.assert_array_equal, jax.jit(random_scenario)(keys[3]),
-                 random_scenario(keys[3]))
+        assert_trees_close(jax.tree.map(lambda b, i=i: b[i], sc), one)
+        assert not trees_close(jax.tree.map(lambda b, i=i: b[i + 1], sc), one)
+    assert_trees_close(jax.jit(random_scenario)(keys[3]), random_scenario(keys[3]))
 
 
 @pytest.mark.parametrize("field,lo,hi", RANGES, ids=[r[0] for r in RANGES])
@@ -423,7 +428,8 @@ def test_eddy_layouts_move_only_the_eddy_centres():
         # Everything else is the paper's: the same params once the centres are put back.
         assert_same_params(p.replace(scenario=p.scenario.replace(
             eddy_center=paper.scenario.eddy_center)), paper)
-    # The rule: uniform in [0, region]^2 from PRNGKey(K).
+    # The rule: uniform in [0, region]^2 from PRNGKey(K). Bit for bit: paper_eddy_layout
+    # makes this very call (eager, the same shape, dtype and bounds), so the same program.
     np.testing.assert_array_equal(np.asarray(one.scenario.eddy_center), np.asarray(
         jax.random.uniform(jax.random.PRNGKey(1), (4, 2), minval=0.0, maxval=10.0)))
     assert not np.allclose(one.scenario.eddy_center, two.scenario.eddy_center)
