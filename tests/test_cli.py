@@ -9,6 +9,7 @@ import pytest
 
 from apaa_jax.env import paper_params, save_scenario
 from experiments.run import main
+from tests.trees import CROSS_PROGRAM_ATOL, assert_trees_close
 
 
 def _write(path, data):
@@ -40,8 +41,14 @@ def test_replay_of_rollout_actions_reproduces_it(greedy_run, tmp_path):
     assert rc == 0
     a = json.loads(out.read_text())
     b = json.loads((greedy_run / "trajectory.json").read_text())
-    assert a["metrics"] == b["metrics"]
-    assert a["steps"] == b["steps"]
+    # `rollout` (policy and step, the whole horizon) and `replay` (the written steps) are two
+    # programs: the floats agree to the cross-program tolerance; the step count, step indices,
+    # collisions, salvages and done flags (integers and booleans) exactly.
+    assert len(a["steps"]) == len(b["steps"])
+    # The files round to 6 decimals: one unit of the last one more than the tolerance.
+    atol = CROSS_PROGRAM_ATOL + 1e-6
+    assert_trees_close(a["metrics"], b["metrics"], atol=atol)
+    assert_trees_close(a["steps"], b["steps"], atol=atol)
 
 
 def test_replay_metrics_add_up_to_its_steps(tmp_path):

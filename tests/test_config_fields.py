@@ -31,6 +31,7 @@ from apaa_jax.learners.defaults import PER_FIELDS, PPO_FIELDS
 from apaa_jax.training.agents import make_agent
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train, seed_keys
+from tests.trees import CROSS_PROGRAM_ATOL, CROSS_PROGRAM_RTOL, trees_close
 
 pytestmark = pytest.mark.xdist_group("config_fields")  # one worker builds the module's shared fixtures
 
@@ -61,9 +62,18 @@ def leaves(tree):
 
 
 def same(a, b) -> bool:
+    """Bit for bit: for a copy of the same arrays (the target network)."""
     la, lb = leaves(a), leaves(b)
     return len(la) == len(lb) and all(x.shape == y.shape and np.array_equal(x, y)
                                       for x, y in zip(la, lb))
+
+
+def differ(a, b) -> bool:
+    """Not within the cross-program tolerance (tests/trees.py). A config with a field changed
+    compiles to another program, whose floats may differ from the base's in the last bits
+    even where the field is dropped; a field that reaches the program must move the result
+    by more than that."""
+    return not trees_close(a, b)
 
 
 @pytest.fixture(scope="module")
@@ -177,6 +187,7 @@ def test_round_counts_and_exploration_decay(base_ddqn, batch):
 
 def test_target_period_and_eps_decay(base_ddqn, batch):
     _, s0, s = base_ddqn
+    # Exact: the target network is a copy of the initial one, never updated.
     assert same(s.target_params, s0.params)  # period 50 > 4 updates: never copied
     _, _, s = learned(cfg(target_period=2, eps_decay=0.5), batch)
     assert same(s.target_params, s.params)  # copied after update 4
@@ -188,7 +199,7 @@ def test_ddqn_fields_change_the_learned_network(base_ddqn, batch, field, value):
     # (gamma reaches the learner through the transitions' discounts, above.)
     _, _, s = base_ddqn
     _, _, s1 = learned(cfg(**{field: value}), batch)
-    assert not same(s1.params, s.params), field
+    assert differ(s1.params, s.params), field
 
 
 # episodes sets the run's total updates, over which beta anneals from beta0 to beta1.
@@ -204,7 +215,7 @@ def test_every_per_field_is_covered():
 def test_per_fields_change_the_learned_network(base_per, batch, field):
     _, _, s = base_per
     _, _, s1 = learned(cfg(algo="per", **{field: PER_VALUES[field]}), batch)
-    assert not (same(s1.params, s.params) and same(s1.buffer, s.buffer)), field
+    assert differ(s1.params, s.params) or differ(s1.buffer, s.buffer), field
 
 
 # ------------------------------------------------------------------ PPO
@@ -222,7 +233,7 @@ def test_every_ppo_field_is_covered():
 def test_ppo_fields_change_the_learned_network(base_ppo, batch, field):
     _, _, s = base_ppo
     _, _, s1 = learned(cfg(algo="ppo", **{field: PPO_VALUES[field]}), batch)
-    assert not same(s1.params, s.params), field
+    assert differ(s1.params, s.params), field
 
 
 # ------------------------------------------------------------------ the amendment
@@ -259,7 +270,7 @@ AMEND_VALUES = {"tsm_size": 4, "eta": 0.4, "w2": 0.3, "w3": 0.2, "apaa_terms": "
 @pytest.mark.parametrize("field", list(AMEND_VALUES))
 def test_amendment_fields_change_the_amendment_state(base_amend, field):
     s1 = amended(cfg(algo="apaa", **{field: AMEND_VALUES[field]}))
-    assert not same(s1, base_amend), field
+    assert differ(s1, base_amend), field
 
 
 def test_amendment_field_effects(base_amend):
@@ -312,7 +323,9 @@ def test_act_side_amendment_fields():
     even = _distribution(base, 4)
     assert not np.allclose(even, odd)  # momentum added in even episodes
     no_momentum = _distribution(cfg(algo="apaa", amend_after=2, apaa_momentum=False), 4)
-    np.testing.assert_allclose(no_momentum, odd, rtol=1e-6)
+    # Two programs (momentum on and off, episodes 4 and 3): equal to the cross-program
+    # tolerance.
+    np.testing.assert_allclose(no_momentum, odd, rtol=CROSS_PROGRAM_RTOL, atol=CROSS_PROGRAM_ATOL)
     # Keyed by emergency (3, 8): target 1 is rank 0, so the APAM's rows swap targets.
     keyed = _distribution(cfg(algo="apaa", amend_after=2, apaa_key="emergency"), 3)
     assert not np.allclose(keyed, odd)

@@ -27,6 +27,7 @@ from apaa_jax.training.generalist_loop import _fractions, _programs, load_genera
 from apaa_jax.training.rollout import rollout
 from apaa_jax.training.runs import PRETRAINED_DIR, policy_from_spec
 from experiments.run import main
+from tests.trees import CROSS_PROGRAM_ATOL, CROSS_PROGRAM_RTOL
 
 pytestmark = pytest.mark.xdist_group("generalist")  # one worker builds the module's shared fixtures
 
@@ -188,12 +189,16 @@ def test_evaluate_writes_every_field_and_matches_generalize(tmp_path):
         for field, key in (("salvage_rate", "salvage_rate"), ("task_fraction", "task_fraction"),
                            ("energy", "energy_used"), ("collisions", "collisions"),
                            ("time", "time")):
-            assert row[field] == pytest.approx(ref[key]["mean"], rel=1e-6, abs=1e-9), (name, field)
+            # The CLI's program (evaluate_jit) and this one: equal to the cross-program
+            # tolerance.
+            assert row[field] == pytest.approx(ref[key]["mean"], rel=CROSS_PROGRAM_RTOL,
+                                               abs=CROSS_PROGRAM_ATOL), (name, field)
             lo, hi = data["ci95"][name][field]
             assert lo <= row[field] <= hi
         assert 0.0 <= data["ci95"][name]["salvage_rate"][0]
         assert data["ci95"][name]["salvage_rate"][1] <= 1.0
-    # Chunked evaluation gives the same per-scenario numbers as one call.
+    # Chunked evaluation gives the same per-scenario numbers as one call. Programs of width 4
+    # and 2 against one of 6, but the salvage rate is integer salvages over N_m: exact.
     per = evaluate_policy(POLICIES["coalition"], batch, chunk=4)
     means, _ = summarize_evaluation(per, batch)
     assert means["salvage_rate"] == data["policies"]["coalition"]["salvage_rate"]

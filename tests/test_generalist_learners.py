@@ -26,6 +26,7 @@ from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.evaluation import evaluate_batch, evaluation_scenarios, per_scenario
 from apaa_jax.training.generalist import make_generalist_train, size_template
 from apaa_jax.training.generalist_learners import epsilon_greedy_masked
+from tests.trees import assert_trees_close
 
 
 def test_large_margin_loss_hand_computed():
@@ -130,8 +131,9 @@ def test_observe_finished_takes_exactly_the_episodes_that_ended():
         assert float(tcr) == pytest.approx(float(fs.metrics.tcr) / scale, rel=1e-6)
         seq = sequences_to_ranks(q.seq, target_ranks(p.scenario, "emergency"))
         ref = observe(ref, seq, tcr, sr)
-    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(ref)):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6)
+    # One batched, masked program against a loop of per-episode ones: floats to the
+    # cross-program tolerance, the integer leaves (sequences, counts) exactly.
+    assert_trees_close(got, ref)
     assert int(got.changes) == 3
 
 
@@ -196,4 +198,9 @@ def test_amended_policy_with_an_empty_apam_is_the_plain_network():
     batch = evaluation_scenarios(train.templates[0], 8, 4)
     amended = amended_heldout(train, gs, {"2x3": batch})["2x3"]
     plain = jax.jit(lambda b: evaluate_batch(train.policy(gs.params), b))(batch)
-    assert amended == _fractions(plain, batch)
+    # Two programs (the amended policy's and the plain network's) play the same actions: the
+    # salvage rate (from integer salvages) agrees exactly, the task fraction to the
+    # cross-program tolerance.
+    ref = _fractions(plain, batch)
+    assert amended["salvage_rate"] == ref["salvage_rate"]
+    assert_trees_close(amended, ref)

@@ -17,6 +17,7 @@ from apaa_jax.training.evaluation import heldout_keys, max_task_reward, scenario
 from apaa_jax.training.make_train import make_train, seed_keys
 from experiments.generalize_cmd import parse_size
 from experiments.run import main
+from tests.trees import CROSS_PROGRAM_ATOL, assert_trees_close
 
 SMALL = dict(buffer_size=500, batch_size=16, eval_every=8, hidden=16)
 
@@ -199,11 +200,15 @@ def test_plan_writes_a_replayable_plan(tmp_path):
         assert (out / name).stat().st_size > 0, name
     plan = json.loads((out / "plan.json").read_text())
     assert plan["metrics"]["task_reward"] > 0 and plan["width"] == 2
-    # The reported metrics are those of replaying the written files, bit for bit.
+    # The reported metrics are those of replaying the written files. `plan` replays the whole
+    # horizon, `replay` the written steps: two programs (scan lengths), so the floats agree to
+    # the cross-program tolerance and the counts (salvaged, collisions) exactly.
     rep = tmp_path / "replay.json"
     assert main(["replay", "--scenario", str(out / "scenario.json"), "--actions",
                  str(out / "actions.json"), "--out", str(rep)]) == 0
-    assert json.loads(rep.read_text())["metrics"] == plan["metrics"]
+    # (The files round to 6 decimals: one unit of the last one more than the tolerance.)
+    assert_trees_close(json.loads(rep.read_text())["metrics"], plan["metrics"],
+                       atol=CROSS_PROGRAM_ATOL + 1e-6)
     # And they match what the planner itself computed (to float rounding).
     assert plan["planner_value"] == pytest.approx(plan["metrics"]["task_reward"], abs=1e-3)
 
