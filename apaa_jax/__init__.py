@@ -48,10 +48,10 @@ _EXPORTS = {
     "random_params": "apaa_jax.env.scenarios",
     "RandomScenarioConfig": "apaa_jax.env.scenarios",
     "load_scenario": "apaa_jax.env.scenario_io",
-    "POLICIES": "apaa_jax.policies",
-    "evaluate_batch": "apaa_jax.training.evaluation",
+    "POLICIES": "apaa_jax.named_policies",
+    "evaluate_batch": "apaa_jax.play.evaluation",
     "beam_search": "apaa_jax.planning",
-    "rollout": "apaa_jax.training.rollout",
+    "rollout": "apaa_jax.play.rollout",
 }
 """Public name -> the module that defines it."""
 

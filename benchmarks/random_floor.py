@@ -20,10 +20,10 @@ import numpy as np
 from apaa_jax.analysis.intervals import feasible_range, summarize
 from apaa_jax.env.scenario_io import resolve_scenario
 from apaa_jax.env.trajectory import METRIC_NAMES
+from apaa_jax.play.evaluation import max_task_reward
+from apaa_jax.play.rollout import rollout
 from apaa_jax.policies import random_policy
 from apaa_jax.reports.files import write_json
-from apaa_jax.training.evaluation import max_task_reward
-from apaa_jax.training.rollout import rollout
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -27,11 +27,11 @@ from apaa_jax.env import (
     step,
 )
 from apaa_jax.env import random_params as _random_params
+from apaa_jax.play.rollout import rollout
 from apaa_jax.policies.assign import assign_plan, assign_policy, assign_targets, solve_assignment
 from apaa_jax.policies.baselines import greedy_policy, heading_policy
 from apaa_jax.policies.coalition import coalition_plan, coalition_policy
 from apaa_jax.policies.steering import eta, next_target_pos, steer
-from apaa_jax.training.rollout import rollout
 
 pytestmark = pytest.mark.xdist_group("allocators")  # one worker builds the module's shared fixtures
 
@@ -392,7 +392,7 @@ def test_next_target_pos_follows_eq_11():
 def test_replay_reproduces_allocator_rollouts_bit_for_bit():
     """`replay` of the actions an allocator chose gives exactly its rollout (the policy's own
     current evaluation must not change how the step rounds)."""
-    from apaa_jax.training.rollout import replay
+    from apaa_jax.play.rollout import replay
 
     p = paper_params()
     run = jax.jit(lambda k, p, pol: rollout(k, p, pol), static_argnums=2)

@@ -35,13 +35,13 @@ from apaa_jax.amendment.state import (
     observe_episodes,
 )
 from apaa_jax.amendment.tsm import TSM, choose_row, init_tsm, mean_reward, write_row
+from apaa_jax.cli.run import main
 from apaa_jax.env import agent_view, observe_view, paper_params, reset
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.seed_blocks import blocked
-from experiments.run import main
 from tests.trees import assert_trees_equal, host
 
 pytestmark = pytest.mark.xdist_group("amendment")  # one worker builds the module's shared fixtures
@@ -943,7 +943,7 @@ def test_state_after_recomputes_the_runs_early_state(runs):
     # Tables 1-2 after the paper's episode: the finished 16-episode run's state after 8
     # episodes, recomputed, is the checkpoint the interrupted run wrote at episode 8.
     from apaa_jax.training.runs import load_run
-    from apaa_jax.training.snapshot import state_after
+    from apaa_jax.workflows.snapshot import state_after
 
     result = load_run(runs["base"] / "full")
     early, matches = state_after(result, 8)

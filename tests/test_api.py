@@ -104,7 +104,7 @@ def test_console_script_is_the_cli(capsys):
     tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
     module, _, function = scripts["apaa"].partition(":")
-    assert (module, function) == ("experiments.run", "cli")
+    assert (module, function) == ("apaa_jax.cli.run", "cli")
     from importlib.metadata import entry_points
 
     installed = [ep for ep in entry_points(group="console_scripts") if ep.name == "apaa"]
@@ -116,7 +116,12 @@ def test_console_script_is_the_cli(capsys):
     out = capsys.readouterr().out
     for command in ("train", "compare", "generalize", "evaluate", "eval", "plot", "sweep"):
         assert command in out, command
-    # The wheel ships the CLI's package beside apaa_jax (a non-editable install runs it).
+    # The wheel ships apaa_jax alone, the CLI inside it: no top-level `experiments` package
+    # to collide with another project's folder of that name.
+    from setuptools import find_packages
+
     include = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
         "packages"]["find"]["include"]
-    assert "experiments" in include
+    shipped = find_packages(str(ROOT), include=include)
+    assert "apaa_jax.cli" in shipped
+    assert all(p == "apaa_jax" or p.startswith("apaa_jax.") for p in shipped), shipped

@@ -26,10 +26,10 @@ from apaa_jax.env.entities import (
 )
 from apaa_jax.env.params import EnvParams
 from apaa_jax.learners.attention import NEG_INF, AllocationNet, masked_attention
+from apaa_jax.play.rollout import rollout
 from apaa_jax.policies.coalition import coalition_plan, coalition_policy
 from apaa_jax.policies.macro import macro_from_targets, macro_to_motion
 from apaa_jax.policies.steering import next_target_pos, steer
-from apaa_jax.training.rollout import rollout
 
 NET = AllocationNet(dim=16, heads=2)
 MOTION_NET = AllocationNet(interface="motion", dim=16, heads=2)

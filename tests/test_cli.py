@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
+from apaa_jax.cli.run import main
 from apaa_jax.env import paper_params, save_scenario
-from experiments.run import main
 
 
 def _write(path, data):

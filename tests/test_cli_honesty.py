@@ -38,10 +38,10 @@ from apaa_jax.analysis.windows import (
     plural,
     smoothing_window,
 )
+from apaa_jax.cli.run import build_parser, main
+from apaa_jax.progress import train_fields
 from apaa_jax.training import interrupt
-from apaa_jax.training.progress import train_fields
 from apaa_jax.training.resume import ResumeConflict, config_differences, reconcile
-from experiments.run import build_parser, main
 from tests.tiny import tiny_scenario
 
 pytestmark = pytest.mark.xdist_group("cli_honesty")  # one worker builds the shared runs
@@ -223,17 +223,20 @@ def test_help_shows_every_default_and_own_texts():
 
 
 def test_plots_choose_no_backend_on_import():
-    modules = [*(ROOT / "apaa_jax" / "reports").glob("*.py"), *(ROOT / "experiments").glob("*.py")]
+    modules = [*(ROOT / "apaa_jax" / "reports").glob("*.py"),
+               *(ROOT / "apaa_jax" / "cli").glob("*.py"), *(ROOT / "experiments").glob("*.py")]
     assert any(p.name == "plots.py" for p in modules)
     for path in modules:
         if path.name != "run.py":
             text = path.read_text()
             assert "matplotlib.use(" not in text and "MPLBACKEND" not in text, path.name
     # Only the entry point (`cli`, behind `python experiments/run.py` and `apaa`) picks Agg.
-    run_py = (ROOT / "experiments" / "run.py").read_text()
+    run_py = (ROOT / "apaa_jax" / "cli" / "run.py").read_text()
     cli = run_py.index("def cli(")
     assert run_py.index('.use("Agg")') > cli and run_py.index('"MPLBACKEND"') > cli
-    assert run_py.index("sys.exit(cli())") > run_py.index('if __name__ == "__main__":')
+    shim = (ROOT / "experiments" / "run.py").read_text()
+    assert "from apaa_jax.cli.run import cli" in shim
+    assert shim.index("sys.exit(cli())") > shim.index('if __name__ == "__main__":')
 
 
 # --------------------------------------------------------------------------- conflicts

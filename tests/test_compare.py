@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from experiments.run import main
+from apaa_jax.cli.run import main
 from tests.tiny import tiny_scenario
 
 pytestmark = pytest.mark.xdist_group("compare")  # one worker builds the module's shared fixtures

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 xr = pytest.importorskip("xarray")
 
+from apaa_jax.cli import make_current_file  # noqa: E402
 from apaa_jax.env import (  # noqa: E402
     ScenarioError,
     load_scenario,
@@ -40,8 +41,7 @@ from apaa_jax.env.current import (  # noqa: E402
 )
 from apaa_jax.env.current_io import EARTH_RADIUS, GridLandWarning  # noqa: E402
 from apaa_jax.env.scenarios import random_params_like  # noqa: E402
-from apaa_jax.training.rollout import replay  # noqa: E402
-from experiments import make_current_file  # noqa: E402
+from apaa_jax.play.rollout import replay  # noqa: E402
 
 CURRENT = jax.jit(current_at)
 """One jitted field evaluation for the tests (a compile per params structure, not per op)."""
@@ -582,7 +582,7 @@ def test_missing_xarray_says_install_the_ocean_extra(files, monkeypatch):
 
 
 def test_cli_bad_current_exits_2_and_keeps_results(files, tmp_path, capsys):
-    from experiments.run import main
+    from apaa_jax.cli.run import main
 
     scen = tmp_path / "bad.json"
     scen.write_text(json.dumps(paper_dict(model="grid", path="missing.nc")))

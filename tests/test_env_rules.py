@@ -930,26 +930,3 @@ def test_a_target_drifting_closer_to_a_pinned_auv_is_closer():
     after = np.linalg.norm(np.asarray(s1.target_pos[0]))
     assert after < before  # the target drifted closer
     np.testing.assert_array_equal(info["r_m"], [0.0])
-
-
-def test_env_object_uses_its_params_unless_given_others():
-    from apaa_jax.env import AUVSalvageEnv
-
-    paper = paper_params()
-    other = EnvParams(scenario=scenario([[1.0, 1.0], [2.0, 2.0]], [[5.0, 5.0]]))
-    env = AUVSalvageEnv(paper)
-    assert env.num_actions == 17 and env.default_params is paper
-    assert env.obs_dim == obs_dim(paper.num_auvs, paper.num_targets)
-    obs, s = env.reset(KEY)
-    ref_obs, ref_s = reset(KEY, paper)
-    np.testing.assert_array_equal(obs, ref_obs)
-    np.testing.assert_array_equal(s.auv_pos, ref_s.auv_pos)
-    obs2, s2 = env.reset(KEY, other)  # explicit params win
-    np.testing.assert_array_equal(s2.auv_pos, other.scenario.auv_pos)
-    assert obs2.shape == (2, obs_dim(2, 1))
-    a = jnp.asarray([N, E, STAY])
-    out, ref = env.step(KEY, s, a), step(KEY, s, a, paper)
-    for x, y in zip(jax.tree.leaves(out), jax.tree.leaves(ref)):
-        np.testing.assert_array_equal(x, y)
-    out2 = env.step(KEY, s2, jnp.asarray([E, E]), other)
-    np.testing.assert_allclose(out2[1].auv_pos, [[2.0, 1.0], [3.0, 2.0]], rtol=1e-6)

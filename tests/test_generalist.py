@@ -5,28 +5,27 @@ from __future__ import annotations
 
 import json
 import re
+from types import SimpleNamespace
 
 import jax
 import numpy as np
 import pytest
 
+from apaa_jax.cli.run import main
 from apaa_jax.env import paper_params
 from apaa_jax.env.scenario_io import params_to_dict
-from apaa_jax.policies import POLICIES
-from apaa_jax.training import metrics_log
-from apaa_jax.training.config import TrainConfig
-from apaa_jax.training.evaluation import (
+from apaa_jax.named_policies import POLICIES, PRETRAINED_DIR, policy_from_spec
+from apaa_jax.play.evaluation import (
     evaluate_batch,
     evaluate_policy,
     evaluation_scenarios,
-    mean_ci,
     summarize_evaluation,
 )
+from apaa_jax.play.rollout import rollout
+from apaa_jax.training import metrics_log
+from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.generalist import make_generalist_train, size_template
 from apaa_jax.training.generalist_loop import _fractions, _programs, load_generalist, run_generalist
-from apaa_jax.training.rollout import rollout
-from apaa_jax.training.runs import PRETRAINED_DIR, policy_from_spec
-from experiments.run import main
 
 pytestmark = pytest.mark.xdist_group("generalist")  # one worker builds the module's shared fixtures
 
@@ -54,15 +53,26 @@ def test_config_errors_name_the_field(name, allowed):
         make_generalist_train(TrainConfig(**{**TINY, "ppo_minibatches": 3}))
 
 
-def test_mean_ci_hand_computed_and_clipped():
-    # x = 1, 2, 3: sd 1, t(0.975, 2) = 4.3027, half width 4.3027 / sqrt(3) = 2.4841.
-    m, lo, hi = mean_ci([1.0, 2.0, 3.0])
-    assert m == 2.0
-    np.testing.assert_allclose([lo, hi], [2.0 - 2.48414, 2.0 + 2.48414], rtol=1e-5)
-    # A rate's interval stays inside [0, 1].
-    m, lo, hi = mean_ci([0.0, 1.0], 0.0, 1.0)
-    assert (m, lo, hi) == (0.5, 0.0, 1.0)
-    assert mean_ci([0.7]) == (0.7, 0.7, 0.7)
+def test_evaluate_intervals_hand_computed_and_clipped():
+    # summarize_evaluation gives evaluate's intervals with the project's one interval rule
+    # (analysis.intervals.summarize). Salvage 0, 1, 1, 1, 1: mean 0.8, sd sqrt(0.2) = 0.44721,
+    # t(0.975, 4) = 2.77645, half width 2.77645 * 0.44721 / sqrt(5) = 0.55529, so
+    # [0.24471, 1.35529] clipped to the possible [0, 1]. Time 10, 20, 30, 40, 50 in a
+    # horizon of 40 s (20 steps of 2 s): mean 30, sd 15.811, half 19.632 -> [10.368, 40].
+    per = {"salvage_rate": np.array([0.0, 1, 1, 1, 1]), "task_fraction": np.full(5, 0.5),
+           "energy_used": np.arange(5.0), "collisions": np.zeros(5),
+           "time": np.array([10.0, 20, 30, 40, 50])}
+    batch = SimpleNamespace(max_steps=np.array([20]), dt=np.array([2.0]))
+    means, cis = summarize_evaluation(per, batch)
+    assert means["n"] == 5 and means["salvage_rate"] == pytest.approx(0.8)
+    np.testing.assert_allclose(cis["salvage_rate"], [0.8 - 0.555290, 1.0], rtol=1e-5)
+    np.testing.assert_allclose(cis["time"], [30.0 - 19.6324, 40.0], rtol=1e-5)
+    assert cis["task_fraction"] == [0.5, 0.5]  # no spread: a point
+    # Below 5 scenarios the interval is the range seen (a t interval would be wider than
+    # anything possible).
+    few = {k: v[:3] for k, v in per.items()}
+    _, cis3 = summarize_evaluation(few, batch)
+    assert cis3["salvage_rate"] == [0.0, 1.0] and cis3["time"] == [10.0, 30.0]
 
 
 @pytest.fixture(scope="module")

@@ -22,8 +22,8 @@ from apaa_jax.amendment.state import AmendmentConfig, init_amendment, observe_ep
 from apaa_jax.env.environment import reset, step
 from apaa_jax.learners.attention import NEG_INF
 from apaa_jax.learners.losses import large_margin_loss
+from apaa_jax.play.evaluation import evaluate_batch, evaluation_scenarios, per_scenario
 from apaa_jax.training.config import TrainConfig
-from apaa_jax.training.evaluation import evaluate_batch, evaluation_scenarios, per_scenario
 from apaa_jax.training.generalist import make_generalist_train, size_template
 from apaa_jax.training.generalist_learners import epsilon_greedy_masked
 

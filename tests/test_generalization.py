@@ -11,12 +11,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from apaa_jax.cli.generalize_cmd import parse_size
+from apaa_jax.cli.run import main
 from apaa_jax.env import random_params, random_params_like
+from apaa_jax.play.evaluation import heldout_keys, max_task_reward, scenario_batch
 from apaa_jax.training.config import TrainConfig
-from apaa_jax.training.evaluation import heldout_keys, max_task_reward, scenario_batch
 from apaa_jax.training.make_train import make_train, seed_keys
-from experiments.generalize_cmd import parse_size
-from experiments.run import main
 
 SMALL = dict(buffer_size=500, batch_size=16, eval_every=8, hidden=16)
 
@@ -96,7 +96,7 @@ def test_max_task_reward_is_n_u_times_the_emergencies():
 
 def test_parse_size():
     assert parse_size("3x5") == (3, 5) and parse_size("8X12") == (8, 12)
-    from experiments.common import UsageError
+    from apaa_jax.cli.common import UsageError
     for bad in ("3", "ax5", "0x5", "3x30"):
         with pytest.raises(UsageError):
             parse_size(bad)
@@ -134,7 +134,7 @@ def test_generalize_writes_every_file_and_resumes(tmp_path, capsys, compile_cach
     # The report's regenerate command gives back every setting of this run.
     import shlex
 
-    from experiments.run import build_parser
+    from apaa_jax.cli.run import build_parser
 
     command = report.split("```bash\n", 1)[1].split("\n", 1)[0]
     again = build_parser().parse_args(shlex.split(command)[2:])
@@ -177,7 +177,7 @@ def _untimed(tree):
 
 
 def test_a_finished_size_is_read_back_only_under_its_own_settings(tmp_path):
-    from experiments.generalize_cmd import EVALUATION, _finished
+    from apaa_jax.cli.generalize_cmd import EVALUATION, _finished
 
     settings = {"command": "generalize", "size": "3x5", "heldout": 12, "policy": None}
     assert _finished(tmp_path, settings) is None  # nothing there yet

@@ -65,7 +65,7 @@ def test_seed_is_the_same_run_alone_in_sweeps_and_extended(tmp_path, algo):
     alone = _train(tmp_path / "alone", algo, n, num_seeds=1, seed_offset=1, eval_every=500)
     ext = tmp_path / "ext"
     if algo == "ddqn":
-        from experiments.run import main
+        from apaa_jax.cli.run import main
 
         # Seeds 0-1 (a sweep splits its own seeds over the workers, from seed 0).
         args = ["sweep", "--algo", algo, "--scenario", "paper", "--seeds", "2", "--workers", "2",

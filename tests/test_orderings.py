@@ -8,8 +8,8 @@ import math
 
 import pytest
 
+from apaa_jax.cli.run import main
 from apaa_jax.reports.orderings import metric_values, orderings, render
-from experiments.run import main
 
 
 def _result(task, collisions=None, settle=None):

@@ -18,7 +18,7 @@ from apaa_jax.planning import (
     replay_check,
     state_key,
 )
-from apaa_jax.training.rollout import replay
+from apaa_jax.play.rollout import replay
 
 TOL = 1e-4
 

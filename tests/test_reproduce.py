@@ -1,5 +1,5 @@
 """Seed fingerprints (:mod:`apaa_jax.training.fingerprint`) and ``reproduce``
-(:mod:`apaa_jax.training.reproduce`): exact digests, the largest difference, and a recorded
+(:mod:`apaa_jax.workflows.reproduce`): exact digests, the largest difference, and a recorded
 run re-run seed by seed."""
 
 from __future__ import annotations
@@ -11,14 +11,14 @@ import math
 import numpy as np
 import pytest
 
+from apaa_jax.cli.run import main
 from apaa_jax.training.fingerprint import (
     compare_fingerprints,
     rows_digest,
     run_record,
     seed_fingerprints,
 )
-from apaa_jax.training.reproduce import RecordError, format_table, load_record
-from experiments.run import main
+from apaa_jax.workflows.reproduce import RecordError, format_table, load_record
 from tests.tiny import tiny_scenario
 
 

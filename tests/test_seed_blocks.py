@@ -16,7 +16,7 @@ from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training
 from apaa_jax.training.runs import load_run
 from apaa_jax.training.seed_blocks import BlockedProgram, SeedLayout, blocked
-from apaa_jax.training.sweep import split_seeds
+from apaa_jax.workflows.sweep import split_seeds
 
 
 def test_layout_by_hand():

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from apaa_jax.analysis.curves import final_level, seed_curves
+from apaa_jax.cli.run import main
 from apaa_jax.env.trajectory import METRIC_NAMES
 from apaa_jax.reports.study import render_report, study_statistics
 from apaa_jax.training import metrics_log
-from experiments.run import main
 from tests.tiny import tiny_scenario
 
 pytestmark = pytest.mark.xdist_group("study")  # one worker builds the module's shared fixtures

@@ -8,8 +8,8 @@ import json
 
 import pytest
 
-from experiments.run import main
-from experiments.sweep_cmd import split_seeds
+from apaa_jax.cli.run import main
+from apaa_jax.cli.sweep_cmd import split_seeds
 from tests.tiny import tiny_scenario
 
 pytestmark = pytest.mark.xdist_group("sweep")  # one worker builds the module's shared fixtures
@@ -126,10 +126,10 @@ def test_sweep_refuses_an_existing_directory(tmp_path, capsys, tiny):
 def test_a_resumed_sweep_keeps_what_the_command_does_not_change():
     """``sweep --resume`` starts from the sweep's stored config: a resumable field the command
     does not give keeps the stored value (not the option's default), one it gives changes."""
+    from apaa_jax.cli.options import explicit_options
+    from apaa_jax.cli.run import build_parser
+    from apaa_jax.cli.sweep_cmd import resumed_config
     from apaa_jax.training.config import TrainConfig
-    from experiments.options import explicit_options
-    from experiments.run import build_parser
-    from experiments.sweep_cmd import resumed_config
 
     stored = {"config": TrainConfig(episodes=8, num_envs=4, log="none").to_dict()}
 

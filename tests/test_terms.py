@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from apaa_jax.analysis.terms import TERMS, as_floats, gap_by_term, reward_terms
 from apaa_jax.env import EnvParams, make_scenario
-from apaa_jax.training.rollout import replay
+from apaa_jax.play.rollout import replay
 
 split = jax.jit(reward_terms)
 

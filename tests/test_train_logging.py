@@ -15,9 +15,9 @@ import jax
 import numpy as np
 import pytest
 
+from apaa_jax.cli.run import main
 from apaa_jax.env import RandomScenarioConfig, random_params, save_scenario
 from apaa_jax.training.tensorboard import read_scalars
-from experiments.run import main
 
 CONFIG_TOML = """# the README example's settings
 hidden = 16

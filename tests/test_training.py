@@ -14,15 +14,15 @@ import jax
 import numpy as np
 import pytest
 
+from apaa_jax.cli.run import main
 from apaa_jax.env import EnvParams, make_scenario, save_scenario
+from apaa_jax.play.rollout import rollout
 from apaa_jax.policies import random_policy
 from apaa_jax.training.checkpoint import CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import RunDirError, run_training
 from apaa_jax.training.make_train import make_train, seed_keys
-from apaa_jax.training.rollout import rollout
 from apaa_jax.training.seed_blocks import blocked
-from experiments.run import main
 
 N_U = 2
 METRICS = ("tcr", "task_reward", "energy_used", "collisions", "time", "salvaged")

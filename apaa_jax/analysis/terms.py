@@ -24,7 +24,7 @@ TERM_LABELS = {
 
 def reward_terms(params, actions) -> dict:
     """Team totals of each reward term of the episode that the ``(T, N_u)`` action sequence
-    ``actions`` plays from reset (:func:`~apaa_jax.training.rollout.replay`: steps after the
+    ``actions`` plays from reset (:func:`~apaa_jax.play.rollout.replay`: steps after the
     episode ended add nothing). ``{term: scalar}``; their sum is the episode's TCR. Pure, so
     it jits and vmaps over action sequences."""
     import jax

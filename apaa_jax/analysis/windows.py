@@ -31,12 +31,6 @@ def smoothing_window(num_episodes: int, preferred: int = SMOOTHING_EPISODES) -> 
     return max(1, min(int(preferred), final_window(num_episodes)))
 
 
-def last_of(values, count: int = LAST_EVALUATIONS) -> list:
-    """The last ``count`` (or all, if fewer) of ``values``, sorted."""
-    v = sorted(values)
-    return v[-count:] if count > 0 else []
-
-
 def episodes_label(episodes) -> str:
     """``"episode 100"``, ``"episodes 250 and 500"``, ``"episodes 250, 500 and 750"``, or
     ``"episodes 250-5000 (20 of them)"`` past 4."""

@@ -1,7 +1,7 @@
 """The multi-AUV salvage environment (Secs. 2 and 4 of the paper, docs/model.md)."""
 
 from apaa_jax.env.actions import NUM_ACTIONS, check_actions
-from apaa_jax.env.environment import AUVSalvageEnv, reset, step
+from apaa_jax.env.environment import reset, step
 from apaa_jax.env.observation import AgentView, agent_view, obs_dim, observe, observe_view
 from apaa_jax.env.params import EnvParams, EnvState, EpisodeMetrics, Scenario
 from apaa_jax.env.scenario_io import (
@@ -26,7 +26,6 @@ from apaa_jax.env.scenarios import (
 __all__ = [
     "NUM_ACTIONS",
     "AgentView",
-    "AUVSalvageEnv",
     "EnvParams",
     "EnvState",
     "EpisodeMetrics",

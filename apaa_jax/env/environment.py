@@ -11,9 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from apaa_jax.env import dynamics, rewards
-from apaa_jax.env.actions import NUM_ACTIONS
 from apaa_jax.env.current import current_at, episode_time
-from apaa_jax.env.observation import obs_dim as _obs_dim
 from apaa_jax.env.observation import observe
 from apaa_jax.env.params import EnvParams, EnvState, EpisodeMetrics
 
@@ -160,26 +158,3 @@ def step(key, state: EnvState, actions, params: EnvParams):
     }
     obs = observe(new_state, params)
     return obs, new_state, jnp.where(valid, rew, zero), new_state.done, info
-
-
-class AUVSalvageEnv:
-    """gymnax-like object wrapper around :func:`reset` and :func:`step`.
-
-    Holds no state of its own; every method is a pure function of its arguments.
-    """
-
-    num_actions = NUM_ACTIONS
-
-    def __init__(self, params: EnvParams):
-        self.default_params = params
-
-    @property
-    def obs_dim(self) -> int:
-        p = self.default_params
-        return _obs_dim(p.num_auvs, p.num_targets)
-
-    def reset(self, key, params: EnvParams | None = None):
-        return reset(key, self.default_params if params is None else params)
-
-    def step(self, key, state, actions, params: EnvParams | None = None):
-        return step(key, state, actions, self.default_params if params is None else params)

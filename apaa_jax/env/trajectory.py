@@ -45,7 +45,7 @@ def _index(tree, k):
 
 
 def trajectory_to_dict(initial_state, traj, final_state) -> dict:
-    """The schema above from a scan's :class:`~apaa_jax.training.rollout.Trajectory`.
+    """The schema above from a scan's :class:`~apaa_jax.play.rollout.Trajectory`.
 
     Only the valid steps (up to and including the one that set ``done``) are written.
     """

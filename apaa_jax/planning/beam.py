@@ -60,7 +60,7 @@ from apaa_jax.env.current import current_at, episode_time, speed_bound
 from apaa_jax.env.dynamics import pairwise_distance
 from apaa_jax.env.environment import reset, step
 from apaa_jax.env.params import EnvParams, EnvState, EpisodeMetrics
-from apaa_jax.training.rollout import replay
+from apaa_jax.play.rollout import replay
 
 OBJECTIVES = ("tcr", "task")
 """``"tcr"``: maximise ``metrics.tcr``; ``"task"``: maximise ``metrics.task_reward``."""

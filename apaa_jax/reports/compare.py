@@ -177,7 +177,7 @@ def term_statistics(evals: dict, allocators: dict, plan: dict | None, bounds: di
 def plan_gaps(plan: dict, learners: dict, allocators: dict) -> dict:
     """``plan`` with ``gaps`` and ``share_notes`` of every learner (``{algo: (TCR, task
     reward)}``) and allocator (``{name: metrics}``) against the best plans found."""
-    from apaa_jax.analysis.gaps import gap_cells
+    from apaa_jax.planning.gaps import gap_cells
 
     cells = {a: gap_cells(tcr, task, plan) for a, (tcr, task) in learners.items()}
     cells.update({n: gap_cells(m["tcr"], m["task_reward"], plan) for n, m in allocators.items()})

@@ -1,9 +1,9 @@
 """The ``evaluate`` table: several policies on the same scenarios, mean and 95 % interval of
-each field (:func:`apaa_jax.training.evaluation.summarize_evaluation`)."""
+each field (:func:`apaa_jax.play.evaluation.summarize_evaluation`)."""
 
 from __future__ import annotations
 
-from apaa_jax.training.evaluation import EVALUATE_FIELDS
+from apaa_jax.play.evaluation import EVALUATE_FIELDS
 
 DIGITS = {"salvage_rate": 3, "task_fraction": 3, "energy": 0, "collisions": 2, "time": 1}
 """Decimals of each field in the table."""

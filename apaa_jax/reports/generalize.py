@@ -11,13 +11,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from apaa_jax.analysis.gaps import gap_cells, yardstick
 from apaa_jax.analysis.intervals import describe, feasible_range, format_stat, summarize
 from apaa_jax.analysis.intervals import note as interval_note
 from apaa_jax.analysis.ratios import format_share
 from apaa_jax.analysis.windows import plural
+from apaa_jax.planning.gaps import gap_cells, yardstick
+from apaa_jax.play.evaluation import per_scenario
 from apaa_jax.policies import ALLOCATORS
-from apaa_jax.training.evaluation import per_scenario
 
 ORDER = ("ddqn", "per", "ppo", "apaa")
 """Learners in the paper's order."""
@@ -39,7 +39,7 @@ def per_episode(metrics, params_batch) -> dict:
 
 def bounds_of(batch) -> dict:
     """``{metric: (low, high)}`` over a batch of scenarios (the loosest scenario's bound)."""
-    from apaa_jax.training.evaluation import max_task_reward
+    from apaa_jax.play.evaluation import max_task_reward
 
     top = float(np.max(np.asarray(max_task_reward(batch))))
     horizon = float(np.max(np.asarray(batch.max_steps * np.asarray(batch.dt))))
@@ -73,7 +73,7 @@ def summarise(per_seed: list[dict], first: int = 0, bounds: dict | None = None) 
 
 
 def plans_of(sets: dict, width: int, count: dict, progress: bool = False) -> dict:
-    """Per scenario set, the mean of the best plans (:func:`~apaa_jax.analysis.gaps.yardstick`)
+    """Per scenario set, the mean of the best plans (:func:`~apaa_jax.planning.gaps.yardstick`)
     on its first ``count[set]`` scenarios."""
     plans = {}
     for set_name, batch in sets.items():
@@ -89,7 +89,7 @@ def plans_of(sets: dict, width: int, count: dict, progress: bool = False) -> dic
 def evaluate_learner(result, sets: dict, first: dict, bounds: dict) -> dict:
     """``{variant: {set: summary}}`` of every seed of a trained run (APAA also as
     ``<algo>-plain``, the plain Q argmax) on each scenario set, from the run's final state."""
-    from apaa_jax.training.evaluation import agent_policy, evaluate_batch
+    from apaa_jax.play.evaluation import agent_policy, evaluate_batch
 
     train, algo = result.train, result.config.algo
     variants = {algo: None}
@@ -112,7 +112,7 @@ def evaluate_learner(result, sets: dict, first: dict, bounds: dict) -> dict:
 def evaluate_baseline(policy, sets: dict, first: dict, bounds: dict) -> dict:
     """``{set: summary}`` of a non-learning policy (one run) on each scenario set, with its
     evaluation time ``eval_s``."""
-    from apaa_jax.training.evaluation import evaluate_jit
+    from apaa_jax.play.evaluation import evaluate_jit
 
     out = {}
     for set_name, batch in sets.items():
@@ -127,7 +127,7 @@ def evaluate_baseline(policy, sets: dict, first: dict, bounds: dict) -> dict:
 def scenario_sets(template, heldout_count: int, paper=None) -> dict:
     """``{"heldout": batch, ("paper": batch of one)}``: the held-out scenarios shaped like
     ``template`` (a key chain training never uses) and, at the paper's size, its scenario."""
-    from apaa_jax.training.evaluation import heldout_keys, scenario_batch
+    from apaa_jax.play.evaluation import heldout_keys, scenario_batch
 
     sets = {"heldout": scenario_batch(template, heldout_keys(heldout_count))}
     if paper is not None:

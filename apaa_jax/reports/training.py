@@ -43,7 +43,7 @@ EVAL_FILES = ("eval_summary.json", "eval_best_trajectory.json", "eval_best.png")
 
 def metric_bounds(params) -> dict:
     """``{metric: (low, high)}``: what an episode on ``params`` can produce."""
-    from apaa_jax.training.evaluation import max_task_reward
+    from apaa_jax.play.evaluation import max_task_reward
 
     bounds = dict(max_task_reward=float(np.asarray(max_task_reward(params))),
                   horizon=float(np.asarray(params.max_steps * params.dt)),
@@ -152,23 +152,6 @@ def write_run_reports(result, scenario_label: str, say=print):
     return dataclasses.replace(result, summary=summary)
 
 
-def train_and_report(config, params, out, scenario_label: str, *, resume=False,
-                     overwrite=False, progress=True, quiet=False, placement=None):
-    """:func:`~apaa_jax.training.loop.run_training` into ``out``, then
-    :func:`write_run_reports`; returns the :class:`~apaa_jax.training.result.RunResult`
-    (with the full summary). In a multi-process run (``placement``) only the writing
-    process reports."""
-    from apaa_jax.training.loop import run_training
-
-    say = (lambda *a: None) if quiet else print
-    result = run_training(config, params, out, resume=resume, overwrite=overwrite,
-                          progress=progress, log=say, placement=placement,
-                          meta={"scenario": str(scenario_label)})
-    if placement is not None and not placement.is_writer:
-        return result
-    return write_run_reports(result, scenario_label, say)
-
-
 _EPISODE_PROGRAMS: dict = {}
 """``id(train) -> (train, {(plain, with_terms): jitted program})`` for the newest trainers:
 a report made again in the process (``compare --resume``, ``eval`` of a run trained in the
@@ -184,8 +167,8 @@ def _episodes_program(train, plain: bool, with_terms: bool):
     import jax
 
     from apaa_jax.analysis.terms import reward_terms
-    from apaa_jax.training.evaluation import agent_policy
-    from apaa_jax.training.rollout import rollout
+    from apaa_jax.play.evaluation import agent_policy
+    from apaa_jax.play.rollout import rollout
 
     entry = _EPISODE_PROGRAMS.pop(id(train), None)
     if entry is None or entry[0] is not train:

@@ -6,6 +6,6 @@
 - :mod:`~apaa_jax.training.loop`: ``run_training``, the host loop (logs, checkpoints, resume,
   TensorBoard) returning a :class:`~apaa_jax.training.result.RunResult`;
 - :mod:`~apaa_jax.training.runs`: ``load_run`` and ``policy_from_run`` of run directories;
-- :mod:`~apaa_jax.training.evaluation`: batched greedy evaluation on scenario sets;
-- :mod:`~apaa_jax.training.rollout`: one episode of a policy, or a replay of actions.
+- :mod:`~apaa_jax.play.evaluation`: batched greedy evaluation on scenario sets;
+- :mod:`~apaa_jax.play.rollout`: one episode of a policy, or a replay of actions.
 """

@@ -126,7 +126,7 @@ def compare_fingerprints(recorded: dict, now: dict) -> dict:
 
 
 def run_record(result, window: int) -> dict:
-    """What :mod:`apaa_jax.training.reproduce` needs to re-run a finished
+    """What :mod:`apaa_jax.workflows.reproduce` needs to re-run a finished
     :class:`~apaa_jax.training.result.RunResult` and check it: ``{"config":
     TrainConfig.to_dict(), "scenario": params_to_dict(env_params), "final_episodes":
     window, "seeds": seed_fingerprints(...)}``, from the result in memory."""

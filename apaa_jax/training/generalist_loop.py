@@ -21,16 +21,18 @@ from flax import serialization
 from apaa_jax.env.entities import entity_observation
 from apaa_jax.env.environment import reset
 from apaa_jax.env.scenario_io import params_to_dict
-from apaa_jax.training import interrupt, metrics_log
-from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
-from apaa_jax.training.config import TrainConfig
-from apaa_jax.training.evaluation import (
+from apaa_jax.play.evaluation import (
     evaluate_batch,
     evaluate_jit,
     heldout_keys,
     per_scenario,
     scenario_batch,
 )
+from apaa_jax.policies import CLASSICAL
+from apaa_jax.progress import Bar
+from apaa_jax.training import interrupt, metrics_log
+from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
+from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.generalist import (
     make_generalist_train,
     make_network,
@@ -38,7 +40,6 @@ from apaa_jax.training.generalist import (
     size_template,
 )
 from apaa_jax.training.loop import RunDirError
-from apaa_jax.training.progress import Bar
 from apaa_jax.training.resume import RESUMABLE_GENERALIST, config_differences
 
 CURVE_COLUMNS_BASE = ("iteration", "phase", "env_steps", "episodes", "wall_s", "train_salvage_rate",
@@ -69,13 +70,11 @@ def _fractions(metrics, batch) -> dict:
 def reference_metrics(batches: dict) -> dict:
     """``{size: {policy: {"salvage_rate", "task_fraction"}}}`` of :data:`REFERENCE_POLICIES`
     on the learning curve's held-out scenarios."""
-    from apaa_jax.policies import POLICIES
-
     # evaluate_jit: one program per policy and batch shape for the whole process, so a second
     # run (a resume, a test) reuses what the first traced and compiled.
     out = {}
     for label, batch in batches.items():
-        out[label] = {name: _fractions(evaluate_jit(POLICIES[name], batch), batch)
+        out[label] = {name: _fractions(evaluate_jit(CLASSICAL[name], batch), batch)
                       for name in REFERENCE_POLICIES}
     return out
 

@@ -18,12 +18,12 @@ import jax
 import numpy as np
 
 from apaa_jax.env.scenario_io import params_to_dict
+from apaa_jax.progress import Bar, train_fields
 from apaa_jax.training import interrupt, metrics_log
 from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.placement import LocalPlacement
-from apaa_jax.training.progress import Bar, train_fields
 from apaa_jax.training.provenance import jax_config, provenance, provenance_differences
 from apaa_jax.training.result import RunResult
 from apaa_jax.training.resume import RESUMABLE as _RESUMABLE

@@ -21,8 +21,8 @@ from apaa_jax.env.environment import reset, step
 from apaa_jax.env.observation import agent_view, obs_dim, observe_view
 from apaa_jax.env.scenarios import random_params_like
 from apaa_jax.learners.replay_buffer import Transition
+from apaa_jax.play.rollout import rollout
 from apaa_jax.training.agents import EpisodeBatch, make_agent
-from apaa_jax.training.rollout import rollout
 
 
 @struct.dataclass

@@ -1,8 +1,7 @@
-"""Trained runs as policies: run directories of either trainer, and the shipped generalist.
+"""Trained runs as results and policies: run directories of either trainer.
 
-A *policy spec* is what the CLI's ``--policy`` takes: the name of a classical allocator
-(``random``, ``heading``, ``greedy``, ``assign``, ``coalition``), ``learned`` (the pretrained
-generalist shipped inside the package) or ``run:DIR`` (a run directory written by ``train``).
+The ``--policy`` name table that turns ``run:DIR`` and ``learned`` into policies is
+:mod:`apaa_jax.named_policies`, a layer above this one.
 """
 
 from __future__ import annotations
@@ -13,18 +12,14 @@ from pathlib import Path
 import jax
 
 from apaa_jax.env.scenario_io import params_from_dict
+from apaa_jax.play.evaluation import agent_policy
 from apaa_jax.training import metrics_log
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import TrainConfig
-from apaa_jax.training.evaluation import agent_policy
 from apaa_jax.training.loop import RunDirError, programs
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.result import RunResult
 from apaa_jax.training.seed_blocks import SeedLayout
-
-PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained" / "generalist"
-"""The shipped generalist: ``config.json`` and ``params.msgpack`` of a ``train --preset
-generalist`` run (``docs/generalization.md`` has the command and its held-out results)."""
 
 
 def _stored(run: Path) -> dict:
@@ -114,7 +109,7 @@ def result_policy(result: RunResult, seed: int = 0, amended: bool = True):
 def policy_from_run(run, *, seed: int = 0, amended: bool = True):
     """The greedy policy ``policy(key, state, params)`` of a run: a run directory or a
     :class:`~apaa_jax.training.result.RunResult`; it plays with
-    :func:`~apaa_jax.training.rollout.rollout`, :func:`~apaa_jax.training.evaluation.evaluate_batch`
+    :func:`~apaa_jax.play.rollout.rollout`, :func:`~apaa_jax.play.evaluation.evaluate_batch`
     and the CLI's ``--policy run:DIR``.
 
     A generalist run (``network=attention``) plays any size; a paper-network run plays its
@@ -141,26 +136,3 @@ def policy_from_run(run, *, seed: int = 0, amended: bool = True):
                        evaluations={}, summary={}, train=train, out_dir=run)
     return _sized(result_policy(result, seed, amended), params.num_auvs, params.num_targets,
                   f"run '{run}'")
-
-
-_PRETRAINED = {}
-
-
-def pretrained_policy():
-    """The shipped generalist's greedy policy (loaded once)."""
-    if "policy" not in _PRETRAINED:
-        if not (PRETRAINED_DIR / "params.msgpack").exists():
-            raise RunDirError(f"the pretrained generalist is missing from '{PRETRAINED_DIR}'")
-        _PRETRAINED["policy"] = policy_from_run(PRETRAINED_DIR)
-    return _PRETRAINED["policy"]
-
-
-def policy_from_spec(spec: str):
-    """The policy a ``--policy`` spec names (see the module docstring)."""
-    from apaa_jax.policies import POLICIES
-
-    if spec.startswith("run:"):
-        return policy_from_run(spec[len("run:"):])
-    if spec in POLICIES:
-        return POLICIES[spec]
-    raise ValueError(f"--policy must be one of {sorted(POLICIES)} or run:DIR, got {spec!r}")

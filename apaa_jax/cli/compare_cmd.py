@@ -11,7 +11,11 @@ from apaa_jax.analysis.curves import wall_at
 from apaa_jax.analysis.intervals import describe, method_for
 from apaa_jax.analysis.terms import reward_terms
 from apaa_jax.analysis.windows import plural, smoothing_label
+from apaa_jax.cli.common import UsageError, scenario_from_args, write_json
+from apaa_jax.cli.suite import checkpoint_here, config_for, prepare, train_all
 from apaa_jax.env.trajectory import metrics_to_dict, trajectory_to_dict
+from apaa_jax.named_policies import policy_from_spec
+from apaa_jax.play.rollout import play
 from apaa_jax.policies import ALLOCATORS
 from apaa_jax.reports import compare as report
 from apaa_jax.reports.plots import plot_comparison, plot_trajectories
@@ -20,10 +24,6 @@ from apaa_jax.reports.training import greedy_evaluation, metric_bounds, write_ev
 from apaa_jax.training.config import ALGOS
 from apaa_jax.training.fingerprint import run_record
 from apaa_jax.training.provenance import provenance
-from apaa_jax.training.rollout import play
-from apaa_jax.training.runs import policy_from_spec
-from experiments.common import UsageError, scenario_from_args, write_json
-from experiments.suite import checkpoint_here, config_for, prepare, train_all
 
 ORDER = report.ORDER
 OWNED = {"algo": "--algos"}
@@ -37,10 +37,10 @@ def _settings(args) -> dict:
 
 
 def _apaa_tables(result, out: Path) -> dict:
-    """Tables 1-2 after the paper's episode (recomputed, :mod:`apaa_jax.training.snapshot`)
+    """Tables 1-2 after the paper's episode (recomputed, :mod:`apaa_jax.workflows.snapshot`)
     and at the end, written beside the report; what the report says of them."""
     from apaa_jax.reports.apaa_tables import TOP_ROWS, distinct_rows, tsm_table, write_tables
-    from apaa_jax.training.snapshot import state_after
+    from apaa_jax.workflows.snapshot import state_after
 
     E = result.config.num_envs
     episode = max(E, min(report.TABLES_EPISODE, result.episodes) // E * E)
@@ -113,7 +113,7 @@ def run_compare(args) -> dict:
         alloc_terms[name] = split(params, traj.actions)
     plan = None
     if args.plan_width:
-        from apaa_jax.analysis.gaps import yardstick
+        from apaa_jax.planning.gaps import yardstick
 
         print(f"[plan] beam search, width {args.plan_width}, both objectives ...", flush=True)
         plan = report.plan_gaps(

@@ -11,16 +11,16 @@ import time
 
 import jax
 
+from apaa_jax.cli.common import UsageError, check_new_file, write_json
 from apaa_jax.env.scenario_io import resolve_scenario
 from apaa_jax.env.scenarios import RandomScenarioConfig, random_params
-from apaa_jax.reports.evaluate import render_table
-from apaa_jax.training.evaluation import (
+from apaa_jax.named_policies import policy_from_spec
+from apaa_jax.play.evaluation import (
     evaluate_policy,
     evaluation_scenarios,
     summarize_evaluation,
 )
-from apaa_jax.training.runs import policy_from_spec
-from experiments.common import UsageError, check_new_file, write_json
+from apaa_jax.reports.evaluate import render_table
 
 
 def scenarios_from_args(args):

@@ -5,14 +5,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from apaa_jax.env.actions import check_actions
-from apaa_jax.env.scenario_io import save_scenario
-from apaa_jax.env.trajectory import trajectory_to_dict
-from apaa_jax.reports.plots import plot_trajectory
-from apaa_jax.reports.text import metrics_line, metrics_title
-from apaa_jax.training.rollout import play, replay
-from apaa_jax.training.runs import policy_from_spec
-from experiments.common import (
+from apaa_jax.cli.common import (
     UsageError,
     check_new_file,
     default_run_dir,
@@ -21,6 +14,13 @@ from experiments.common import (
     scenario_from_args,
     write_json,
 )
+from apaa_jax.env.actions import check_actions
+from apaa_jax.env.scenario_io import save_scenario
+from apaa_jax.env.trajectory import trajectory_to_dict
+from apaa_jax.named_policies import policy_from_spec
+from apaa_jax.play.rollout import play, replay
+from apaa_jax.reports.plots import plot_trajectory
+from apaa_jax.reports.text import metrics_line, metrics_title
 
 
 def _print_metrics(m: dict) -> None:

@@ -10,19 +10,19 @@ DIR/actions.json``), ``trajectory.json`` and ``plan.json`` with the metrics of t
 
 from __future__ import annotations
 
-from apaa_jax.analysis.gaps import best_plan
-from apaa_jax.env.scenario_io import save_scenario
-from apaa_jax.env.trajectory import trajectory_to_dict
-from apaa_jax.planning import OBJECTIVES
-from apaa_jax.reports.plots import plot_trajectory
-from apaa_jax.reports.text import metrics_line, metrics_title
-from experiments.common import (
+from apaa_jax.cli.common import (
     UsageError,
     default_run_dir,
     prepare_out_dir,
     scenario_from_args,
     write_json,
 )
+from apaa_jax.env.scenario_io import save_scenario
+from apaa_jax.env.trajectory import trajectory_to_dict
+from apaa_jax.planning import OBJECTIVES
+from apaa_jax.planning.gaps import best_plan
+from apaa_jax.reports.plots import plot_trajectory
+from apaa_jax.reports.text import metrics_line, metrics_title
 
 
 def check_plan_args(width: int, objective: str) -> None:

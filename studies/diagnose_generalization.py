@@ -1,7 +1,7 @@
 """Why do learners trained on random scenarios end up staying put? Measure it.
 
-    python benchmarks/diagnose_generalization.py                # defaults: 2000 episodes, 200
-    python benchmarks/diagnose_generalization.py --episodes 300 --scenarios 50   # smoke run
+    python studies/diagnose_generalization.py                # defaults: 2000 episodes, 200
+    python studies/diagnose_generalization.py --episodes 300 --scenarios 50   # smoke run
 
 Everything runs on the same ``--scenarios`` held-out random 3-AUV, 5-target scenarios
 (``heldout_keys`` / ``scenario_batch`` around ``random_params(PRNGKey(0))``):
@@ -35,9 +35,9 @@ import numpy as np
 from apaa_jax.env import random_params, reset, step
 from apaa_jax.env.actions import NUM_ACTIONS
 from apaa_jax.env.observation import observe, observe_view
-from apaa_jax.policies import POLICIES
+from apaa_jax.named_policies import POLICIES
+from apaa_jax.play.evaluation import agent_policy, heldout_keys, scenario_batch
 from apaa_jax.training.config import TrainConfig
-from apaa_jax.training.evaluation import agent_policy, heldout_keys, scenario_batch
 from apaa_jax.training.make_train import make_train, seed_keys
 
 TERMS = ("r_e", "r_m", "r_o", "r_c")
@@ -333,7 +333,7 @@ def main(argv=None) -> dict:
     p = template
     vmax_term = -float(p.energy_reward_coef)
     result = {
-        "command": "python benchmarks/diagnose_generalization.py --episodes "
+        "command": "python studies/diagnose_generalization.py --episodes "
                    f"{args.episodes} --scenarios {args.scenarios}",
         "scenarios": args.scenarios,
         "template": "random_params(PRNGKey(0)): 3 AUVs, 5 targets, 4 eddies, max_steps "

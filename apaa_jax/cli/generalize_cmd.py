@@ -6,7 +6,7 @@ every classical allocator on the same held-out random scenarios and on the paper
 
 For each size ``NuxNm`` (default only the paper's 3x5) the learners train with
 ``random_scenarios`` (a new scenario at every episode reset) in ``DIR/<size>/<algo>/``; the
-held-out set is :func:`apaa_jax.training.evaluation.heldout_keys` (a key chain training never
+held-out set is :func:`apaa_jax.play.evaluation.heldout_keys` (a key chain training never
 uses), the same for every method. Writes ``generalize.json``, ``report.md`` and
 ``generalization.png`` (:mod:`apaa_jax.reports.generalize`). An interrupted run resumes: a
 size whose evaluation finished is read back from ``DIR/<size>/evaluation.json`` (written when
@@ -21,13 +21,13 @@ from pathlib import Path
 
 import jax
 
+from apaa_jax.cli.common import UsageError, write_json
+from apaa_jax.cli.suite import config_for, prepare, train_all
 from apaa_jax.env.scenarios import RandomScenarioConfig, paper_params, random_params
+from apaa_jax.named_policies import policy_from_spec
+from apaa_jax.progress import Bar
 from apaa_jax.reports import generalize as report
 from apaa_jax.training import interrupt
-from apaa_jax.training.progress import Bar
-from apaa_jax.training.runs import policy_from_spec
-from experiments.common import UsageError, write_json
-from experiments.suite import config_for, prepare, train_all
 
 ORDER = report.ORDER
 MAX_PLAN_CHILDREN = 4_000_000

@@ -6,9 +6,9 @@ import json
 from pathlib import Path
 
 from apaa_jax.analysis.windows import check_window
+from apaa_jax.cli.common import UsageError, check_new_file
 from apaa_jax.reports import training as reports
 from apaa_jax.training import metrics_log
-from experiments.common import UsageError, check_new_file
 
 
 def load_cli_run(run_dir):
@@ -21,7 +21,7 @@ def load_cli_run(run_dir):
 
 
 def run_eval(args) -> dict:
-    from apaa_jax.training.progress import Bar
+    from apaa_jax.progress import Bar
 
     run = Path(args.run)
     result = load_cli_run(run)

@@ -1,10 +1,10 @@
 """``reproduce``: re-run the seeds of a recorded result alone and say, per seed, whether
-they come out bit-identical (:mod:`apaa_jax.training.reproduce`)."""
+they come out bit-identical (:mod:`apaa_jax.workflows.reproduce`)."""
 
 from __future__ import annotations
 
-from apaa_jax.training.reproduce import RecordError, format_table, load_record, reproduce
-from experiments.common import UsageError
+from apaa_jax.cli.common import UsageError
+from apaa_jax.workflows.reproduce import RecordError, format_table, load_record, reproduce
 
 
 def run_reproduce(args) -> int:

@@ -18,8 +18,8 @@ import subprocess
 import time
 from pathlib import Path
 
+from apaa_jax.progress import Bar
 from apaa_jax.training import interrupt
-from apaa_jax.training.progress import Bar
 
 SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
@@ -235,8 +235,8 @@ def train_member(config, make_params, out: Path, scenario_label: str, *, coordin
     scenario once the runtime is joined (no JAX call may come before). Returns the run's
     summary."""
     from apaa_jax.reports.files import write_json
-    from apaa_jax.reports.training import train_and_report
     from apaa_jax.training.placement import SeedSharded, initialize_distributed
+    from apaa_jax.workflows.train import train_and_report
 
     initialize_distributed(coordinator, num_processes, process_id)
     import jax

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 
 from apaa_jax.env.observation import observe_view
 from apaa_jax.env.scenarios import random_params_like
-from apaa_jax.training.rollout import rollout
+from apaa_jax.play.rollout import rollout
 
 HELDOUT_SEED = 0x7E57
 """Root of the held-out evaluation scenarios (never a training key)."""
@@ -52,7 +52,7 @@ def evaluate_batch(policy, params_batch, key=None):
 
 evaluate_jit = jax.jit(evaluate_batch, static_argnums=0)
 """:func:`evaluate_batch` compiled with the policy static (hashable: the allocators of
-:data:`apaa_jax.policies.POLICIES` are module functions), so every evaluation of one policy
+:data:`apaa_jax.named_policies.POLICIES` are module functions), so every evaluation of one policy
 on one batch shape in the process shares a program."""
 
 
@@ -86,20 +86,6 @@ def per_scenario(metrics, params_batch) -> dict:
     }
 
 
-def mean_ci(x, low=-float("inf"), high=float("inf"), level: float = 0.95):
-    """``(mean, lo, hi)``: the Student-t interval of the mean of ``x`` (``scipy.stats.t``),
-    clipped to the possible range ``[low, high]``; one sample gives ``lo = hi = mean``."""
-    import numpy as np
-    from scipy import stats
-
-    x = np.asarray(x, float)
-    mean = float(x.mean())
-    if x.size < 2:
-        return mean, mean, mean
-    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size))
-    return mean, max(low, mean - half), min(high, mean + half)
-
-
 def evaluation_scenarios(template, count: int, seed: int):
     """The ``count`` random scenarios of ``template``'s size that ``evaluate --scenario-seed
     seed`` plays: scenario ``i`` is drawn from ``fold_in(PRNGKey(seed), i)``."""
@@ -126,8 +112,12 @@ def evaluate_policy(policy, params_batch, chunk: int = 250, progress=None) -> di
 
 def summarize_evaluation(per: dict, params_batch) -> tuple[dict, dict]:
     """``evaluate``'s per-policy means (:data:`EVALUATE_FIELDS` and ``n``) and their 95 %
-    intervals ``{field: [lo, hi]}``, each inside what is possible."""
+    intervals ``{field: [lo, hi]}``, each inside what is possible
+    (:func:`~apaa_jax.analysis.intervals.summarize`: Student-t from 5 scenarios, the min-max
+    range below)."""
     import numpy as np
+
+    from apaa_jax.analysis.intervals import summarize
 
     horizon = float(np.max(params_batch.max_steps * np.asarray(params_batch.dt)))
     bounds = {"salvage_rate": ("salvage_rate", 0.0, 1.0), "task_fraction": ("task_fraction", 0.0, 1.0),
@@ -135,7 +125,7 @@ def summarize_evaluation(per: dict, params_batch) -> tuple[dict, dict]:
               "collisions": ("collisions", 0.0, float("inf")), "time": ("time", 0.0, horizon)}
     means, cis = {}, {}
     for field, (key, lo, hi) in bounds.items():
-        m, a, b = mean_ci(per[key], lo, hi)
-        means[field], cis[field] = m, [a, b]
+        stat = summarize(per[key], lo, hi)
+        means[field], cis[field] = stat["mean"], [stat["lo"], stat["hi"]]
     means["n"] = int(per["salvage_rate"].size)
     return means, cis

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from apaa_jax.reports.training import plot_generalist_run, train_and_report
-from experiments import options
-from experiments.common import UsageError, default_run_dir, scenario_from_args
+from apaa_jax.cli import options
+from apaa_jax.cli.common import UsageError, default_run_dir, scenario_from_args
+from apaa_jax.reports.training import plot_generalist_run
+from apaa_jax.workflows.train import train_and_report
 
 
 def config_from_args(args):
     """The config of ``train``'s options; ``--scenario random`` trains on a new random
     scenario every episode (``random_scenarios``; ``--set random_scenarios=false`` keeps the
-    one drawn from ``--seed``). Conflicting options are refused (:mod:`experiments.options`)."""
+    one drawn from ``--seed``). Conflicting options are refused (:mod:`apaa_jax.cli.options`)."""
     return options.train_config(args)
 
 

@@ -1,5 +1,5 @@
 """``sweep``: split a seed sweep over worker processes, each pinned to its own core, then
-merge their logs into one run directory (:mod:`apaa_jax.training.sweep`).
+merge their logs into one run directory (:mod:`apaa_jax.workflows.sweep`).
 
 Two runtimes. ``processes`` (default): independent ``train`` workers, one block of seeds each,
 logs merged afterwards. ``distributed``: one ``jax.distributed`` job (CPU collectives over
@@ -11,10 +11,11 @@ gloo) whose processes shard the seed axis with ``jax.sharding``; locally the com
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
-from apaa_jax.training.sweep import (
+from apaa_jax.cli import options
+from apaa_jax.cli.common import UsageError, prepare_out_dir, scenario_from_args, write_json
+from apaa_jax.workflows.sweep import (
     check_resume,
     free_port,
     merge_workers,
@@ -23,11 +24,8 @@ from apaa_jax.training.sweep import (
     train_member,
     write_record,
 )
-from experiments import options
-from experiments.common import UsageError, prepare_out_dir, scenario_from_args, write_json
 
 __all__ = ["run_sweep", "split_seeds"]
-RUN_PY = Path(__file__).resolve().parent / "run.py"
 
 
 def _member_argv(args) -> list[str]:
@@ -41,7 +39,7 @@ def _member_argv(args) -> list[str]:
 
 
 def run_member(args) -> dict:
-    """One process of a ``jax.distributed`` sweep (:func:`apaa_jax.training.sweep.train_member`)."""
+    """One process of a ``jax.distributed`` sweep (:func:`apaa_jax.workflows.sweep.train_member`)."""
     config = options.train_config(args)  # conflicts are refused before joining the runtime
     try:
         return train_member(config, lambda: scenario_from_args(args), Path(args.out),
@@ -61,7 +59,7 @@ def launch_distributed(args) -> dict:
     workers = args.workers
     port = free_port()
     failed, wall = run_processes(
-        [[sys.executable, str(RUN_PY), "sweep", "--runtime", "distributed", "--coordinator",
+        [[*options.launcher(relative=False), "sweep", "--runtime", "distributed", "--coordinator",
           f"localhost:{port}", "--num-processes", str(workers), "--process-id", str(w),
           "--resume" if args.resume else "--overwrite", "--no-progress", *_member_argv(args)]
          for w in range(workers)],
@@ -133,7 +131,7 @@ def run_sweep(args) -> dict:
     cmds = []
     for w, (offset, count) in enumerate(blocks):
         wdir = out / f"worker-{w}"
-        cmd = [sys.executable, str(RUN_PY), "train", "--out", str(wdir)]
+        cmd = [*options.launcher(relative=False), "train", "--out", str(wdir)]
         if args.resume and any((wdir / "checkpoints").glob("[0-9]*")):
             cmds.append([*cmd, "--resume", "--no-progress",
                          *sum((["--set", c] for c in changes), [])])

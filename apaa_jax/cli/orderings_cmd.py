@@ -6,8 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from apaa_jax.cli.common import UsageError, write_json
 from apaa_jax.reports.orderings import orderings, render
-from experiments.common import UsageError, write_json
 
 
 def _load(spec: str) -> tuple[str, Path, dict]:

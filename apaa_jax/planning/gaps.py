@@ -21,8 +21,8 @@ def best_plan(params, width: int, objective: str, progress: bool = False) -> dic
 
     from apaa_jax.env.trajectory import metrics_to_dict
     from apaa_jax.planning import beam_search
-    from apaa_jax.training.progress import ticker
-    from apaa_jax.training.rollout import replay
+    from apaa_jax.play.rollout import replay
+    from apaa_jax.progress import ticker
 
     t0 = time.perf_counter()
     with ticker(f"beam search W={width} ({objective})", enabled=progress):

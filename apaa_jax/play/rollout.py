@@ -66,7 +66,7 @@ def replay(params, actions):
 
 play = jax.jit(rollout, static_argnums=(2, 3))
 """:func:`rollout` compiled, the policy (hashable: the allocators of
-:data:`apaa_jax.policies.POLICIES` are module functions) and ``num_steps`` static: one program
+:data:`apaa_jax.named_policies.POLICIES` are module functions) and ``num_steps`` static: one program
 per policy and scenario shape in the process, traced once however many reports play it. The
 scenario is an argument, not a constant, so XLA folds nothing of it into the program (a
 constant-folded step could round differently from :func:`replay`'s by an ulp)."""

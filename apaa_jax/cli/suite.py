@@ -8,10 +8,10 @@ import shutil
 from pathlib import Path
 
 from apaa_jax.analysis.windows import plural
-from apaa_jax.reports.training import train_and_report
+from apaa_jax.cli import options
+from apaa_jax.cli.common import UsageError
 from apaa_jax.training import interrupt
-from experiments import options
-from experiments.common import UsageError
+from apaa_jax.workflows.train import train_and_report
 
 
 def prepare(out: Path, settings: dict, overwrite: bool, record_name: str = "compare.json") -> None:

@@ -5,7 +5,7 @@ seeds on the same scenario.
         --seeds 5 --episodes 5000 --out DIR [--set NAME=VALUE ...]
 
 Each value is an ordinary ``compare``-style training (``--seeds S`` seeds vmapped in one
-program, :func:`experiments.suite.train_all`) with ``--set NAME=VALUE`` added, into
+program, :func:`apaa_jax.cli.suite.train_all`) with ``--set NAME=VALUE`` added, into
 ``DIR/<NAME>=<VALUE>/<algo>/``; the values train one after another and the same command
 resumes an interrupted study (finished values are only read back). Writes ``study.json``,
 ``report.md`` (:mod:`apaa_jax.reports.study`) and ``study.png``, with the ``random`` policy
@@ -24,7 +24,12 @@ import jax
 import numpy as np
 
 from apaa_jax.analysis.windows import plural
+from apaa_jax.cli import options
+from apaa_jax.cli.common import UsageError, scenario_from_args, write_json
+from apaa_jax.cli.suite import checkpoint_here, prepare, train_all
 from apaa_jax.env.trajectory import metrics_to_dict
+from apaa_jax.named_policies import policy_from_spec
+from apaa_jax.play.rollout import rollout
 from apaa_jax.policies import ALLOCATORS
 from apaa_jax.reports import study as report
 from apaa_jax.reports.plots import plot_study
@@ -32,11 +37,6 @@ from apaa_jax.reports.training import metric_bounds
 from apaa_jax.training import interrupt
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.provenance import provenance
-from apaa_jax.training.rollout import rollout
-from apaa_jax.training.runs import policy_from_spec
-from experiments import options
-from experiments.common import UsageError, scenario_from_args, write_json
-from experiments.suite import checkpoint_here, prepare, train_all
 
 OWNED = {"algo": "--algo"}
 """Config fields ``study`` sets itself for every value (no ``--set`` may)."""

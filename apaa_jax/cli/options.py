@@ -17,7 +17,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from experiments.common import UsageError
+from apaa_jax.cli.common import UsageError
 
 FLAG_FIELDS = {"algo": "algo", "episodes": "episodes", "envs": "num_envs", "seeds": "num_seeds",
                "seed": "seed", "log": "log"}
@@ -207,18 +207,28 @@ def check_episodes_multiple(config, episodes_source: str, envs_source: str) -> N
                          f"train {hi}; ask for {near} episodes, or another --envs")
 
 
-def run_py() -> str:
-    """How to call ``run.py`` from the current directory."""
-    path = Path(__file__).resolve().parent / "run.py"
+SHIM = Path(__file__).resolve().parents[2] / "experiments" / "run.py"
+"""The repository's documented entry point; an installed package without the repository runs
+``python -m apaa_jax.cli.run`` instead."""
+
+
+def launcher(relative: bool = True) -> list[str]:
+    """How this interpreter runs the CLI: ``[python, experiments/run.py]`` in a checkout
+    (relative to the current directory where it can be, for commands shown to the user),
+    else ``[python, -m, apaa_jax.cli.run]``."""
+    if not SHIM.exists():
+        return [sys.executable, "-m", "apaa_jax.cli.run"]
+    if not relative:
+        return [sys.executable, str(SHIM)]
     try:
-        return str(path.relative_to(Path.cwd()))
+        return [sys.executable, str(SHIM.relative_to(Path.cwd()))]
     except ValueError:
-        return str(path)
+        return [sys.executable, str(SHIM)]
 
 
 def command_line(argv: list[str]) -> str:
-    """A shell command that runs ``run.py argv`` with this interpreter."""
-    return shlex.join([sys.executable, run_py(), *argv])
+    """A shell command that runs the CLI with ``argv`` with this interpreter."""
+    return shlex.join([*launcher(), *argv])
 
 
 def resume_settings(args, scenario_from_args):

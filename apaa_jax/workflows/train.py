@@ -1,0 +1,21 @@
+"""One training run and its reports: what ``train`` does."""
+
+from __future__ import annotations
+
+from apaa_jax.reports.training import write_run_reports
+from apaa_jax.training.loop import run_training
+
+
+def train_and_report(config, params, out, scenario_label: str, *, resume=False,
+                     overwrite=False, progress=True, quiet=False, placement=None):
+    """:func:`~apaa_jax.training.loop.run_training` into ``out``, then
+    :func:`~apaa_jax.reports.training.write_run_reports`; returns the :class:`~apaa_jax.training.result.RunResult`
+    (with the full summary). In a multi-process run (``placement``) only the writing
+    process reports."""
+    say = (lambda *a: None) if quiet else print
+    result = run_training(config, params, out, resume=resume, overwrite=overwrite,
+                          progress=progress, log=say, placement=placement,
+                          meta={"scenario": str(scenario_label)})
+    if placement is not None and not placement.is_writer:
+        return result
+    return write_run_reports(result, scenario_label, say)
