@@ -6,6 +6,8 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import json
+import re
 from pathlib import Path
 
 import pytest
@@ -141,3 +143,49 @@ def test_field_docs_are_every_fields_docstring():
     text = describe_fields().splitlines()
     assert [line.split(" = ")[0].strip() for line in text] == names
     assert text[names.index("gamma")].endswith(expected["gamma"])
+
+
+# A valid value other than the default for each field the generalist trainer does not read.
+NOT_DEFAULT = {"episodes": 10, "eval_every": 7, "hidden": 8, "layers": 1, "l2": 0.0,
+               "train_every": 2, "random_scenarios": True, "per_alpha": 0.5, "per_beta0": 0.5,
+               "per_beta1": 0.5, "per_eps": 0.1, "per_beta_episodes": 3, "num_seeds": 2,
+               "seed_block": 2, "seed_offset": 1, "seed_threads": 1, "log": "tensorboard"}
+GENERALIST = dict(network="attention", interface="macro", algo="ppo", num_envs=2)
+
+
+@pytest.mark.parametrize("name", sorted(config_module.NOT_FOR_ATTENTION))
+def test_a_field_the_generalist_does_not_read_is_refused_not_ignored(name):
+    assert NOT_DEFAULT[name] != getattr(TrainConfig(), name)
+    TrainConfig(**GENERALIST)  # the defaults are fine
+    with pytest.raises(ValueError, match=f"config field '{name}' does not apply to "
+                                         "network=attention"):
+        TrainConfig(**GENERALIST, **{name: NOT_DEFAULT[name]})
+    TrainConfig(**{**GENERALIST, "network": "mlp", "interface": "motion"},
+                **{name: NOT_DEFAULT[name]})  # the paper trainer reads it
+
+
+def test_the_generalist_trainer_reads_none_of_the_refused_fields():
+    # What makes the refusal true: no generalist module reads these fields of its config.
+    sources = "".join((PKG / "training" / f).read_text() for f in (
+        "generalist.py", "generalist_learners.py", "generalist_loop.py"))
+    for name in config_module.NOT_FOR_ATTENTION:
+        assert not re.search(rf"\bconfig\.{name}\b", sources), name
+    assert set(NOT_DEFAULT) == set(config_module.NOT_FOR_ATTENTION)
+
+
+def test_stored_generalist_records_still_load():
+    records = [PKG / "pretrained" / "generalist" / "config.json",
+               *sorted((PKG.parent / "docs").glob("**/generalist*/config.json"))]
+    assert len(records) >= 2
+    for path in records:
+        config = TrainConfig.from_dict(json.loads(path.read_text())["config"])
+        assert config.network == "attention", path
+
+
+def test_train_refuses_episodes_for_the_generalist_before_writing(capsys, tmp_path):
+    from apaa_jax.cli.run import main
+
+    out = tmp_path / "g"
+    assert main(["train", "--preset", "generalist", "--episodes", "100", "--out", str(out)]) == 2
+    assert "config field 'episodes' does not apply to network=attention" in capsys.readouterr().err
+    assert not out.exists()

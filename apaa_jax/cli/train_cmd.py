@@ -43,11 +43,6 @@ def _train_generalist(config, params, args) -> dict:
     """``train`` with ``network=attention``: the generalist trainer on random scenarios."""
     from apaa_jax.training.generalist_loop import run_generalist
 
-    if config.num_seeds != 1:
-        raise UsageError("network=attention trains one seed per run (--seeds 1)")
-    if config.log != "none":
-        raise UsageError(f"log={config.log}: the generalist trainer (network=attention) logs "
-                         "curve.csv only; use --log none")
     out = Path(args.out) if args.out else default_run_dir("generalist")
     args.out = str(out)  # the resume command printed on Ctrl-C names it
     limit = getattr(args, "max_minutes", None)

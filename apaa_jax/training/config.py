@@ -19,6 +19,23 @@ INTERFACES = ("motion", "macro")
 """``motion``: the 17 motion actions (Sec. 4.2); ``macro``: pick a target or stay."""
 ATTENTION_ALGOS = ("ppo", "ddqn", "apaa")
 """Learners the attention trainer runs (``docs/generalization.md``)."""
+NOT_FOR_ATTENTION = {
+    "episodes": "its length is imitation_iterations + ppo_iterations iterations",
+    "eval_every": "it evaluates on held-out scenarios after every chunk of iters_per_call",
+    "hidden": "the attention network's width is attention_dim",
+    "layers": "the attention network's depth is fixed (docs/generalization.md)",
+    "l2": "its optimiser has no L2 term",
+    "train_every": "it updates once per iteration of rollout_steps steps",
+    "random_scenarios": "it always trains on random scenarios",
+    "per_alpha": "it has no prioritized replay", "per_beta0": "it has no prioritized replay",
+    "per_beta1": "it has no prioritized replay", "per_eps": "it has no prioritized replay",
+    "per_beta_episodes": "it has no prioritized replay",
+    "num_seeds": "it trains one seed per run", "seed_block": "it trains one seed per run",
+    "seed_offset": "it trains one seed per run", "seed_threads": "it trains one seed per run",
+    "log": "it logs curve.csv only",
+}
+"""Fields the generalist trainer (``network=attention``) does not read, and why: set to
+anything but their default with that network they are refused, never silently ignored."""
 
 
 BEFORE_IT_EXISTED = {"tsm_unique": False}
@@ -265,6 +282,13 @@ class TrainConfig:
              "nothing across random scenarios)")
         need(self.imitation_iterations == 0 or self.interface == "macro", "imitation_iterations",
              "0 unless interface=macro (the teacher allocates targets)")
+        if self.network == "attention":
+            for name, why in NOT_FOR_ATTENTION.items():
+                default = TrainConfig.__dataclass_fields__[name].default
+                if getattr(self, name) != default:
+                    raise ValueError(
+                        f"config field '{name}' does not apply to network=attention ({why}); "
+                        f"leave it at its default {default!r}, got {getattr(self, name)!r}")
         if self.sizes:
             parse_sizes(self.sizes)
         need(self.num_envs % self.train_every == 0, "num_envs", f"a multiple of train_every={self.train_every}")
