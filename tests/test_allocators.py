@@ -27,11 +27,11 @@ from apaa_jax.env import (
     step,
 )
 from apaa_jax.env import random_params as _random_params
+from apaa_jax.play.rollout import rollout
 from apaa_jax.policies.assign import assign_plan, assign_policy, assign_targets, solve_assignment
 from apaa_jax.policies.baselines import greedy_policy, heading_policy
 from apaa_jax.policies.coalition import coalition_plan, coalition_policy
 from apaa_jax.policies.steering import eta, next_target_pos, steer
-from apaa_jax.training.rollout import rollout
 from tests.trees import CROSS_PROGRAM_ATOL, CROSS_PROGRAM_RTOL
 
 pytestmark = pytest.mark.xdist_group("allocators")  # one worker builds the module's shared fixtures
@@ -396,7 +396,7 @@ def test_replay_reproduces_allocator_rollouts():
     TCR. `rollout` and `replay` are two programs (one also runs the policy), which XLA fuses
     and contracts each on its own, so the floats agree to the cross-program tolerance
     (tests/trees.py), not bit for bit; the salvages (booleans) agree exactly."""
-    from apaa_jax.training.rollout import replay
+    from apaa_jax.play.rollout import replay
 
     p = paper_params()
     run = jax.jit(lambda k, p, pol: rollout(k, p, pol), static_argnums=2)

@@ -38,8 +38,9 @@ def rollout(key, params, policy, num_steps: int | None = None):
         k_act, k_step = jax.random.split(k)
         actions = policy(k_act, state, params)
         # Keep XLA from fusing the policy's arithmetic (e.g. its own current evaluation) into
-        # the step's: fused differently, the step rounds differently (an ulp), and `replay` of
-        # the recorded actions would not reproduce the rollout bit for bit.
+        # the step's, so the step rounds as it does in `replay` of the recorded actions. The two
+        # are still two programs, which need not agree to the last bit on every CPU (the tests
+        # compare them within float32 rounding, docs/testing.md).
         state_b, actions = jax.lax.optimization_barrier((state, actions))
         _, nxt, rew, done, info = step(k_step, state_b, actions, params)
         return nxt, Trajectory(nxt, actions, rew, done, info["valid"])
@@ -66,7 +67,7 @@ def replay(params, actions):
 
 play = jax.jit(rollout, static_argnums=(2, 3))
 """:func:`rollout` compiled, the policy (hashable: the allocators of
-:data:`apaa_jax.policies.POLICIES` are module functions) and ``num_steps`` static: one program
+:data:`apaa_jax.named_policies.POLICIES` are module functions) and ``num_steps`` static: one program
 per policy and scenario shape in the process, traced once however many reports play it. The
 scenario is an argument, not a constant, so XLA folds nothing of it into the program (a
 constant-folded step could round differently from :func:`replay`'s by an ulp)."""
