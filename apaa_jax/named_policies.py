@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from apaa_jax.policies import CLASSICAL
-from apaa_jax.training.loop import RunDirError
+from apaa_jax.training.rundir import RunDirError
 from apaa_jax.training.runs import policy_from_run
 
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained" / "generalist"

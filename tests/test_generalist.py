@@ -114,8 +114,13 @@ def test_resume_refuses_another_config(tiny_runs):
     other = TrainConfig(**{**TINY, "lr": 5e-4}, imitation_iterations=4, ppo_iterations=2)
     with pytest.raises(CheckpointError, match="config field 'lr'"):
         run_generalist(other, paper_params(), root / "full", resume=True, progress=False)
+    # The scenario's constants are checked on resume too, as for every trainer.
+    with pytest.raises(CheckpointError, match="the scenario differs"):
+        run_generalist(config, paper_params(dt=2.0), root / "full", resume=True, progress=False)
+    record = json.loads((root / "full" / "config.json").read_text())
+    assert record["trainer"] == "generalist" and "jaxlib" in record["provenance"]
     before = (root / "full" / "curve.csv").read_text()
-    from apaa_jax.training.loop import RunDirError
+    from apaa_jax.training.rundir import RunDirError
 
     with pytest.raises(RunDirError, match="already holds results"):
         run_generalist(config, paper_params(), root / "full", progress=False)

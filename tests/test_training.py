@@ -20,8 +20,9 @@ from apaa_jax.play.rollout import rollout
 from apaa_jax.policies import random_policy
 from apaa_jax.training.checkpoint import CheckpointError
 from apaa_jax.training.config import TrainConfig
-from apaa_jax.training.loop import RunDirError, run_training
+from apaa_jax.training.loop import run_training
 from apaa_jax.training.make_train import make_train, seed_keys
+from apaa_jax.training.rundir import RunDirError
 from apaa_jax.training.seed_blocks import blocked
 
 N_U = 2
@@ -337,6 +338,55 @@ def test_a_rerun_in_the_process_reuses_its_programs(fresh_run, tmp_path):
         assert loop._programs(CFG, PARAMS, pl)["train"] is not first.train
     finally:
         jax.config.update("jax_disable_most_optimizations", flag)
+
+
+def test_a_time_limit_stops_after_a_chunk_and_resume_finishes_it_exactly(fresh_run, tmp_path):
+    """``max_wall_s`` (``--max-minutes``) stops the paper trainer after the first chunk that
+    ends past it, as it stops the generalist: checkpoint and logs of that chunk stand, no
+    final evaluation is added, and a resume gives the uninterrupted run's files."""
+    run = tmp_path / "limited"
+    stopped = run_training(CFG, PARAMS, run, max_wall_s=0.0, **QUIET)
+    # K = 25 iterations of E = 4: the first chunk ends at episode 100 of 400.
+    assert stopped.summary["finished"] is False and stopped.summary["stopped"] == "time limit"
+    assert stopped.summary["episodes"] == 100
+    assert checkpoint_steps(run) == [25]
+    assert len(read_rows(run / "metrics.csv")) == 1 + 3 * 100
+    assert not (run / "eval.csv").exists()  # eval_every = 300: none yet, and no final one
+    done = run_training(CFG, PARAMS, run, resume=True, **QUIET)
+    assert done.summary["finished"] is True and done.summary["stopped"] is None
+    for name in ("metrics.csv", "eval.csv"):
+        assert (run / name).read_bytes() == (fresh_run[0] / name).read_bytes(), name
+
+
+def test_run_directories_name_their_trainer_and_resume_only_their_own(copy_of):
+    from apaa_jax.training.rundir import trainer_of
+
+    run = copy_of()
+    record = json.loads((run / "config.json").read_text())
+    assert record["trainer"] == "paper"
+    # Records from before runs named their trainer: told apart by the network.
+    assert trainer_of({"config": {"network": "mlp"}}) == "paper"
+    assert trainer_of({"config": {"network": "attention"}}) == "generalist"
+    record["trainer"] = "generalist"
+    (run / "config.json").write_text(json.dumps(record))
+    with pytest.raises(CheckpointError, match="it is a generalist run, not a paper run"):
+        run_training(CFG, PARAMS, run, resume=True, **QUIET)
+
+
+def test_the_program_cache_keys_on_the_flags_and_keeps_the_newest(monkeypatch):
+    from apaa_jax.training.program_cache import ProgramCache
+
+    cache, built = ProgramCache(2), []
+
+    def build(name):
+        return lambda: built.append(name) or name
+
+    assert cache.get(("a",), build("a")) == "a" and cache.get(("a",), build("a2")) == "a"
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
+    assert cache.get(("a",), build("a-flags")) == "a-flags"  # other XLA flags: a new build
+    cache.get(("b",), build("b"))  # three keys in a cache of two: the oldest ("a") goes
+    assert len(cache) == 2
+    assert built == ["a", "a-flags", "b"]
 
 
 def test_resume_with_a_changed_field_names_it(copy_of):

@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from apaa_jax.cli.common import UsageError
+from apaa_jax.training.rundir import trainer_of
 
 FLAG_FIELDS = {"algo": "algo", "episodes": "episodes", "envs": "num_envs", "seeds": "num_seeds",
                "seed": "seed", "log": "log"}
@@ -254,7 +255,7 @@ def resume_settings(args, scenario_from_args):
                          "resume")
     stored = json.loads(cfg_path.read_text())
     check_conflicts(args)
-    generalist = stored.get("trainer") == "generalist"
+    generalist = trainer_of(stored) == "generalist"
     base = TrainConfig.from_dict(stored["config"])
     given_ = {}
     for dest, field in FLAG_FIELDS.items():

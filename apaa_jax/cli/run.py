@@ -140,8 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "size-agnostic attention policy on random scenarios (docs/generalization.md); "
                    "also 'generalist-ddqn', 'generalist-apaa' (default: none)")
     p.add_argument("--max-minutes", type=float, default=None,
-                   help="network=attention: stop after the chunk that passes this wall time "
-                   "and keep what was trained, --resume continues (default: no limit)")
+                   help="stop after the chunk that passes this wall time and keep what was "
+                   "trained (checkpoint and logs); --resume continues (default: no limit)")
 
     p = add("compare", help="train DDQN, PER, PPO-Clip and APAA; Figs. 7-10, Tables 9-10",
             description="Train every algorithm of --algos with the same settings on one "
@@ -370,7 +370,7 @@ def _dispatch(args) -> int:
     """Run the command; a usage or input error is one line on stderr and exit status 2."""
     from apaa_jax.env.scenario_io import ScenarioError
     from apaa_jax.training.checkpoint import CheckpointError
-    from apaa_jax.training.loop import RunDirError
+    from apaa_jax.training.rundir import RunDirError
 
     module, function = COMMANDS[args.command]
     try:

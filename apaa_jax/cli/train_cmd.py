@@ -35,8 +35,15 @@ def run_train(args):
             raise UsageError(str(err)) from None
     out = Path(args.out) if args.out else default_run_dir(config.algo)
     args.out = str(out)  # the resume command printed on Ctrl-C names it
-    return train_and_report(config, params, out, scenario_label=label, resume=args.resume,
-                            overwrite=args.overwrite, progress=not args.no_progress)
+    limit = getattr(args, "max_minutes", None)
+    result = train_and_report(config, params, out, scenario_label=label, resume=args.resume,
+                              overwrite=args.overwrite, progress=not args.no_progress,
+                              max_wall_s=None if limit is None else 60.0 * limit)
+    if result.summary.get("stopped"):
+        print(f"stopped at episode {result.summary['episodes']} of {config.episodes} (past "
+              f"--max-minutes {limit:g}); resume with: "
+              f"{options.command_line(['train', '--out', str(out), '--resume'])}")
+    return result
 
 
 def _train_generalist(config, params, args) -> dict:

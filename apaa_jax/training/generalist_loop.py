@@ -10,7 +10,6 @@ A run directory holds ``config.json`` (the :class:`TrainConfig` and the scenario
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from pathlib import Path
 
@@ -30,7 +29,7 @@ from apaa_jax.play.evaluation import (
 )
 from apaa_jax.policies import CLASSICAL
 from apaa_jax.progress import Bar
-from apaa_jax.training import interrupt, metrics_log
+from apaa_jax.training import interrupt, metrics_log, rundir
 from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.generalist import (
@@ -39,8 +38,10 @@ from apaa_jax.training.generalist import (
     network_policy,
     size_template,
 )
-from apaa_jax.training.loop import RunDirError
-from apaa_jax.training.resume import RESUMABLE_GENERALIST, config_differences
+from apaa_jax.training.program_cache import PROGRAM_CACHE_SIZE, ProgramCache
+from apaa_jax.training.provenance import provenance
+from apaa_jax.training.resume import RESUMABLE_GENERALIST
+from apaa_jax.training.rundir import RunDirError
 
 CURVE_COLUMNS_BASE = ("iteration", "phase", "env_steps", "episodes", "wall_s", "train_salvage_rate",
                       "train_task_fraction", "reward")
@@ -79,31 +80,24 @@ def reference_metrics(batches: dict) -> dict:
     return out
 
 
-PROGRAM_CACHE_SIZE = 4
-"""How many configurations' compiled programs :func:`run_generalist` keeps in memory."""
-_PROGRAMS: dict = {}
+_PROGRAMS = ProgramCache(PROGRAM_CACHE_SIZE)
 
 
 def _programs(config: TrainConfig, env_params, scenario_record: dict) -> dict:
     """The trainer, held-out batches and jitted programs of one configuration, built once per
-    process: resuming or re-running the same configuration in one process (the CLI's
-    ``--max-minutes`` then ``--resume`` from Python, the tests) skips tracing and compiling.
-    The programs are pure functions of the configuration and scenario, so reuse cannot change
-    a result."""
-    key = (config, json.dumps(scenario_record, sort_keys=True))
-    progs = _PROGRAMS.pop(key, None)
-    if progs is None:
+    process (:mod:`~apaa_jax.training.program_cache`: keyed by the configuration, the
+    scenario and the JAX and XLA flags, as the paper trainer's)."""
+
+    def build():
         train = make_generalist_train(config, env_params)
         batches = heldout_batches(train, config.eval_scenarios)
         eval_fn = jax.jit(lambda p: {k: evaluate_batch(network_policy(train.network, p,
                                                                       config.interface), b)
                                      for k, b in batches.items()})
-        progs = {"train": train, "batches": batches, "eval": eval_fn,
-                 "init": jax.jit(train.init), "chunks": {}}
-    _PROGRAMS[key] = progs  # most recently used last
-    while len(_PROGRAMS) > PROGRAM_CACHE_SIZE:
-        _PROGRAMS.pop(next(iter(_PROGRAMS)))
-    return progs
+        return {"train": train, "batches": batches, "eval": eval_fn,
+                "init": jax.jit(train.init), "chunks": {}}
+
+    return _PROGRAMS.get((config, json.dumps(scenario_record, sort_keys=True)), build)
 
 
 def _chunks(config: TrainConfig):
@@ -139,25 +133,10 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
 
 def _run_generalist(config, env_params, out, resume, overwrite, progress, log,
                     max_wall_s) -> dict:
-    record = {"config": config.to_dict(), "scenario": params_to_dict(env_params),
-              "trainer": "generalist"}
-    if resume:
-        if not (out / "config.json").exists():
-            raise RunDirError(f"--resume: '{out}' holds no config.json, so there is no run to resume")
-        stored = json.loads((out / "config.json").read_text())
-        problems = config_differences(stored["config"], record["config"], RESUMABLE_GENERALIST)
-        if problems:
-            raise CheckpointError(f"--resume: the run in '{out}' was made with other settings: "
-                                  + "; ".join(problems))
-    elif out.exists() and any(out.iterdir()) and not overwrite:
-        raise RunDirError(f"'{out}' already holds results; pass --resume to continue that run or "
-                          "--overwrite to replace it")
-    else:
-        for name in _OWN_FILES:
-            (out / name).unlink(missing_ok=True)
-        shutil.rmtree(out / "checkpoints", ignore_errors=True)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(record, indent=1))
+    record = {"trainer": "generalist", "config": config.to_dict(),
+              "scenario": params_to_dict(env_params), "provenance": provenance()}
+    record = rundir.prepare(out, record, resume=resume, overwrite=overwrite,
+                            resumable=RESUMABLE_GENERALIST, own_files=_OWN_FILES)
 
     progs = _programs(config, env_params, record["scenario"])
     train, batches = progs["train"], progs["batches"]
@@ -171,6 +150,7 @@ def _run_generalist(config, env_params, out, resume, overwrite, progress, log,
     done_chunks, prev_wall = 0, 0.0
     if resume:
         gs = ck.restore(gs)
+        (out / "config.json").write_text(json.dumps(record, indent=1))
         it = int(gs.iteration)
         bounds = np.cumsum([k for _, k in chunks])
         done_chunks = int(np.searchsorted(bounds, it, side="right"))

@@ -7,104 +7,48 @@ happens inside an iteration.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-import shutil
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
 
 from apaa_jax.env.scenario_io import params_to_dict
 from apaa_jax.progress import Bar, train_fields
-from apaa_jax.training import interrupt, metrics_log
+from apaa_jax.training import interrupt, metrics_log, rundir
 from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.placement import LocalPlacement
-from apaa_jax.training.provenance import jax_config, provenance, provenance_differences
+from apaa_jax.training.program_cache import PROGRAM_CACHE_SIZE, ProgramCache, params_key
+from apaa_jax.training.provenance import provenance, provenance_differences
 from apaa_jax.training.result import RunResult
 from apaa_jax.training.resume import RESUMABLE as _RESUMABLE
-from apaa_jax.training.resume import config_differences
 from apaa_jax.training.seed_blocks import SeedLayout
 
 _OWN_FILES = ("config.json", "metrics.csv", "eval.csv", "summary.json", "timing.json")
 
 
-class RunDirError(RuntimeError):
-    """The run directory cannot be used as asked (exists, or holds nothing to resume)."""
-
-
 def _prepare(out: Path, config: TrainConfig, env_params, resume: bool, overwrite: bool,
              placement, layout: SeedLayout, meta: dict | None = None) -> dict:
-    """Check ``out`` on every process, then (after a barrier) let the writer change it."""
-    record = {"config": config.to_dict(), "scenario": params_to_dict(env_params),
-              "layout": layout.to_dict(), "provenance": provenance()}
+    """The paper trainer's record, checked against ``out`` (:func:`rundir.prepare`)."""
+    record = {"trainer": "paper", "config": config.to_dict(),
+              "scenario": params_to_dict(env_params), "layout": layout.to_dict(),
+              "provenance": provenance()}
     if meta:
         record["meta"] = meta
-    cfg_path = out / "config.json"
-    if resume:
-        if not cfg_path.exists():
-            raise RunDirError(f"--resume: '{out}' holds no config.json, so there is no run to resume")
-        stored = json.loads(cfg_path.read_text())
-        problems = config_differences(stored.get("config", {}), record["config"], _RESUMABLE)
-        if stored.get("scenario") != record["scenario"]:
-            problems.append("the scenario differs from the one the run used")
-        if stored.get("layout") != record["layout"]:
-            problems.append(f"the seed layout {record['layout']} differs from the run's "
-                            f"{stored.get('layout')} (same seed_block, seeds and processes)")
-        if problems:
-            raise CheckpointError(f"--resume: the run in '{out}' was made with other settings: "
-                                  + "; ".join(problems)
-                                  + "; resume with the same settings or start a new run")
-        # config.json is brought up to date only once the checkpoint has been restored.
-        for name in (*_RESUMABLE, "per_beta_episodes"):  # the latter only when pinned
-            if name in record["config"]:
-                stored["config"][name] = record["config"][name]
-        return stored
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise RunDirError(
-            f"'{out}' already holds results; pass --resume to continue that run or "
-            "--overwrite to replace it"
-        )
-    placement.sync("apaa_jax:prepare")
-    if not placement.is_writer:
-        return record
-    if out.exists():
-        for name in _OWN_FILES:
-            (out / name).unlink(missing_ok=True)
-        shutil.rmtree(out / "checkpoints", ignore_errors=True)
-        shutil.rmtree(out / "tensorboard", ignore_errors=True)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg_path.write_text(json.dumps(record, indent=1))
-    return record
+    return rundir.prepare(out, record, resume=resume, overwrite=overwrite, resumable=_RESUMABLE,
+                          own_files=_OWN_FILES, placement=placement)
 
 
-PROGRAM_CACHE_SIZE = 4
-"""How many configurations' programs :func:`run_training` keeps in memory."""
-_PROGRAMS: dict = {}
-
-
-def _params_key(env_params) -> str:
-    """A digest of everything in ``env_params``: its structure and every array's bytes."""
-    leaves, treedef = jax.tree.flatten(env_params)
-    h = hashlib.sha256(str(treedef).encode())
-    for x in leaves:
-        a = np.asarray(x)
-        h.update(f"{a.dtype}{a.shape}".encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
+_PROGRAMS = ProgramCache(PROGRAM_CACHE_SIZE)
 
 
 def _programs(config: TrainConfig, env_params, pl) -> dict:
     """The trainer and its block programs (``init``, ``eval`` and the compiled ``chunks`` by
-    length) for one configuration and scenario, built once per process: resuming or re-running
-    the same configuration in one process (``compare --resume``, a notebook, the tests) skips
-    tracing and compiling. The programs are pure functions of the configuration, the scenario
-    and the JAX and XLA flags, which make the key, so reuse cannot change a result. A
-    distributed placement builds its own each time (its programs hold the placement)."""
+    length) for one configuration and scenario, built once per process
+    (:mod:`~apaa_jax.training.program_cache`). A distributed placement builds its own each
+    time (its programs hold the placement)."""
     B, threads = config.seed_block, config.seed_threads
 
     def build():
@@ -114,13 +58,7 @@ def _programs(config: TrainConfig, env_params, pl) -> dict:
 
     if getattr(pl, "distributed", False):
         return build()
-    key = (config, _params_key(env_params), json.dumps(jax_config(), sort_keys=True),
-           os.environ.get("XLA_FLAGS"), type(pl).__name__)
-    progs = _PROGRAMS.pop(key, None) or build()
-    _PROGRAMS[key] = progs  # most recently used last
-    while len(_PROGRAMS) > PROGRAM_CACHE_SIZE:
-        _PROGRAMS.pop(next(iter(_PROGRAMS)))
-    return progs
+    return _PROGRAMS.get((config, params_key(env_params), type(pl).__name__), build)
 
 
 def programs(config: TrainConfig, env_params, placement=None) -> dict:
@@ -147,7 +85,8 @@ def _scheduled_eval(prev_episodes: int, episodes: int, eval_every: int) -> bool:
 
 def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = False,
                  overwrite: bool = False, progress: bool = True, log=print,
-                 placement=None, meta: dict | None = None) -> RunResult:
+                 placement=None, meta: dict | None = None,
+                 max_wall_s: float | None = None) -> RunResult:
     """Train ``config.num_seeds`` seeds on ``env_params`` into ``out_dir``; returns the
     :class:`~apaa_jax.training.result.RunResult` (final state, per-episode metrics and
     evaluations as arrays, summary).
@@ -172,10 +111,15 @@ def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = Fal
     SIGINT (Ctrl-C) lets the compiled call in flight finish, saves its checkpoint and raises
     :class:`~apaa_jax.training.interrupt.Interrupted` (a ``KeyboardInterrupt``) naming the
     episode reached; ``resume`` from there gives the numbers of an uninterrupted run.
+
+    ``max_wall_s`` stops after the first chunk that ends past that much wall time (this
+    segment's, compile included), as the generalist trainer does: the checkpoint and logs
+    stand, no final evaluation is added (so that ``resume`` continues exactly), and the
+    summary says ``"finished": false, "stopped": "time limit"`` with the episodes done.
     """
     with interrupt.deferred():
         return _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
-                             placement, meta)
+                             placement, meta, max_wall_s)
 
 
 def _agreed(pl, flag: bool) -> bool:
@@ -185,7 +129,7 @@ def _agreed(pl, flag: bool) -> bool:
 
 
 def _run_training(config, env_params, out_dir, resume, overwrite, progress, log, placement,
-                  meta) -> RunResult:
+                  meta, max_wall_s=None) -> RunResult:
     pl = LocalPlacement() if placement is None else placement
     layout = SeedLayout.of(config, groups=pl.groups)
     writer = pl.is_writer
@@ -281,6 +225,7 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
     # (episode, wall s, compile s) at the end of every chunk, cumulative over segments: what
     # Table 9's convergence time is read from. Rows past the checkpoint were not kept.
     timeline = [row for row in before.get("timeline", []) if row[0] <= done * E]
+    stopped = None
     while done < total:
         k = min(K, total - done)
         t0 = time.perf_counter()
@@ -319,6 +264,12 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
         eps = float(np.mean(np.asarray(outs["epsilon"])[:, -1])) if explores else None
         bar.advance(k * E, train_fields(tcr, k * E * S / max(dt, 1e-9), eps))
         interrupt.note(done * E, total * E)
+        if (max_wall_s is not None and done < total
+                and _agreed(pl, time.perf_counter() - t_start > max_wall_s)):
+            stopped = "time limit"
+            log(f"stopping at episode {done * E} of {total * E}: past the time limit of "
+                f"{max_wall_s:.0f} s (--resume continues)")
+            break
         if done < total and _agreed(pl, interrupt.requested()):
             bar.close()
             ck.close()
@@ -331,15 +282,16 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
     if last_eval is None:
         logged = eval_log.arrays()
         last_eval = int(logged["episode"].max()) if len(logged) else None
-    if last_eval != total * E:
+    if last_eval != total * E and stopped is None:
         ev = layout.select(pl.to_host(eval_fn(rs.agent)))
         _log_eval(ev, total * E, eval_log, out if writer else None, board)
     if board is not None:
         board.close()
     wall = prev_wall + time.perf_counter() - t_start
     compile_s += prev_compile
-    summary = {"episodes": total * E, "seeds": S, "wall_s": wall, "compile_s": compile_s,
-               "episodes_per_s": (total * E * S) / max(wall - compile_s, 1e-9),
+    summary = {"episodes": done * E, "seeds": S, "wall_s": wall, "compile_s": compile_s,
+               "episodes_per_s": (done * E * S) / max(wall - compile_s, 1e-9),
+               "finished": stopped is None, "stopped": stopped,
                "timeline": {"episode": [r[0] for r in timeline],
                             "wall_s": [r[1] for r in timeline],
                             "compile_s": [r[2] for r in timeline]}}

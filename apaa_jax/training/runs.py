@@ -16,24 +16,11 @@ from apaa_jax.play.evaluation import agent_policy
 from apaa_jax.training import metrics_log
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import TrainConfig
-from apaa_jax.training.loop import RunDirError, programs
+from apaa_jax.training.loop import programs
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.result import RunResult
+from apaa_jax.training.rundir import RunDirError, read_record, trainer_of
 from apaa_jax.training.seed_blocks import SeedLayout
-
-
-def _stored(run: Path) -> dict:
-    cfg_path = run / "config.json"
-    if not cfg_path.exists():
-        raise RunDirError(f"'{run}' holds no config.json (not a training run directory)")
-    try:
-        stored = json.loads(cfg_path.read_text())
-    except json.JSONDecodeError as err:
-        raise RunDirError(f"'{cfg_path}' is not a run config ({err})") from None
-    missing = [k for k in ("config", "scenario") if not isinstance(stored, dict) or k not in stored]
-    if missing:
-        raise RunDirError(f"'{cfg_path}' is not a run config (no {' or '.join(missing)})")
-    return stored
 
 
 def load_train_run(run_dir, computed: bool = False):
@@ -41,9 +28,9 @@ def load_train_run(run_dir, computed: bool = False):
     paper-network trainer (``network=mlp``): the run's seeds, or with ``computed`` every seed
     its blocks computed (:mod:`apaa_jax.training.seed_blocks`)."""
     run = Path(run_dir)
-    stored = _stored(run)
+    stored = read_record(run)
     config = TrainConfig.from_dict(stored["config"])
-    if config.network != "mlp":
+    if trainer_of(stored) != "paper":
         raise RunDirError(f"'{run}' is a network={config.network} (generalist) run: load its "
                           "policy with policy_from_run")
     params = params_from_dict(stored["scenario"])
@@ -70,7 +57,7 @@ def load_run(run_dir) -> RunResult:
     ``run_training`` returned."""
     run = Path(run_dir)
     config, params, train, state = load_train_run(run)
-    stored = _stored(run)
+    stored = read_record(run)
 
     def columns(name):
         return metrics_log.read_csv(run / name) if (run / name).exists() else {}
@@ -122,8 +109,7 @@ def policy_from_run(run, *, seed: int = 0, amended: bool = True):
         return _sized(result_policy(run, seed, amended), run.env_params.num_auvs,
                       run.env_params.num_targets, where)
     run = Path(run)
-    network = _stored(run)["config"].get("network", "mlp")
-    if network == "attention":
+    if trainer_of(read_record(run)) == "generalist":
         from apaa_jax.training.generalist import network_policy
         from apaa_jax.training.generalist_loop import load_generalist
 
