@@ -22,7 +22,12 @@ from tests.tiny import tiny_scenario
 jaxmarl_baselines = pytest.importorskip("jaxmarl.wrappers.baselines")
 gymnax_purerl = pytest.importorskip("gymnax.wrappers.purerl")
 
-from apaa_jax.adapters.gymnax import METRICS, AUVSalvageGymnax, JointDiscrete  # noqa: E402
+from apaa_jax.adapters.gymnax import (  # noqa: E402
+    METRICS,
+    AUVSalvageGymnax,
+    GymnaxEnvParams,
+    JointDiscrete,
+)
 from apaa_jax.adapters.jaxmarl import AUVSalvageMARL  # noqa: E402
 
 STEPS = 48  # 20-step episodes: at least two auto-resets per env
@@ -196,7 +201,13 @@ def gymnax_rollout(params):
 
 def test_gymnax_interface(params):
     env = AUVSalvageGymnax(params)
-    assert env.default_params is params and env.num_actions == NUM_ACTIONS
+    # The given params, as the subclass that adds gymnax's max_steps_in_episode.
+    assert isinstance(env.default_params, GymnaxEnvParams) and env.num_actions == NUM_ACTIONS
+    same = [bool(jnp.all(a == b)) for a, b in zip(jax.tree.leaves(env.default_params),
+                                                  jax.tree.leaves(params), strict=True)]
+    assert all(same)
+    assert env.default_params.max_steps_in_episode == params.max_steps
+    assert GymnaxEnvParams.of(env.default_params) is env.default_params
     obs, state = env.reset(jax.random.PRNGKey(0))
     space = env.observation_space(params)
     assert type(space).__name__ == "Box" and space.shape == (2, obs_dim(2, 2)) == obs.shape
@@ -228,7 +239,7 @@ def test_docs_examples_run():
     root = Path(__file__).resolve().parents[1]
     text = (root / "docs" / "ecosystem.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    assert len(blocks) == 2
+    assert len(blocks) == 3
     readme = (root / "README.md").read_text().split("## Ecosystem adapters", 1)[1]
     readme_blocks = re.findall(r"```python\n(.*?)```", readme.split("\n## ", 1)[0], flags=re.S)
     assert len(readme_blocks) == 1

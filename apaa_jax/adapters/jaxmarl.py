@@ -11,6 +11,11 @@ to the team cumulative reward (TCR). ``reward="team"`` gives every agent the tea
 ``sum_i r_i`` instead (the convention of fully cooperative methods such as QMIX or VDN),
 so every agent's return is the TCR.
 
+Actions: one ``Discrete(17)`` action per agent, a scalar int. JaxMARL's baselines unbatchify
+their sampled actions with ``x.reshape((num_agents, num_envs, -1))``, so each env receives a
+``(1,)`` array per agent; shapes ``()`` and ``(1,)`` are accepted alike and give the same
+step. Any other shape raises a ``ValueError`` naming the agent.
+
 Infos: every entry has shape ``(num_agents,)`` (JaxMARL's baselines reshape infos to one
 value per actor). ``terminated`` and ``truncated`` tell a natural end (every target salvaged
 or dissolved: no bootstrap) from the time limit (bootstrap). ``tcr``, ``task_reward``,
@@ -34,6 +39,9 @@ from apaa_jax.env.params import EnvParams
 
 _env = require("jaxmarl.environments.multi_agent_env", "jaxmarl")
 _spaces = require("jaxmarl.environments.spaces", "jaxmarl")
+
+SCALAR_ACTION_SHAPES = ((), (1,))
+"""Accepted shapes of one agent's action: a scalar, or JaxMARL's unbatchified ``(1,)``."""
 
 METRICS = ("tcr", "task_reward", "energy_used", "collisions", "time", "salvaged")
 """The episode metrics reported in ``infos`` (see :class:`~apaa_jax.env.EpisodeMetrics`)."""
@@ -71,8 +79,26 @@ class AUVSalvageMARL(_env.MultiAgentEnv):
     def _split(self, x):
         return {a: x[i] for i, a in enumerate(self.agents)}
 
-    def _stack(self, d):
-        return jnp.stack([jnp.asarray(d[a]) for a in self.agents])
+    def joint_action(self, actions) -> jnp.ndarray:
+        """``(N_u,)`` int32 joint action from a dict of per-agent scalar actions.
+
+        Each agent's action may have shape ``()`` or ``(1,)`` (what JaxMARL's
+        ``unbatchify`` gives); any other shape raises a ``ValueError``.
+        """
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"actions lacks agents {missing}: it must have one action for each "
+                             f"of {self.agents}")
+        joint = []
+        for a in self.agents:
+            act = jnp.asarray(actions[a])
+            if act.shape not in SCALAR_ACTION_SHAPES:
+                raise ValueError(
+                    f"actions[{a!r}] has shape {act.shape}: one agent's action must be a scalar "
+                    f"in 0..{NUM_ACTIONS - 1}, of shape () or (1,) (JaxMARL's unbatchify gives "
+                    "(1,) per env)")
+            joint.append(act.reshape(()))
+        return jnp.stack(joint).astype(jnp.int32)
 
     @partial(jax.jit, static_argnums=(0,))
     def reset(self, key):
@@ -81,8 +107,11 @@ class AUVSalvageMARL(_env.MultiAgentEnv):
         return self._split(obs), state
 
     def step_env(self, key, state, actions):
-        """One joint step without reset: ``(obs, state, rewards, dones, infos)``."""
-        joint = self._stack(actions).astype(jnp.int32)
+        """One joint step without reset: ``(obs, state, rewards, dones, infos)``.
+
+        ``actions[agent]`` is a scalar of shape ``()`` or ``(1,)`` (see :meth:`joint_action`).
+        """
+        joint = self.joint_action(actions)
         obs, state, rew, done, info = environment.step(key, state, joint, self.params)
         if self.reward == "team":
             rew = jnp.broadcast_to(jnp.sum(rew), rew.shape)
