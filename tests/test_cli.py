@@ -137,3 +137,20 @@ def test_rollout_on_random_and_file_scenarios(tmp_path):
         assert main(["rollout", "--scenario", spec, "--policy", "random", "--seed", "5",
                      "--out", str(out)]) == 0
         assert (out / "rollout.png").exists()
+
+
+@pytest.mark.parametrize("argv", [
+    ["rollout", "--policy", "grredy"],
+    ["evaluate", "--policy", "coalition", "--policy", "grredy", "--scenarios", "2"],
+    ["compare", "--policy", "grredy", "--episodes", "10", "--seeds", "1"],
+    ["generalize", "--policy", "grredy", "--episodes", "10", "--seeds", "1"],
+])
+def test_bad_policy_is_refused_before_anything_is_created(tmp_path, capsys, argv):
+    # `evaluate --out` names a file: its folder is what the command would create.
+    out = tmp_path / "x" / ("e.json" if argv[0] == "evaluate" else "run")
+    assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--policy must be one of" in err and "'grredy'" in err, err
+    for allowed in ("assign", "coalition", "greedy", "heading", "learned", "random", "run:DIR"):
+        assert allowed in err, (allowed, err)
+    assert not (tmp_path / "x").exists()

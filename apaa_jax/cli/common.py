@@ -58,6 +58,21 @@ def read_json(path, what: str):
         raise UsageError(f"{what} file '{path}' is not valid JSON: {err}") from None
 
 
+def policies_from_specs(specs) -> dict:
+    """Each ``--policy`` spec resolved to its policy (spec -> policy), before the command
+    creates or replaces anything: a name outside the table, or a ``run:DIR`` that cannot be
+    read, is a usage error that names the allowed values and leaves ``--out`` untouched."""
+    from apaa_jax.named_policies import policy_from_spec
+
+    policies = {}
+    for spec in specs or []:
+        try:
+            policies[spec] = policy_from_spec(spec)
+        except (ValueError, RuntimeError) as err:
+            raise UsageError(str(err)) from None
+    return policies
+
+
 def scenario_from_args(args):
     """The ``EnvParams`` of ``--scenario`` (with ``--auvs``/``--targets`` for 'random')."""
     from apaa_jax.env.scenario_io import resolve_scenario

@@ -11,7 +11,7 @@ from apaa_jax.analysis.curves import wall_at
 from apaa_jax.analysis.intervals import describe, method_for
 from apaa_jax.analysis.terms import reward_terms
 from apaa_jax.analysis.windows import plural, smoothing_label
-from apaa_jax.cli.common import UsageError, scenario_from_args, write_json
+from apaa_jax.cli.common import UsageError, policies_from_specs, scenario_from_args, write_json
 from apaa_jax.cli.suite import checkpoint_here, config_for, prepare, train_all
 from apaa_jax.env.trajectory import metrics_to_dict, trajectory_to_dict
 from apaa_jax.named_policies import policy_from_spec
@@ -68,6 +68,7 @@ def run_compare(args) -> dict:
     for a in algos:  # every conflict is refused before anything is written
         config_for(a, args, OWNED)
     params = scenario_from_args(args)
+    policies_from_specs(getattr(args, "policy", None))  # a bad --policy too, not after training
     out = Path(args.out)
     prepare(out, _settings(args), args.overwrite)
     results = train_all(algos, args, params, out, args.scenario, OWNED)

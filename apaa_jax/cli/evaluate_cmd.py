@@ -11,10 +11,9 @@ import time
 
 import jax
 
-from apaa_jax.cli.common import UsageError, check_new_file, write_json
+from apaa_jax.cli.common import UsageError, check_new_file, policies_from_specs, write_json
 from apaa_jax.env.scenario_io import resolve_scenario
 from apaa_jax.env.scenarios import RandomScenarioConfig, random_params
-from apaa_jax.named_policies import policy_from_spec
 from apaa_jax.play.evaluation import (
     evaluate_policy,
     evaluation_scenarios,
@@ -45,14 +44,9 @@ def run_evaluate(args) -> dict:
     specs = args.policy or ["learned", "coalition", "greedy", "random"]
     if len(set(specs)) != len(specs):
         raise UsageError(f"--policy names a policy twice: {specs}")
-    out = check_new_file(args.out, args.overwrite)
-    policies = {}
-    for spec in specs:
-        try:
-            policies[spec] = policy_from_spec(spec)
-        except (ValueError, RuntimeError) as err:
-            raise UsageError(str(err)) from None
+    policies = policies_from_specs(specs)
     batch, label = scenarios_from_args(args)
+    out = check_new_file(args.out, args.overwrite)  # after every check: it creates the folder
     result = {"policies": {}, "ci95": {}, "settings": {
         "scenarios": label, "policies": specs, "scenario_seed": args.scenario_seed,
         "auvs": args.auvs, "targets": args.targets, "scenario": args.scenario}}

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import jax
 
-from apaa_jax.cli.common import UsageError, write_json
+from apaa_jax.cli.common import UsageError, policies_from_specs, write_json
 from apaa_jax.cli.suite import config_for, prepare, train_all
 from apaa_jax.env.scenarios import RandomScenarioConfig, paper_params, random_params
 from apaa_jax.named_policies import policy_from_spec
@@ -151,6 +151,7 @@ def run_generalize(args) -> dict:
     sizes = [parse_size(s) for s in args.sizes]
     for a in algos:  # a bad or conflicting option fails here, before anything is written
         config_for(a, args, OWNED, random_scenarios=True)
+    policies_from_specs(getattr(args, "policy", None))  # a bad --policy too, not after training
     out = Path(args.out)
     prepare(out, _settings(args), args.overwrite)
     per_size = [_size_results(args, n_u, n_m, out / f"{n_u}x{n_m}") for n_u, n_m in sizes]

@@ -9,6 +9,7 @@ from apaa_jax.cli.common import (
     UsageError,
     check_new_file,
     default_run_dir,
+    policies_from_specs,
     prepare_out_dir,
     read_json,
     scenario_from_args,
@@ -17,7 +18,6 @@ from apaa_jax.cli.common import (
 from apaa_jax.env.actions import check_actions
 from apaa_jax.env.scenario_io import save_scenario
 from apaa_jax.env.trajectory import trajectory_to_dict
-from apaa_jax.named_policies import policy_from_spec
 from apaa_jax.play.rollout import play, replay
 from apaa_jax.reports.plots import plot_trajectory
 from apaa_jax.reports.text import metrics_line, metrics_title
@@ -29,11 +29,8 @@ def _print_metrics(m: dict) -> None:
 
 def run_rollout(args) -> dict:
     params = scenario_from_args(args)
+    policy = policies_from_specs([args.policy])[args.policy]  # before --out is created
     out = prepare_out_dir(args.out or default_run_dir("rollout"), args.overwrite)
-    try:
-        policy = policy_from_spec(args.policy)
-    except (ValueError, RuntimeError) as err:
-        raise UsageError(str(err)) from None
     # params traced, not baked in as constants (`play`): XLA would fold them differently from
     # `replay`'s program and the replayed steps could differ by an ulp.
     s0, sf, traj = play(jax.random.PRNGKey(args.seed), params, policy)
