@@ -220,6 +220,10 @@ def test_help_shows_every_default_and_own_texts():
         helps = {a.dest: a.help for a in subs[name]._actions}  # noqa: SLF001
         assert all(helps[d] for d in ("episodes", "envs", "seeds")), name
         assert "--seeds" in helps["seed"] and "--seed" in helps["seeds"], name
+    # The top-level --help says what rollout plays: trained policies too, not only allocators.
+    command = next(a for a in build_parser()._actions if a.dest == "command")  # noqa: SLF001
+    rollout = next(a.help for a in command._choices_actions if a.dest == "rollout")  # noqa: SLF001
+    assert "learned" in rollout and "run:DIR" in rollout and "non-learning" not in rollout
 
 
 def test_plots_choose_no_backend_on_import():

@@ -306,7 +306,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None,
                    help="folder for the re-runs, <algo>-seed<s> each (default: a temporary one)")
 
-    p = add("rollout", help="run a non-learning policy for one episode and draw it",
+    p = add("rollout", help="one episode of any policy (an allocator, learned or run:DIR) "
+            "and its picture",
             description="One episode of a policy on one scenario: trajectory.json, "
             "actions.json (replayable), scenario.json and rollout.png.")
     _add_scenario_args(p, "fixed", "random seed K of the policy and of a --scenario random")

@@ -110,7 +110,7 @@ def evaluate_learner(result, sets: dict, first: dict, bounds: dict) -> dict:
 
 
 def evaluate_baseline(policy, sets: dict, first: dict, bounds: dict) -> dict:
-    """``{set: summary}`` of a non-learning policy (one run) on each scenario set, with its
+    """``{set: summary}`` of a policy that is not trained here (one run) on each scenario set, with its
     evaluation time ``eval_s``."""
     from apaa_jax.play.evaluation import evaluate_jit
 
