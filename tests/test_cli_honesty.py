@@ -27,7 +27,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from apaa_jax.analysis.intervals import band, feasible_range, format_stat, summarize
+from apaa_jax.analysis.intervals import (
+    band,
+    feasible_range,
+    format_mean_sd,
+    format_stat,
+    summarize,
+)
 from apaa_jax.analysis.ratios import format_share, share
 from apaa_jax.analysis.salvages import salvage_events
 from apaa_jax.analysis.windows import (
@@ -79,8 +85,11 @@ def test_summarize_below_five_samples_is_the_range_with_n():
     assert (s["method"], s["n"], s["lo"], s["hi"]) == ("min-max", 2, 0.2, 0.9)
     assert s["sd"] == pytest.approx(0.4949747)
     one = summarize([7.0])
-    assert (one["method"], one["lo"], one["hi"], one["sd"]) == ("single", 7.0, 7.0, 0.0)
+    # The sd of one sample is undefined: null in JSON, not 0.0; its formats leave it out.
+    assert (one["method"], one["lo"], one["hi"], one["sd"]) == ("single", 7.0, 7.0, None)
+    assert '"sd": null' in json.dumps(one)
     assert format_stat(one) == "7.0 (n=1)" and format_stat(s, 2) == "0.55 [0.20, 0.90]"
+    assert format_mean_sd(one) == "7.0" and format_mean_sd(s, 2) == "0.55 ± 0.49"
     none = summarize([np.nan])
     assert none["n"] == 0 and format_stat(none) == "never"
     # The t interval of these two samples would be 0.55 +- 4.45: far outside [0, 1].

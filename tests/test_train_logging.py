@@ -7,7 +7,9 @@ session's compile cache serves both."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
 import sys
 
@@ -44,8 +46,11 @@ def runs(tmp_path_factory):
     (base / "c.toml").write_text(CONFIG_TOML)
     argv = ["train", "--algo", "ddqn", "--scenario", str(scenario), "--episodes", "8",
             "--envs", "4", "--seeds", "2", "--config", str(base / "c.toml"), "--no-progress"]
-    assert main([*argv, "--log", "tensorboard", "--out", str(base / "tb")]) == 0
-    assert main([*argv, "--out", str(base / "plain")]) == 0
+    for name, extra in (("tb", ["--log", "tensorboard"]), ("plain", [])):
+        printed = io.StringIO()  # what the user reads, kept beside the run for the tests
+        with contextlib.redirect_stdout(printed):
+            assert main([*argv, *extra, "--out", str(base / name)]) == 0
+        (base / f"{name}.stdout").write_text(printed.getvalue())
     return base, argv
 
 
@@ -125,3 +130,31 @@ def test_config_file_conflicts_name_both_sources(tmp_path, capsys):
         assert other in err and f"--config {path}" in err, err
     assert main(["train", "--config", str(tmp_path / "missing.toml")]) == 2
     assert "cannot be read" in capsys.readouterr().err
+
+
+def test_train_prints_short_lines_and_every_file_it_wrote(runs):
+    base, _ = runs
+    files = "config.json, metrics.csv, eval.csv, timing.json, summary.json, learning_curves.png"
+    for name, tail in (("plain", " and checkpoints/"), ("tb", ", checkpoints/ and tensorboard/")):
+        run, printed = base / name, (base / f"{name}.stdout").read_text()
+        assert f"wrote {run}/{files}{tail}\n" in printed, printed
+        for path in ("config.json", "metrics.csv", "eval.csv", "timing.json", "summary.json",
+                     "learning_curves.png", "checkpoints"):
+            assert (run / path).exists(), path
+        # The convergence definition is written once, in summary.json; the line points to it.
+        definition = json.loads((run / "summary.json").read_text())["convergence"]["definition"]
+        assert "moving average has covered 90 %" in definition
+        assert definition not in printed and "moving average" not in printed
+        line = next(x for x in printed.splitlines() if x.startswith("convergence"))
+        assert line.startswith("convergence to 90 % of the way to the final level (defined in "
+                               "summary.json, docs/training.md): ") and len(line) < 140, line
+
+
+def test_summary_timeline_holds_compile_time_once(runs):
+    base, _ = runs
+    summary = json.loads((base / "tb" / "summary.json").read_text())
+    line = summary["timeline"]  # 8 episodes at E = 4, eval_every 8: one chunk
+    assert set(line) == {"episode", "wall_s", "compile_s_at"}
+    # The run's wall time also holds the final evaluation, after the last chunk.
+    assert line["episode"] == [8] and 0 < line["wall_s"][0] <= summary["wall_s"]
+    assert line["compile_s_at"] == [[8, summary["compile_s"]]]

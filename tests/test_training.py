@@ -20,7 +20,7 @@ from apaa_jax.play.rollout import rollout
 from apaa_jax.policies import random_policy
 from apaa_jax.training.checkpoint import CheckpointError
 from apaa_jax.training.config import TrainConfig
-from apaa_jax.training.loop import run_training
+from apaa_jax.training.loop import run_training, timeline_columns
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.rundir import RunDirError
 from apaa_jax.training.seed_blocks import blocked
@@ -210,6 +210,16 @@ def cli_argv(config: TrainConfig, scenario, out) -> list[str]:
         if name not in own:
             argv += ["--set", f"{name}={value if isinstance(value, str) else repr(value)}"]
     return argv
+
+
+def test_summary_timeline_states_compile_time_where_it_changes():
+    # timing.json's rows [episode, wall s, compile s]: compiled in the first chunk (0.5 s),
+    # a shorter last chunk compiled again (0.2 s more), a resumed segment compiled nothing.
+    rows = [[100, 1.0, 0.5], [200, 1.5, 0.5], [250, 2.0, 0.7], [300, 2.6, 0.7]]
+    assert timeline_columns(rows) == {"episode": [100, 200, 250, 300],
+                                      "wall_s": [1.0, 1.5, 2.0, 2.6],
+                                      "compile_s_at": [[100, 0.5], [250, 0.7]]}
+    assert timeline_columns([[8, 0.3, 0.0]])["compile_s_at"] == [[8, 0.0]]  # cached program
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,8 @@
 - ``2 <= n < min_t``: the samples' min-max range; ``method = "min-max"``. A t interval from
   two or three samples is wider than anything possible (with n = 2 its half-width is 12.7 sd)
   and says little, so the plain range of what was seen is shown instead, with ``n``.
-- ``n = 1``: ``lo = hi = mean``, ``method = "single"``; ``n = 0``: NaNs, ``method = "none"``.
+- ``n = 1``: ``lo = hi = mean``, ``method = "single"``, and ``sd = None`` (JSON ``null``):
+  the sd of one sample is undefined, not 0; ``n = 0``: NaNs, ``method = "none"``.
 
 :func:`feasible_range` knows the range of each episode metric; :func:`band` does the same
 per episode for learning curves.
@@ -73,8 +74,8 @@ def method_for(n: int, min_t: int = MIN_T_SAMPLES) -> str:
 
 def summarize(x, low: float = -INF, high: float = INF, *, level: float = 0.95,
               min_t: int = MIN_T_SAMPLES) -> dict:
-    """Mean, sd (``ddof=1``), ``n`` and an interval inside ``[low, high]`` of the finite
-    values of ``x`` (see the module docstring); JSON-ready floats."""
+    """Mean, sd (``ddof=1``; ``None`` for one sample), ``n`` and an interval inside
+    ``[low, high]`` of the finite values of ``x`` (see the module docstring); JSON-ready."""
     x = np.asarray(x, float).ravel()
     x = x[np.isfinite(x)]
     n = int(x.size)
@@ -84,7 +85,7 @@ def summarize(x, low: float = -INF, high: float = INF, *, level: float = 0.95,
         return {"mean": nan, "sd": nan, "n": 0, "lo": nan, "hi": nan, "method": method,
                 "level": level}
     mean = float(np.clip(x.mean(), low, high))
-    sd = float(x.std(ddof=1)) if n > 1 else 0.0
+    sd = float(x.std(ddof=1)) if n > 1 else None
     if method == "t":
         half = float(_t_quantile(level, n - 1) * sd / math.sqrt(n))
         lo, hi = mean - half, mean + half
@@ -162,9 +163,9 @@ def format_stat(stat: dict, digits: int = 1, show_n: bool = True) -> str:
 
 
 def format_mean_sd(stat: dict, digits: int = 1) -> str:
-    """``"12.3 ± 1.5"`` (mean ± sd), ``"12.3"`` for one sample."""
+    """``"12.3 ± 1.5"`` (mean ± sd), ``"12.3"`` for one sample (its sd is ``None``)."""
     if stat["n"] == 0 or not np.isfinite(stat["mean"]):
         return "never"
-    if stat["n"] == 1:
+    if stat["n"] == 1 or stat.get("sd") is None:
         return f"{stat['mean']:.{digits}f}"
     return f"{stat['mean']:.{digits}f} ± {stat['sd']:.{digits}f}"

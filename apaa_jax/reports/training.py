@@ -115,6 +115,23 @@ def eval_summary_line(summary: dict) -> str:
                              for c in REPORTED)
 
 
+RUN_FILES = ("config.json", "metrics.csv", "eval.csv", "timing.json", "summary.json",
+             "learning_curves.png", "checkpoints/", "tensorboard/")
+"""What a finished ``train`` run directory holds (``tensorboard/`` with ``--log
+tensorboard``), in the order the "wrote" line lists them."""
+
+
+def written_files(out) -> list[str]:
+    """The names of :data:`RUN_FILES` that ``out`` holds."""
+    return [name for name in RUN_FILES if (Path(out) / name.rstrip("/")).exists()]
+
+
+def listed(names) -> str:
+    """``"a, b and c"``."""
+    names = list(names)
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
 def write_run_reports(result, scenario_label: str, say=print):
     """``learning_curves.png``, ``summary.json`` (the run's summary and
     :func:`run_statistics`) and, for APAA, the TSM/APAM tables (Tables 1 and 2) of a finished
@@ -138,12 +155,15 @@ def write_run_reports(result, scenario_label: str, say=print):
     conv = summary["convergence"]
     say(f"mean TCR of {final_label(last)}: {format_stat(summary['final_tcr'], 2)} "
         f"({describe(summary['final_tcr']['method'], S)})")
-    say(f"convergence ({conv['definition']}): "
+    # The definition is long: summary.json holds it, docs/training.md states it.
+    say(f"convergence to {conv['fraction'] * 100:g} % of the way to the final level (defined "
+        "in summary.json, docs/training.md): "
         + (f"episode {format_stat(conv, 0)} in {conv['reached']} of {plural(S, 'seed')}"
            if conv["reached"] else "never"))
-    say(f"greedy evaluation ({summary['greedy_eval']['label']}; mean ± sd):")
+    say(f"greedy evaluation ({summary['greedy_eval']['label']}"
+        + ("; mean ± sd):" if S > 1 else "):"))
     say(eval_summary_line(summary["greedy_eval"]))
-    say(f"wrote {out}/metrics.csv, eval.csv, summary.json and learning_curves.png")
+    say(f"wrote {out}/{listed(written_files(out))}")
     if config.algo == "apaa":
         from apaa_jax.reports.apaa_tables import write_tables
 

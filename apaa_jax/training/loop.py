@@ -83,6 +83,16 @@ def _scheduled_eval(prev_episodes: int, episodes: int, eval_every: int) -> bool:
     return episodes // eval_every > prev_episodes // eval_every
 
 
+def timeline_columns(rows) -> dict:
+    """``summary.json``'s ``timeline`` from ``timing.json``'s rows ``[episode, wall s,
+    compile s]``: the episode and the wall clock at every chunk end, and the cumulative
+    compile seconds only at the first chunk and where they changed (a new chunk length, a
+    resumed segment that compiled), as ``compile_s_at = [[episode, compile s], ...]``."""
+    changes = [[r[0], r[2]] for k, r in enumerate(rows) if k == 0 or r[2] != rows[k - 1][2]]
+    return {"episode": [r[0] for r in rows], "wall_s": [r[1] for r in rows],
+            "compile_s_at": changes}
+
+
 def run_training(config: TrainConfig, env_params, out_dir, *, resume: bool = False,
                  overwrite: bool = False, progress: bool = True, log=print,
                  placement=None, meta: dict | None = None,
@@ -292,9 +302,7 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
     summary = {"episodes": done * E, "seeds": S, "wall_s": wall, "compile_s": compile_s,
                "episodes_per_s": (done * E * S) / max(wall - compile_s, 1e-9),
                "finished": stopped is None, "stopped": stopped,
-               "timeline": {"episode": [r[0] for r in timeline],
-                            "wall_s": [r[1] for r in timeline],
-                            "compile_s": [r[2] for r in timeline]}}
+               "timeline": timeline_columns(timeline)}
     if writer:
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
     # A distributed run's state is spread over the processes: every process gathers it
