@@ -6,7 +6,8 @@ The names a researcher needs, importable from the package itself (loaded on firs
 
 Scenarios
     ``paper_params()``: the paper's scenario (Tables 6-8) as ``EnvParams``;
-    ``random_params(key, config)``: a random scenario (Sec. 6.1);
+    ``random_params(key, config)``: a random scenario (Sec. 6.1) of a
+    ``RandomScenarioConfig(num_auvs=..., num_targets=...)``;
     ``load_scenario(path)``: a scenario JSON file.
 Policies and episodes
     ``POLICIES``: name -> ``policy(key, state, params)`` (the classical allocators and the

@@ -18,9 +18,9 @@ import apaa_jax as ap
 pytestmark = pytest.mark.xdist_group("api")  # one worker builds the module's shared fixtures
 
 ROOT = Path(__file__).resolve().parent.parent
-EXPORTS = ("TrainConfig", "make_train", "run_training", "load_run", "policy_from_run",
-           "paper_params", "random_params", "load_scenario", "POLICIES", "evaluate_batch",
-           "beam_search", "rollout")
+EXPORTS = ("TrainConfig", "make_train", "run_training", "RunResult", "load_run",
+           "policy_from_run", "paper_params", "random_params", "RandomScenarioConfig",
+           "load_scenario", "POLICIES", "evaluate_batch", "beam_search", "rollout")
 
 
 def readme_api_blocks() -> list[str]:
@@ -56,6 +56,16 @@ def test_package_exports_the_api_with_a_docstring():
         ap.no_such_name  # noqa: B018
 
 
+def test_readme_lists_every_export_and_uses_only_exports():
+    text = (ROOT / "README.md").read_text().split("## Python API", 1)[1]
+    listed = text.split("```python", 1)[0]  # the sentence naming the exports
+    assert set(ap.__all__) == set(EXPORTS)
+    for name in EXPORTS:
+        assert f"`{name}`" in listed, name
+    used = set(re.findall(r"\bap\.(\w+)", "".join(readme_api_blocks())))
+    assert "RandomScenarioConfig" in used and used <= set(EXPORTS), used - set(EXPORTS)
+
+
 def test_import_is_cheap():
     code = "import sys, apaa_jax; print('jax' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -70,6 +80,8 @@ def test_readme_example_trains_loads_and_plays(readme_run):
     assert (base / "runs" / "api-demo" / "metrics.csv").exists()
     assert ns["metrics"].tcr.shape == (8,)
     assert ns["tcr"].shape == (2, 8)
+    # What the README says of its printed lines: 8 episodes salvage nothing, greedy both.
+    assert int(ns["final"].metrics.salvaged) == 0 and int(ns["greedy"][1].metrics.salvaged) == 2
 
 
 def test_result_in_memory_equals_the_run_directory(readme_run):
