@@ -23,6 +23,10 @@ Training
     the host loop with logs, checkpoints and resume, returning a ``RunResult``;
     ``load_run(dir)``: the same ``RunResult`` from a run directory;
     ``policy_from_run(dir_or_result, amended=True)``: a trained run's greedy policy.
+Errors
+    ``MissingExtra``: the ``ImportError`` of a feature whose optional extra (``ocean``,
+    ``ecosystem``, ``tensorboard``) is not installed; its message names the extra and the
+    pip commands.
 
 Packages: :mod:`apaa_jax.env` (the model: current, dynamics, rewards, observations),
 :mod:`apaa_jax.policies` (allocators), :mod:`apaa_jax.learners` (DDQN, PER, PPO-Clip,
@@ -53,6 +57,7 @@ _EXPORTS = {
     "evaluate_batch": "apaa_jax.play.evaluation",
     "beam_search": "apaa_jax.planning",
     "rollout": "apaa_jax.play.rollout",
+    "MissingExtra": "apaa_jax.env.extras",
 }
 """Public name -> the module that defines it."""
 

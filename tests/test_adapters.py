@@ -246,5 +246,14 @@ def test_missing_library_names_the_extra(monkeypatch, module, library):
     for name in [m for m in sys.modules if m == library or m.startswith(library + ".")]:
         monkeypatch.setitem(sys.modules, name, None)  # an import of it now fails
     monkeypatch.setitem(sys.modules, library, None)
-    with pytest.raises(ImportError, match=rf"'{library}' package: install the 'ecosystem' extra"):
+    from apaa_jax.env.extras import MissingExtra
+
+    with pytest.raises(MissingExtra) as caught:
         importlib.import_module(module)
+    err = caught.value  # an ImportError that says what to install, without a chained traceback
+    assert isinstance(err, ImportError) and (err.extra, err.name) == ("ecosystem", library)
+    assert str(err) == (
+        f"apaa_jax.adapters needs the '{library}' package, which is not installed; install "
+        "the 'ecosystem' extra: pip install -e \".[ecosystem]\" in the apaa_jax folder, or pip "
+        "install \"jaxmarl>=0.2\" \"gymnax>=1.0\"")
+    assert err.__cause__ is None and err.__suppress_context__

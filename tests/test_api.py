@@ -20,7 +20,8 @@ pytestmark = pytest.mark.xdist_group("api")  # one worker builds the module's sh
 ROOT = Path(__file__).resolve().parent.parent
 EXPORTS = ("TrainConfig", "make_train", "run_training", "RunResult", "load_run",
            "policy_from_run", "paper_params", "random_params", "RandomScenarioConfig",
-           "load_scenario", "POLICIES", "evaluate_batch", "beam_search", "rollout")
+           "load_scenario", "POLICIES", "evaluate_batch", "beam_search", "rollout",
+           "MissingExtra")
 
 
 def readme_api_blocks() -> list[str]:
@@ -64,6 +65,16 @@ def test_readme_lists_every_export_and_uses_only_exports():
         assert f"`{name}`" in listed, name
     used = set(re.findall(r"\bap\.(\w+)", "".join(readme_api_blocks())))
     assert "RandomScenarioConfig" in used and used <= set(EXPORTS), used - set(EXPORTS)
+
+
+def test_extras_table_is_pyproject_s():
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+    from apaa_jax.env.extras import EXTRAS
+
+    optional = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"]
+    assert {k: list(v) for k, v in EXTRAS.items()} == {k: v for k, v in optional.items()
+                                                       if k != "dev"}
 
 
 def test_import_is_cheap():

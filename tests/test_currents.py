@@ -40,6 +40,7 @@ from apaa_jax.env.current import (  # noqa: E402
     vortex_current,
 )
 from apaa_jax.env.current_io import EARTH_RADIUS, GridLandWarning  # noqa: E402
+from apaa_jax.env.extras import MissingExtra  # noqa: E402
 from apaa_jax.env.scenarios import random_params_like  # noqa: E402
 from apaa_jax.play.rollout import replay  # noqa: E402
 from tests.trees import CROSS_PROGRAM_ATOL, CROSS_PROGRAM_RTOL  # noqa: E402
@@ -574,17 +575,42 @@ def test_current_model_conflict_and_unsteady_current_model_name():
 
 
 def test_missing_xarray_says_install_the_ocean_extra(files, monkeypatch):
-    import builtins
+    import sys
 
-    real = builtins.__import__
+    monkeypatch.setitem(sys.modules, "xarray", None)  # an import of xarray now fails
+    scenario = files["dir"] / "grid-scenario.json"
+    scenario.write_text(json.dumps(paper_dict(model="grid", path=files["coarse"])))
+    # The Python API's error is the CLI's line: an ImportError naming the package, what needs
+    # it, the extra and the pip commands, without the failed import's traceback.
+    for read in (lambda: params_from_dict(paper_dict(model="grid", path=files["coarse"])),
+                 lambda: load_scenario(scenario)):
+        with pytest.raises(MissingExtra) as caught:
+            read()
+        err = caught.value
+        assert isinstance(err, ImportError) and (err.extra, err.name) == ("ocean", "xarray")
+        assert str(err) == (
+            "the 'grid' current model (NetCDF files) needs the 'xarray' package, which is not "
+            "installed; install the 'ocean' extra: pip install -e \".[ocean]\" in the apaa_jax "
+            "folder, or pip install \"xarray>=2023.1\" \"h5netcdf>=1.1\" \"h5py>=3.8\"")
+        assert err.__cause__ is None and err.__suppress_context__
 
-    def no_xarray(name, *a, **kw):
-        if name == "xarray" or name.startswith("xarray."):
-            raise ImportError("No module named 'xarray'")
-        return real(name, *a, **kw)
 
-    monkeypatch.setattr(builtins, "__import__", no_xarray)
-    with pytest.raises(ScenarioError, match=r"pip install -e \"\.\[ocean\]\""):
+def test_missing_netcdf_engine_names_the_ocean_extra(files, monkeypatch):
+    import sys
+
+    def cannot_open(*a, **kw):  # what xarray says when no backend can read the file
+        raise ValueError("found the following matches with the input file in xarray's IO "
+                         "backends: ['netcdf4', 'h5netcdf']. But their dependencies may not "
+                         "be installed")
+
+    monkeypatch.setattr(xr, "open_dataset", cannot_open)
+    with monkeypatch.context() as mp:
+        for engine in ("h5netcdf", "netCDF4"):
+            mp.setitem(sys.modules, engine, None)
+        with pytest.raises(MissingExtra, match=r"needs the 'h5netcdf' package.*'ocean' extra"):
+            params_from_dict(paper_dict(model="grid", path=files["coarse"]))
+    # An engine is there: the file is at fault.
+    with pytest.raises(ScenarioError, match="cannot be read as NetCDF"):
         params_from_dict(paper_dict(model="grid", path=files["coarse"]))
 
 

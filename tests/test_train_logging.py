@@ -18,7 +18,10 @@ import numpy as np
 import pytest
 
 from apaa_jax.cli.run import main
-from apaa_jax.env import RandomScenarioConfig, random_params, save_scenario
+from apaa_jax.env import RandomScenarioConfig, paper_params, random_params, save_scenario
+from apaa_jax.env.extras import MissingExtra
+from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.loop import run_training
 from apaa_jax.training.tensorboard import read_scalars
 
 CONFIG_TOML = """# the README example's settings
@@ -102,6 +105,19 @@ def test_missing_tensorboardx_names_the_extra(runs, monkeypatch, capsys, tmp_pat
     err = capsys.readouterr().err
     assert "'tensorboard' extra" in err and "Traceback" not in err
     assert not (tmp_path / "x").exists()
+    # The Python API raises the same line, as an ImportError, before anything is written.
+    config = TrainConfig(algo="ddqn", episodes=8, num_envs=4, log="tensorboard")
+    with pytest.raises(MissingExtra) as caught:
+        run_training(config, paper_params(), tmp_path / "api", progress=False)
+    api = caught.value
+    assert isinstance(api, ImportError) and (api.extra, api.name) == ("tensorboard", "tensorboardX")
+    assert str(api) == (
+        "TrainConfig.log='tensorboard' (train --log tensorboard) needs the 'tensorboardX' "
+        "package, which is not installed; install the 'tensorboard' extra: pip install -e "
+        "\".[tensorboard]\" in the apaa_jax folder, or pip install \"tensorboardX>=2.6\"; or "
+        "train with log='none' (--log none)")
+    assert f"error: {api}" in err
+    assert not (tmp_path / "api").exists()
 
 
 @pytest.mark.parametrize("text, suffix, message", [

@@ -5,21 +5,17 @@
 - :mod:`apaa_jax.adapters.gymnax`: :class:`~apaa_jax.adapters.gymnax.AUVSalvageGymnax`, a
   gymnax ``Environment`` over the whole team (joint action, team reward).
 
-Both need the optional ``ecosystem`` extra (``pip install 'apaa_jax[ecosystem]'``); this
-package imports neither library until one of its modules is imported.
+Both need the optional ``ecosystem`` extra (``pip install -e ".[ecosystem]"`` in a clone);
+this package imports neither library until one of its modules is imported, and a missing one
+raises :class:`~apaa_jax.env.extras.MissingExtra` (an ``ImportError``) naming the extra.
 """
 
 from __future__ import annotations
 
-import importlib
+from apaa_jax.env import extras
 
 
 def require(module: str, package: str):
-    """Import ``module`` (from the pip package ``package``) or raise a clear ImportError."""
-    try:
-        return importlib.import_module(module)
-    except ImportError as err:
-        raise ImportError(
-            f"apaa_jax.adapters needs the '{package}' package: install the 'ecosystem' extra "
-            f"(pip install 'apaa_jax[ecosystem]') or pip install {package}"
-        ) from err
+    """Import ``module`` (from the pip package ``package``) or raise
+    :class:`~apaa_jax.env.extras.MissingExtra` naming the ``ecosystem`` extra."""
+    return extras.require(module, "ecosystem", "apaa_jax.adapters", package=package)

@@ -43,11 +43,12 @@ class ArgumentError(ValueError):
 def _params(args):
     """The ``EnvParams`` whose current is sampled."""
     from apaa_jax.env.current import DoubleGyre
+    from apaa_jax.env.extras import MissingExtra
     from apaa_jax.env.scenario_io import ScenarioError, resolve_scenario
 
     try:
         params = resolve_scenario(args.scenario, args.seed)
-    except ScenarioError as err:
+    except (ScenarioError, MissingExtra) as err:
         raise ArgumentError(str(err)) from None
     if args.region is not None:
         params = params.replace(region=float(args.region))
@@ -98,9 +99,10 @@ def sample(args):
 
 def make_dataset(args):
     """The ``xarray.Dataset`` of ``args`` (see the module docstring)."""
-    import xarray as xr
-
     from apaa_jax.env.current_io import EARTH_RADIUS
+    from apaa_jax.env.extras import require
+
+    xr = require("xarray", "ocean", "make_current_file (writing NetCDF)")
 
     x, y, times, uv = sample(args)
     uname, vname = NAMES[args.names]
@@ -198,11 +200,12 @@ def main(argv=None) -> int:
             raise ArgumentError(f"'{out}' exists; pass --overwrite to replace it")
         if args.noise < 0 or args.depth < 1 or args.margin < 0:
             raise ArgumentError("--noise must be >= 0, --depth >= 1 and --margin >= 0")
+        from apaa_jax.env.extras import MissingExtra
+
         try:
             ds = make_dataset(args)
-        except ImportError:
-            raise ArgumentError("writing NetCDF needs xarray and a NetCDF engine: "
-                                "pip install -e \".[ocean]\"") from None
+        except MissingExtra as err:
+            raise ArgumentError(str(err)) from None
     except ArgumentError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -368,7 +368,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _dispatch(args) -> int:
-    """Run the command; a usage or input error is one line on stderr and exit status 2."""
+    """Run the command; a usage or input error, or a missing extra, is one line on stderr
+    and exit status 2."""
+    from apaa_jax.env.extras import MissingExtra
     from apaa_jax.env.scenario_io import ScenarioError
     from apaa_jax.training.checkpoint import CheckpointError
     from apaa_jax.training.rundir import RunDirError
@@ -376,7 +378,8 @@ def _dispatch(args) -> int:
     module, function = COMMANDS[args.command]
     try:
         status = getattr(importlib.import_module(module), function)(args)
-    except (UsageError, ScenarioError, CheckpointError, RunDirError, ValueError) as err:
+    except (UsageError, ScenarioError, CheckpointError, RunDirError, ValueError,
+            MissingExtra) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     return status if type(status) is int else 0  # reproduce: 1 when a seed differs

@@ -27,11 +27,12 @@ def run_train(args):
     if config.network == "attention":
         return _train_generalist(config, params, args)
     if config.log == "tensorboard":
+        from apaa_jax.env.extras import MissingExtra
         from apaa_jax.training.tensorboard import check_available
 
         try:
             check_available()
-        except RuntimeError as err:
+        except MissingExtra as err:
             raise UsageError(str(err)) from None
     out = Path(args.out) if args.out else default_run_dir(config.algo)
     args.out = str(out)  # the resume command printed on Ctrl-C names it

@@ -3,11 +3,14 @@
 ``parse_current`` turns the object into ``(current_model, EnvParams.current)``;
 ``current_to_dict`` is its inverse. Gridded fields are read with xarray, imported only when a
 ``grid`` model is asked for (``pip install -e ".[ocean]"``). ``docs/currents.md`` documents
-every rule; each failure is a :class:`~apaa_jax.env.errors.ScenarioError` naming the field.
+every rule; each failure is a :class:`~apaa_jax.env.errors.ScenarioError` naming the field,
+except a missing xarray or NetCDF engine: :class:`~apaa_jax.env.extras.MissingExtra` (an
+``ImportError``) naming the ``ocean`` extra.
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import warnings
@@ -19,6 +22,7 @@ import numpy as np
 
 from apaa_jax.env.current import CURRENT_MODELS, DoubleGyre, GridCurrent, MovingEddies
 from apaa_jax.env.errors import ScenarioError
+from apaa_jax.env.extras import MissingExtra, require
 
 EARTH_RADIUS = 6_371_000.0
 """Mean Earth radius [m] of the local equirectangular projection of lon/lat grids."""
@@ -145,15 +149,23 @@ def _velocities(value, num_eddies: int) -> np.ndarray:
 # ----------------------------------------------------------------------------- NetCDF grids
 
 
+GRID_READER = "the 'grid' current model (NetCDF files)"
+"""What needs the ``ocean`` extra, as :class:`~apaa_jax.env.extras.MissingExtra` says it."""
+
+
 def _import_xarray():
-    try:
-        import xarray
-    except ImportError:
-        raise ScenarioError(
-            "the 'grid' current model reads NetCDF files with xarray, which is not installed; "
-            "install the ocean extra: pip install -e \".[ocean]\""
-        ) from None
-    return xarray
+    return require("xarray", "ocean", GRID_READER)
+
+
+def _no_netcdf4_engine() -> bool:
+    """Neither engine of the ``ocean`` extra that reads NetCDF4 (h5netcdf, netCDF4) imports."""
+    for module in ("h5netcdf", "netCDF4"):
+        try:
+            importlib.import_module(module)
+            return False
+        except ImportError:
+            continue
+    return True
 
 
 def _resolve(path_value, base_dir) -> Path:
@@ -284,6 +296,8 @@ def load_grid(obj: dict, *, region: float, base_dir=None) -> GridCurrent:
     try:
         ds = xr.open_dataset(path)
     except Exception as err:  # noqa: BLE001 - every engine has its own error types
+        if _no_netcdf4_engine():  # xarray is there, but nothing to read NetCDF4 with
+            raise MissingExtra("ocean", "h5netcdf", GRID_READER) from None
         _fail("path", f"names a file that cannot be read as NetCDF: '{path}': {err}")
     with ds:
         uname, vname = _pick_variables(ds, obj)

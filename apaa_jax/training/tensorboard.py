@@ -16,21 +16,22 @@ from pathlib import Path
 
 import numpy as np
 
-EXTRA_HINT = ("TrainConfig.log='tensorboard' needs the tensorboardX package: install the "
-              "'tensorboard' extra (pip install 'apaa_jax[tensorboard]') or use --log none")
+from apaa_jax.env.extras import require
+
+
+def _tensorboardx(module: str = "tensorboardX"):
+    return require(module, "tensorboard", "TrainConfig.log='tensorboard' (train --log "
+                   "tensorboard)", "or train with log='none' (--log none)")
 
 
 def _summary_writer():
-    try:
-        from tensorboardX import SummaryWriter
-    except ImportError:
-        raise RuntimeError(EXTRA_HINT) from None
-    return SummaryWriter
+    return _tensorboardx().SummaryWriter
 
 
 def check_available() -> None:
-    """Raise the error naming the ``tensorboard`` extra if tensorboardX is missing (before a
-    run starts, not after its first chunk)."""
+    """Raise :class:`~apaa_jax.env.extras.MissingExtra` (an ``ImportError``) naming the
+    ``tensorboard`` extra if tensorboardX is missing (before a run starts, not after its
+    first chunk)."""
     _summary_writer()
 
 
@@ -87,7 +88,7 @@ def read_scalars(logdir) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """``{tag: (steps, values)}`` of every scalar in the event files under ``logdir`` (one
     seed's directory), in file order; a step written again after a purge replaces the old
     one, as TensorBoard shows it."""
-    from tensorboardX.proto import event_pb2
+    event_pb2 = _tensorboardx("tensorboardX.proto.event_pb2")
 
     by_tag: dict[str, dict[int, float]] = {}
     for path in sorted(Path(logdir).glob("events.out.tfevents.*")):
