@@ -82,11 +82,32 @@ def tiny_runs(compile_cache, tmp_path_factory):
     its first chunk and resumed."""
     root = tmp_path_factory.mktemp("generalist")
     config = TrainConfig(**TINY, imitation_iterations=4, ppo_iterations=2)
-    full = run_generalist(config, paper_params(), root / "full", progress=False)
+    said = {"full": [], "part": [], "resumed": []}  # what each run's log printed
+    full = run_generalist(config, paper_params(), root / "full", progress=False,
+                          log=said["full"].append)
     # With the progress bar on, as the CLI runs it.
-    part = run_generalist(config, paper_params(), root / "part", progress=True, max_wall_s=0.0)
-    resumed = run_generalist(config, paper_params(), root / "part", resume=True, progress=False)
+    part = run_generalist(config, paper_params(), root / "part", progress=True, max_wall_s=0.0,
+                          log=said["part"].append)
+    resumed = run_generalist(config, paper_params(), root / "part", resume=True, progress=False,
+                             log=said["resumed"].append)
+    (root / "said.json").write_text(json.dumps(said))
     return config, root, full, part, resumed
+
+
+def test_compiling_is_announced_and_timed(tiny_runs):
+    config, root, full, *_ = tiny_runs
+    said = json.loads((root / "said.json").read_text())
+    # The first run compiles the imitation chunk (before the bar) and then the PPO chunk;
+    # the same config again in the process reuses both programs and says nothing of it.
+    lines = said["full"]
+    assert [re.sub(r"in \d+\.\d s", "in X s", x) for x in lines] == [
+        "compiling the generalist's imitation program (2-iteration chunks) ...",
+        "compiled the generalist's imitation program in X s",
+        "compiling the generalist's ppo program (2-iteration chunks) ...",
+        "compiled the generalist's ppo program in X s"]
+    took = [float(re.search(r"in (\d+\.\d) s", x).group(1)) for x in lines[1::2]]
+    assert sum(took) == pytest.approx(full["compile_s"], abs=0.1)
+    assert not any(x.startswith("compil") for x in said["part"] + said["resumed"])
 
 
 def test_run_directory_and_resume_is_exact(tiny_runs):

@@ -174,3 +174,15 @@ def test_summary_timeline_holds_compile_time_once(runs):
     # The run's wall time also holds the final evaluation, after the last chunk.
     assert line["episode"] == [8] and 0 < line["wall_s"][0] <= summary["wall_s"]
     assert line["compile_s_at"] == [[8, summary["compile_s"]]]
+
+
+def test_compiling_is_announced_before_the_run_and_timed(runs):
+    base, _ = runs
+    # The tensorboard run's config is new to the process, so it compiles its one chunk
+    # length (2 iterations of E = 4); its lines come first, before anything is trained.
+    lines = (base / "tb.stdout").read_text().splitlines()
+    summary = json.loads((base / "tb" / "summary.json").read_text())
+    assert lines[0] == "compiling the training program (2-iteration chunks, 2 seeds) ..."
+    assert lines[1] == f"compiled the training program in {summary['compile_s']:.1f} s"
+    assert lines[2].startswith("trained 8 episodes x 2 seeds")
+    assert sum(x.startswith("compil") for x in lines) == 2  # and once only

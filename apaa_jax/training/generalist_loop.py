@@ -166,20 +166,33 @@ def _run_generalist(config, env_params, out, resume, overwrite, progress, log,
             ck.save(int(gs.iteration), gs)
         ck.close()
         interrupt.stop_here(int(gs.iteration), total_it, "iteration")
-    bar = Bar(total_it, initial=int(gs.iteration), unit="it", enabled=progress,
-              desc=f"generalist {config.algo}")
     t_start = time.perf_counter()
     compile_s = 0.0
+
+    def compile_chunk(phase: str, k: int) -> None:
+        """Compile the ``phase`` chunk of ``k`` iterations, saying so before and how long it
+        took after (it can take a while, with nothing else on screen)."""
+        nonlocal compile_s
+        log(f"compiling the generalist's {phase} program ({k}-iteration chunks) ...")
+        t_c = time.perf_counter()
+        fns[(phase, k)] = jax.jit(lambda s, k=k, im=phase == "imitation": train.chunk(s, k, im)
+                                  ).lower(gs).compile()
+        took = time.perf_counter() - t_c
+        compile_s += took
+        log(f"compiled the generalist's {phase} program in {took:.1f} s")
+
     last = {}
     stopped = None
     todo = chunks[done_chunks:]
+    # The first chunk compiles before the bar is drawn, so its lines come first.
+    if todo and tuple(todo[0]) not in fns:
+        compile_chunk(*todo[0])
+    bar = Bar(total_it, initial=int(gs.iteration), unit="it", enabled=progress,
+              desc=f"generalist {config.algo}")
     for index, (phase, k) in enumerate(todo):
         key = (phase, k)
-        if key not in fns:
-            t_c = time.perf_counter()
-            fns[key] = jax.jit(lambda s, k=k, im=phase == "imitation": train.chunk(s, k, im)
-                               ).lower(gs).compile()
-            compile_s += time.perf_counter() - t_c
+        if key not in fns:  # the next phase, or a shorter last chunk
+            compile_chunk(phase, k)
         gs, logs = fns[key](gs)
         logs = jax.device_get(logs)
         ev = jax.device_get(eval_fn(gs.params))

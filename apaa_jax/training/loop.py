@@ -223,11 +223,27 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
             ck.save(done, rs)
         ck.close()
         interrupt.stop_here(done * E, total * E)
-    bar = Bar(total * E, initial=done * E, unit="ep", enabled=progress,
-              desc=f"{config.algo} x{S} seed{'' if S == 1 else 's'}")
     explores = config.algo != "ppo"  # PPO samples its policy: no epsilon to show
     t_start = time.perf_counter()
     compile_s = 0.0
+
+    def compile_chunk(k: int) -> None:
+        """Compile the ``k``-iteration chunk, saying so before and how long it took after
+        (it can take a while, with nothing else on screen); only host time is measured."""
+        nonlocal compile_s
+        log(f"compiling the training program ({k}-iteration chunks, "
+            f"{S} seed{'' if S == 1 else 's'}) ...")
+        t_c = time.perf_counter()
+        chunk_fn(progs, config, k, rs, pl)
+        took = time.perf_counter() - t_c
+        compile_s += took
+        log(f"compiled the training program in {took:.1f} s")
+
+    # The first chunk compiles before the bar is drawn, so its lines come first.
+    if done < total and min(K, total - done) not in chunk_fns:
+        compile_chunk(min(K, total - done))
+    bar = Bar(total * E, initial=done * E, unit="ep", enabled=progress,
+              desc=f"{config.algo} x{S} seed{'' if S == 1 else 's'}")
     # Wall and compile time of earlier segments of this run (before an interruption).
     timing_path = out / "timing.json"
     before = json.loads(timing_path.read_text()) if resume and timing_path.exists() else {}
@@ -239,10 +255,8 @@ def _run_training(config, env_params, out_dir, resume, overwrite, progress, log,
     while done < total:
         k = min(K, total - done)
         t0 = time.perf_counter()
-        if k not in chunk_fns:
-            t_c = time.perf_counter()
-            chunk_fn(progs, config, k, rs, pl)
-            compile_s += time.perf_counter() - t_c
+        if k not in chunk_fns:  # a shorter last chunk
+            compile_chunk(k)
             t0 = time.perf_counter()
         rs, outs = chunk_fns[k](rs)
         outs = layout.select(pl.to_host(outs))
