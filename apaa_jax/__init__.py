@@ -6,7 +6,8 @@ The names a researcher needs, importable from the package itself (loaded on firs
 
 Scenarios
     ``paper_params()``: the paper's scenario (Tables 6-8) as ``EnvParams``;
-    ``random_params(key, config)``: a random scenario (Sec. 6.1);
+    ``random_params(key, config)``: a random scenario (Sec. 6.1) of a
+    ``RandomScenarioConfig(num_auvs=..., num_targets=...)``;
     ``load_scenario(path)``: a scenario JSON file.
 Policies and episodes
     ``POLICIES``: name -> ``policy(key, state, params)`` (the classical allocators and the
@@ -22,6 +23,10 @@ Training
     the host loop with logs, checkpoints and resume, returning a ``RunResult``;
     ``load_run(dir)``: the same ``RunResult`` from a run directory;
     ``policy_from_run(dir_or_result, amended=True)``: a trained run's greedy policy.
+Errors
+    ``MissingExtra``: the ``ImportError`` of a feature whose optional extra (``ocean``,
+    ``ecosystem``, ``tensorboard``) is not installed; its message names the extra and the
+    pip commands.
 
 Packages: :mod:`apaa_jax.env` (the model: current, dynamics, rewards, observations),
 :mod:`apaa_jax.policies` (allocators), :mod:`apaa_jax.learners` (DDQN, PER, PPO-Clip,
@@ -52,6 +57,7 @@ _EXPORTS = {
     "evaluate_batch": "apaa_jax.play.evaluation",
     "beam_search": "apaa_jax.planning",
     "rollout": "apaa_jax.play.rollout",
+    "MissingExtra": "apaa_jax.env.extras",
 }
 """Public name -> the module that defines it."""
 

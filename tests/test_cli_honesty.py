@@ -27,7 +27,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from apaa_jax.analysis.intervals import band, feasible_range, format_stat, summarize
+from apaa_jax.analysis.intervals import (
+    band,
+    feasible_range,
+    format_mean_sd,
+    format_stat,
+    summarize,
+)
 from apaa_jax.analysis.ratios import format_share, share
 from apaa_jax.analysis.salvages import salvage_events
 from apaa_jax.analysis.windows import (
@@ -79,8 +85,11 @@ def test_summarize_below_five_samples_is_the_range_with_n():
     assert (s["method"], s["n"], s["lo"], s["hi"]) == ("min-max", 2, 0.2, 0.9)
     assert s["sd"] == pytest.approx(0.4949747)
     one = summarize([7.0])
-    assert (one["method"], one["lo"], one["hi"], one["sd"]) == ("single", 7.0, 7.0, 0.0)
+    # The sd of one sample is undefined: null in JSON, not 0.0; its formats leave it out.
+    assert (one["method"], one["lo"], one["hi"], one["sd"]) == ("single", 7.0, 7.0, None)
+    assert '"sd": null' in json.dumps(one)
     assert format_stat(one) == "7.0 (n=1)" and format_stat(s, 2) == "0.55 [0.20, 0.90]"
+    assert format_mean_sd(one) == "7.0" and format_mean_sd(s, 2) == "0.55 ± 0.49"
     none = summarize([np.nan])
     assert none["n"] == 0 and format_stat(none) == "never"
     # The t interval of these two samples would be 0.55 +- 4.45: far outside [0, 1].
@@ -220,6 +229,10 @@ def test_help_shows_every_default_and_own_texts():
         helps = {a.dest: a.help for a in subs[name]._actions}  # noqa: SLF001
         assert all(helps[d] for d in ("episodes", "envs", "seeds")), name
         assert "--seeds" in helps["seed"] and "--seed" in helps["seeds"], name
+    # The top-level --help says what rollout plays: trained policies too, not only allocators.
+    command = next(a for a in build_parser()._actions if a.dest == "command")  # noqa: SLF001
+    rollout = next(a.help for a in command._choices_actions if a.dest == "rollout")  # noqa: SLF001
+    assert "learned" in rollout and "run:DIR" in rollout and "non-learning" not in rollout
 
 
 def test_plots_choose_no_backend_on_import():
