@@ -191,3 +191,98 @@ def test_a_file_without_the_record_is_refused(recorded, tmp_path, capsys):
         (tmp_path / "unfinished" / "config.json").write_text(
             (recorded / "config.json").read_text())
         load_record(tmp_path / "unfinished")
+
+
+# ------------------------------------------------------------------ verdicts across setups
+
+def test_prediction_interval_hand_computed():
+    from apaa_jax.workflows.reproduce import prediction_interval
+
+    # 1..5: mean 3, sd 1.581139, t(0.975, 4) = 2.776445, sqrt(1 + 1/5) = 1.095445:
+    # half width 4.808944.
+    lo, hi = prediction_interval([1.0, 2.0, 3.0, 4.0, 5.0], 0.95)
+    assert lo == pytest.approx(3 - 4.808944, rel=1e-6) and hi == pytest.approx(3 + 4.808944, rel=1e-6)
+    with pytest.raises(ValueError, match="at least 2"):
+        prediction_interval([1.0], 0.95)
+
+
+def _record(finals, provenance=None):
+    seeds = [{"seed": i, "final": {"tcr": v}, "last_eval": {}} for i, v in enumerate(finals)]
+    run = {"seeds": seeds, **({"provenance": provenance} if provenance else {})}
+    return {"source": "rec", "runs": {"ddqn": run}}
+
+
+def _row(now_tcr, identical=False, differences=("CPU model 'Xeon' -> 'EPYC'",)):
+    return {"algo": "ddqn", "seed": 0, "identical": identical, "now": {"final": {"tcr": now_tcr}},
+            "provenance_differences": list(differences)}
+
+
+@pytest.mark.parametrize("now, verdict, status", [
+    (7.0, "consistent", 3),      # inside [-1.81, 7.81]
+    (8.0, "inconsistent", 1),    # outside it
+    (-1.5, "consistent", 3),
+    (-2.0, "inconsistent", 1),
+])
+def test_judge_on_another_setup_is_the_recorded_distribution(now, verdict, status):
+    from apaa_jax.workflows.reproduce import exit_status, judge
+
+    rows = judge(_record([1, 2, 3, 4, 5], {"cpu_model": "Xeon"}), [_row(now)])
+    assert rows[0]["verdict"] == verdict and exit_status(rows) == status
+    if verdict == "inconsistent":
+        assert "final.tcr" in rows[0]["why"] and "outside" in rows[0]["why"]
+
+
+def test_judge_corrects_for_the_numbers_compared():
+    from apaa_jax.workflows.reproduce import judge, prediction_interval
+
+    # Two re-run seeds: each interval at 1 - 0.05 / 2, wider than the 95 % one.
+    _, hi95 = prediction_interval([1, 2, 3, 4, 5], 0.95)
+    _, hi975 = prediction_interval([1, 2, 3, 4, 5], 0.975)
+    between = (hi95 + hi975) / 2
+    rows = judge(_record([1, 2, 3, 4, 5], {"cpu_model": "Xeon"}), [_row(between), _row(3.0)])
+    assert [r["verdict"] for r in rows] == ["consistent", "consistent"]
+    alone = judge(_record([1, 2, 3, 4, 5], {"cpu_model": "Xeon"}), [_row(between)])
+    assert alone[0]["verdict"] == "inconsistent"
+
+
+def test_judge_same_setup_or_no_distribution_is_inconsistent():
+    from apaa_jax.workflows.reproduce import exit_status, judge
+
+    same = judge(_record([1, 2, 3, 4, 5], {"cpu_model": "EPYC"}), [_row(3.0, differences=())])
+    assert same[0]["verdict"] == "inconsistent" and "recorded setup" in same[0]["why"]
+    one = judge(_record([3.0], {"cpu_model": "Xeon"}), [_row(3.0)])
+    assert one[0]["verdict"] == "inconsistent" and "no distribution" in one[0]["why"]
+    ok = judge(_record([1, 2], {"cpu_model": "Xeon"}), [_row(3.0, identical=True)])
+    assert ok[0]["verdict"] == "bit-identical" and exit_status(ok) == 0
+
+
+def test_setup_differences_leave_out_noise():
+    from apaa_jax.workflows.reproduce import setup_differences
+
+    stored = {"cpu_model": "Intel Xeon", "xla_flags": None, "jaxlib": "0.10.2"}
+    now = {"cpu_model": "AMD EPYC", "xla_flags": "--xla_cpu_use_fusion_emitters=false",
+           "jaxlib": "0.10.2", "threads": 2}
+    got = setup_differences(stored, now)
+    assert any("AMD EPYC" in d for d in got)
+    assert not any("unset" in d or "not recorded" in d for d in got), got
+    assert setup_differences(None, now) == []
+
+
+def test_another_setups_record_is_judged_by_its_distribution(recorded, tmp_path, capsys):
+    # compare stores the provenance once, at the top: reproduce reads it there, says how this
+    # setup differs before training, and judges seed 1 (not bit-identical: its recorded
+    # digest is changed) by the recorded seeds' distribution: consistent, exit status 3.
+    from apaa_jax.training.provenance import provenance
+
+    entry = load_record(recorded)["runs"]["ddqn"]
+    entry.pop("provenance", None)
+    entry["seeds"][1]["metrics_sha256"] = "0" * 64
+    setup = {**provenance(), "cpu_model": "Some Other CPU"}
+    path = tmp_path / "compare_results.json"
+    path.write_text(json.dumps({"algos": ["ddqn"], "command": ["compare"], "provenance": setup,
+                                "runs": {"ddqn": entry}}))
+    assert load_record(path)["runs"]["ddqn"]["provenance"] == setup
+    assert main(["reproduce", str(path), "--seeds", "1", "--no-progress"]) == 3
+    text = capsys.readouterr().out
+    assert "recorded on another setup" in text and "Some Other CPU" in text
+    assert "consistent:" in text and "1 more statistically consistent" in text

@@ -4,12 +4,20 @@ they come out bit-identical (:mod:`apaa_jax.workflows.reproduce`)."""
 from __future__ import annotations
 
 from apaa_jax.cli.common import UsageError
-from apaa_jax.workflows.reproduce import RecordError, format_table, load_record, reproduce
+from apaa_jax.workflows.reproduce import (
+    RecordError,
+    exit_status,
+    format_table,
+    load_record,
+    reproduce,
+)
 
 
 def run_reproduce(args) -> int:
-    """Exit status 0 if every chosen seed is bit-identical, 1 if one is not; a file without
-    the record is a usage error (status 2)."""
+    """Exit status 0 if every chosen seed is bit-identical; 3 if some are not, on another
+    setup, but every one is consistent with the recorded seeds' distribution; 1 if one is
+    inconsistent (or differs on the recorded setup); 2 for a file without the record
+    (:func:`~apaa_jax.workflows.reproduce.judge`)."""
     try:
         record = load_record(args.file)
         rows = reproduce(record, seeds=args.seeds, algos=args.algos, out_dir=args.out,
@@ -20,5 +28,7 @@ def run_reproduce(args) -> int:
         print("recorded command: python experiments/run.py " + " ".join(record["command"]))
     print(format_table(rows))
     same = sum(r["identical"] for r in rows)
-    print(f"{same} of {len(rows)} seed runs bit-identical to '{record['source']}'")
-    return 0 if same == len(rows) else 1
+    consistent = sum(r["verdict"] == "consistent" for r in rows)
+    print(f"{same} of {len(rows)} seed runs bit-identical to '{record['source']}'"
+          + (f", {consistent} more statistically consistent with it" if consistent else ""))
+    return exit_status(rows)

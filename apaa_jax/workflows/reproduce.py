@@ -18,8 +18,11 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from apaa_jax.training.fingerprint import compare_fingerprints, seed_fingerprints
 
@@ -63,6 +66,10 @@ def _compare_record(path: Path, data: dict) -> dict:
         for i, fp in enumerate(run["seeds"]):
             for key in ("seed", "metrics_sha256", "eval_sha256", "final", "last_eval"):
                 _need(fp, key, path, f"in runs.{algo}.seeds[{i}]")
+    if isinstance(data.get("provenance"), dict):
+        # compare stores the setup once for all its runs: each run was made on it.
+        for run in runs.values():
+            run.setdefault("provenance", data["provenance"])
     return {"source": str(path), "command": data.get("command"), "runs": runs}
 
 
@@ -141,7 +148,7 @@ def _pick(record: dict, seeds, algos) -> list[tuple[str, dict]]:
 
 
 def reproduce(record: dict, seeds=None, algos=None, out_dir=None, *, progress: bool = True,
-              log=print) -> list[dict]:
+              log=print, level: float = 0.95) -> list[dict]:
     """Train every chosen seed of ``record`` (:func:`load_record`) alone and compare it with
     the recorded fingerprint.
 
@@ -150,16 +157,23 @@ def reproduce(record: dict, seeds=None, algos=None, out_dir=None, *, progress: b
     ``seed_offset = s``, ``num_seeds = 1`` (and ``log = "none"``) into
     ``out_dir/<algo>-seed<s>`` (default: a temporary folder, removed after).
 
-    Returns one row per (algo, seed): ``{"algo", "seed", "recorded", "now", **comparison}``
-    (:func:`~apaa_jax.training.fingerprint.compare_fingerprints`), plus
-    ``"provenance_differences"`` where the record holds a provenance."""
+    Before training it logs how this setup differs from the recorded one
+    (:func:`setup_differences`). Returns one row per (algo, seed): ``{"algo", "seed",
+    "recorded", "now", **comparison}``
+    (:func:`~apaa_jax.training.fingerprint.compare_fingerprints`),
+    ``"provenance_differences"`` where the record holds a provenance, and the ``"verdict"``
+    of :func:`judge` at ``level``."""
     from apaa_jax.env.scenario_io import params_from_dict
     from apaa_jax.training.config import TrainConfig
     from apaa_jax.training.loop import run_training
-    from apaa_jax.training.provenance import provenance, provenance_differences
+    from apaa_jax.training.provenance import provenance
 
     chosen = _pick(record, seeds, algos)
-    here = None
+    here = provenance()
+    for algo in dict.fromkeys(a for a, _ in chosen):
+        changed = setup_differences(record["runs"][algo].get("provenance"), here)
+        if changed:
+            log(f"[{algo}] recorded on another setup: " + "; ".join(changed))
     rows = []
     with contextlib.ExitStack() as stack:
         base = Path(out_dir) if out_dir is not None else Path(
@@ -182,10 +196,104 @@ def reproduce(record: dict, seeds=None, algos=None, out_dir=None, *, progress: b
             row = {"algo": algo, "seed": s, "recorded": fp, "now": now,
                    **compare_fingerprints(fp, now)}
             if "provenance" in run:
-                here = here or provenance()
-                row["provenance_differences"] = provenance_differences(run["provenance"], here)
+                row["provenance_differences"] = setup_differences(run["provenance"], here)
             rows.append(row)
+    return judge(record, rows, level=level)
+
+
+NOISE = ("not recorded", "unset -> ", " -> unset")
+"""Setup differences that say nothing about the numbers: a key one record lacks, or a flag
+unset on one side (its default) and named on the other."""
+
+
+def setup_differences(stored, now) -> list[str]:
+    """How setup ``now`` differs from the recorded one (CPU, ISA flags, versions, XLA flags,
+    threads: :func:`~apaa_jax.training.provenance.provenance_differences`), without the
+    entries in :data:`NOISE`; empty where the record holds no provenance."""
+    from apaa_jax.training.provenance import provenance_differences
+
+    if not stored:
+        return []
+    return [d for d in provenance_differences(stored, now) if not any(n in d for n in NOISE)]
+
+
+VERDICTS = {"bit-identical": 0, "consistent": 3, "inconsistent": 1}
+"""``reproduce``'s exit status for the worst verdict of its rows (2: a usage error)."""
+
+
+def prediction_interval(values, level: float) -> tuple[float, float]:
+    """Where one new draw from the distribution of ``values`` lies with probability
+    ``level``: ``mean ± t(1 - (1 - level) / 2, n - 1) * sd * sqrt(1 + 1/n)`` (normal
+    samples, ``sd`` with ``ddof = 1``, ``scipy.stats.t``). Needs ``n >= 2``."""
+    from scipy import stats
+
+    x = np.asarray(values, float)
+    n = x.size
+    if n < 2:
+        raise ValueError(f"a prediction interval needs at least 2 values, got {n}")
+    half = float(stats.t.ppf(0.5 + level / 2, n - 1) * x.std(ddof=1) * math.sqrt(1 + 1 / n))
+    return float(x.mean()) - half, float(x.mean()) + half
+
+
+def judge(record: dict, rows: list[dict], level: float = 0.95) -> list[dict]:
+    """Each row's ``"verdict"`` (and ``"why"``):
+
+    - ``bit-identical``: every logged number of the seed agrees to the bit;
+    - ``consistent``: not bit-identical, on a setup that differs from the recorded one, and
+      every final level and last evaluation of every re-run seed lies inside the recorded
+      seeds' ``level`` prediction interval (:func:`prediction_interval`), Bonferroni-
+      corrected over the numbers compared (each interval at ``1 - (1 - level) / m`` for
+      ``m`` numbers), i.e. a draw from the recorded distribution;
+    - ``inconsistent``: anything else: outside an interval, fewer than 2 recorded seeds to
+      compare with, or not bit-identical on the recorded setup itself (the same program on
+      the same inputs must give the same bits there).
+    """
+    for row in rows:
+        row["verdict"], row["why"] = "bit-identical", ""
+    by_algo: dict = {}
+    for row in rows:
+        if not row["identical"]:
+            by_algo.setdefault(row["algo"], []).append(row)
+    for algo, bad in by_algo.items():
+        run = record["runs"][algo]
+        if "provenance" in run and not bad[0].get("provenance_differences"):
+            for row in bad:
+                row["verdict"] = "inconsistent"
+                row["why"] = "not bit-identical on the recorded setup"
+            continue
+        recorded = run["seeds"]
+        fields = [(part, name) for part in ("final", "last_eval")
+                  for name in sorted(recorded[0].get(part) or {})]
+        if len(recorded) < 2 or not fields:
+            for row in bad:
+                row["verdict"] = "inconsistent"
+                row["why"] = f"the record holds {len(recorded)} seed(s) of {algo}: no distribution"
+            continue
+        each = 1 - (1 - level) / (len(fields) * len(bad))
+        for row in bad:
+            outside = []
+            for part, name in fields:
+                values = [fp[part][name] for fp in recorded]
+                got = (row["now"].get(part) or {}).get(name)
+                lo, hi = prediction_interval(values, each)
+                if got is None or not lo <= got <= hi:
+                    outside.append(f"{part}.{name} {got:.6g} outside [{lo:.6g}, {hi:.6g}]"
+                                   if got is not None else f"{part}.{name} missing")
+            row["verdict"] = "inconsistent" if outside else "consistent"
+            row["why"] = ("; ".join(outside) if outside else
+                          f"{len(fields)} numbers inside the recorded {len(recorded)} seeds' "
+                          f"{level:.0%} prediction intervals (Bonferroni)")
     return rows
+
+
+def exit_status(rows: list[dict]) -> int:
+    """The worst verdict's status (:data:`VERDICTS`): 1 if any is inconsistent, else 3 if
+    any is only consistent, else 0."""
+    verdicts = {r["verdict"] for r in rows}
+    for v in ("inconsistent", "consistent"):
+        if v in verdicts:
+            return VERDICTS[v]
+    return 0
 
 
 def _default_window(config) -> int:
@@ -212,6 +320,8 @@ def format_table(rows: list[dict]) -> str:
                 logs = [n for n, same in (("metrics.csv", r["metrics_identical"]),
                                           ("eval.csv", r["eval_identical"])) if not same]
                 verdict += " (" + ", ".join(logs) + " differ)"
+        if r.get("verdict") and r["verdict"] != "bit-identical":
+            verdict += f"; {r['verdict']}: {r['why']}"
         lines.append(f"| {r['algo']} | {r['seed']} | {verdict} |")
     notes = sorted({d for r in rows for d in r.get("provenance_differences", [])})
     if notes:
