@@ -295,7 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
             description="Re-run the config recorded in FILE for each chosen seed alone "
             "(seed_offset = s, one seed) and compare every logged number with the record: "
             "per seed, 'bit-identical' or the largest difference of the final levels and "
-            "the last evaluation. Exit status 0 if all are bit-identical, 1 if not.")
+            "the last evaluation. Exit status 0 if all are bit-identical; 3 if some are not, "
+            "on another setup, but all lie inside the recorded seeds' distribution; 1 if one "
+            "is inconsistent (docs/reproducibility.md).")
     p.add_argument("file", metavar="FILE",
                    help="a compare_results.json, or a train/sweep run directory (or its "
                    "summary.json)")
