@@ -121,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_args(p, "train", SEED_HELP)
     _add_training_size(p, 1)
     _add_set(p, "override a config field (repeatable), e.g. --set gamma=0.95; with "
-                   "--resume, --set episodes=N extends the run (default: none)")
+                "--resume, --set episodes=N extends the run (default: none)")
     p.add_argument("--config", default=None, metavar="FILE",
                    help="a TOML (.toml) or JSON (.json) table of config fields, e.g. lr = 0.002; "
                    "checked like --set, and a field it sets may not be set again by a flag or "
@@ -153,7 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_training_size(p, 10, "training episodes per seed of every algorithm (Table 4: "
                        "5000); a multiple of --envs")
     _add_set(p, "override a config field for every algorithm (repeatable; not algo, "
-                   "which --algos sets) (default: none)")
+                "which --algos sets) (default: none)")
     p.add_argument("--policy", action="append", metavar="P",
                    help="an extra policy row next to the allocators (repeatable): learned, "
                    "run:DIR, random, heading (default: none)")
@@ -180,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sizes", nargs="+", default=["3x5"],
                    help="scenario sizes AUVSxTARGETS, e.g. --sizes 2x3 3x5 8x12 (one table row each)")
     _add_set(p, "override a config field for every learner (repeatable; not algo or "
-                   "random_scenarios, which this command sets) (default: none)")
+                "random_scenarios, which this command sets) (default: none)")
     p.add_argument("--policy", action="append", metavar="P",
                    help="an extra policy row (repeatable): learned or run:DIR; random, heading "
                    "and the allocators are always there (default: none)")
@@ -216,7 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_training_size(p, 5, "training episodes per seed of every value (Table 4: 5000); a "
                        "multiple of --envs")
     _add_set(p, "override a config field for every value (repeatable; not algo or "
-                   "the studied field) (default: none)")
+                "the studied field) (default: none)")
     _add_out(p, required=True, help="study directory (resumed if interrupted)",
              overwrite="replace a study with other settings")
 
@@ -258,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_training_size(p, 8)
     p.add_argument("--workers", type=int, default=2, help="worker processes (each pinned to a core)")
     _add_set(p, "override a config field (repeatable; not num_seeds or seed_offset, "
-                   "which the sweep sets) (default: none)")
+                "which the sweep sets) (default: none)")
     _add_out(p, required=True, help="sweep directory", overwrite="replace results already in --out")
     p.add_argument("--resume", action="store_true", help="continue the sweep in --out")
     p.add_argument("--runtime", choices=["processes", "distributed"], default="processes",
