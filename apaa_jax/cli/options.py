@@ -208,7 +208,8 @@ def check_episodes_multiple(config, episodes_source: str, envs_source: str) -> N
                          f"train {hi}; ask for {near} episodes, or another --envs")
 
 
-SHIM = Path(__file__).resolve().parents[2] / "experiments" / "run.py"
+_CHECKOUT = Path(__file__).resolve().parents[2]
+SHIM = _CHECKOUT / "experiments" / "run.py"
 """The repository's documented entry point; an installed package without the repository runs
 ``python -m apaa_jax.cli.run`` instead."""
 
@@ -217,7 +218,9 @@ def launcher(relative: bool = True) -> list[str]:
     """How this interpreter runs the CLI: ``[python, experiments/run.py]`` in a checkout
     (relative to the current directory where it can be, for commands shown to the user),
     else ``[python, -m, apaa_jax.cli.run]``."""
-    if not SHIM.exists():
+    # Only this checkout's shim: beside an installed package (site-packages) another
+    # project's `experiments/run.py` may stand.
+    if not (SHIM.exists() and (_CHECKOUT / "pyproject.toml").exists()):
         return [sys.executable, "-m", "apaa_jax.cli.run"]
     if not relative:
         return [sys.executable, str(SHIM)]

@@ -170,10 +170,14 @@ def reproduce(record: dict, seeds=None, algos=None, out_dir=None, *, progress: b
 
     chosen = _pick(record, seeds, algos)
     here = provenance()
+    # One line per distinct recorded setup (a compare record holds one for all its runs).
+    setups: dict = {}
     for algo in dict.fromkeys(a for a, _ in chosen):
-        changed = setup_differences(record["runs"][algo].get("provenance"), here)
+        changed = tuple(setup_differences(record["runs"][algo].get("provenance"), here))
         if changed:
-            log(f"[{algo}] recorded on another setup: " + "; ".join(changed))
+            setups.setdefault(changed, []).append(algo)
+    for changed, names in setups.items():
+        log(f"[{', '.join(names)}] recorded on another setup: " + "; ".join(changed))
     rows = []
     with contextlib.ExitStack() as stack:
         base = Path(out_dir) if out_dir is not None else Path(
