@@ -29,6 +29,7 @@ import pytest
 
 from apaa_jax.env import NUM_ACTIONS, EnvParams, load_scenario, make_scenario, obs_dim
 from tests.tiny import tiny_scenario
+from tests.trees import CROSS_PROGRAM_ATOL, CROSS_PROGRAM_RTOL
 
 jaxmarl_baselines = pytest.importorskip("jaxmarl.wrappers.baselines")
 gymnax_wrappers = pytest.importorskip("gymnax.wrappers")
@@ -111,10 +112,13 @@ def test_jaxmarl_unbatchified_actions_step_like_scalars(params, marl_steps):
     assert rec["reward"].shape == rec["done"].shape == (STEPS, num_actors)
     assert all(v.shape == (STEPS, num_actors) for v in rec["info"].values())
     # (1,)-shaped and scalar actions give the same steps: rewards, dones, infos, observations.
+    # Two copies of the step in one program, which XLA may fuse apart: floats within the
+    # cross-program tolerance (docs/testing.md); a wrong action moves them by far more.
     for leaf in jax.tree.leaves(diff):
-        assert float(np.max(leaf)) == 0.0
+        assert float(np.max(leaf)) <= CROSS_PROGRAM_ATOL
     for a in env.agents:
-        np.testing.assert_array_equal(obs_unb[a], obs_sca[a])
+        np.testing.assert_allclose(obs_unb[a], obs_sca[a], rtol=CROSS_PROGRAM_RTOL,
+                                   atol=CROSS_PROGRAM_ATOL)
     # Every env ended episodes (the auto-reset path ran with (1,) actions too).
     ended = np.asarray(rec["info"]["returned_episode"]).reshape(STEPS, NUM_ENVS, -1)
     assert ended.sum(axis=0).min() >= 2
@@ -186,8 +190,10 @@ def test_gymnax_wrappers_run_flat_actions_unchanged(params, flat_rollout):
     assert info["final_observation"].shape == (NUM_ENVS, STEPS, flat_dim)
     assert np.asarray(done).sum(axis=1).min() >= 2
     # The flat action is the joint action in mixed radix 17, AUV 0 the lowest digit.
-    np.testing.assert_array_equal(reward, jreward)
-    np.testing.assert_array_equal(obs, jobs.reshape(NUM_ENVS, STEPS, flat_dim))
+    # (The wrapped and the joint step are two copies in one program: within the tolerance.)
+    np.testing.assert_allclose(reward, jreward, rtol=CROSS_PROGRAM_RTOL, atol=CROSS_PROGRAM_ATOL)
+    np.testing.assert_allclose(obs, jobs.reshape(NUM_ENVS, STEPS, flat_dim),
+                               rtol=CROSS_PROGRAM_RTOL, atol=CROSS_PROGRAM_ATOL)
     # LogWrapper's returns are the episodes' TCR.
     ended = np.asarray(done)
     np.testing.assert_allclose(np.asarray(info["returned_episode_returns"])[ended],
