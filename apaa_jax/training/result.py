@@ -16,12 +16,14 @@ import numpy as np
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class RunResult:
-    """One finished (or stopped) run of the paper-network trainer (``network=mlp``).
+    """One finished (or stopped) run of either trainer (:attr:`trainer`).
 
-    ``metrics`` and ``evaluations`` hold the columns of ``metrics.csv`` and ``eval.csv`` as
-    NumPy arrays (``seed`` and ``episode`` as ints), with exactly the values those files hold
-    (the logs' 6 significant digits), so statistics computed from a result and from its run
-    directory agree to the bit. ``state`` is the final runner state, every leaf with a leading
+    ``metrics`` and ``evaluations`` hold a run's logs as NumPy columns (``seed``, ``episode``
+    and ``iteration`` as ints), with exactly the values those files hold (the logs' 6
+    significant digits), so statistics computed from a result and from its run directory
+    agree to the bit: for the paper trainer ``metrics.csv`` and ``eval.csv``, for the
+    generalist ``curve.csv`` (one row per seed and chunk, held-out columns included) and no
+    ``evaluations``. ``state`` is the final runner state, every leaf with a leading
     seed axis; ``train`` is the :func:`~apaa_jax.training.make_train.make_train` bundle that
     made it (its ``agent`` plays the state). ``summary`` is what ``summary.json`` holds.
     Results compare by identity (their arrays have no single truth value).
@@ -45,6 +47,8 @@ class RunResult:
     """The run directory, if the run has one."""
     meta: dict = dataclasses.field(default_factory=dict)
     """``config.json``'s ``meta`` (e.g. the scenario's name)."""
+    trainer: str = "paper"
+    """``"paper"`` (``make_train``, ``network=mlp``) or ``"generalist"``."""
 
     @property
     def num_seeds(self) -> int:

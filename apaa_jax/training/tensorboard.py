@@ -47,10 +47,12 @@ class EventLog:
                                flush_secs=3600) for s in range(num_seeds)]
 
     def add(self, kind: str, columns, rows) -> None:
-        """Rows of ``metrics.csv`` (``kind="train"``) or ``eval.csv`` (``"eval"``): values in
-        ``columns`` order, ``seed`` and ``episode`` among them."""
+        """Rows of a log (``metrics.csv`` as ``kind="train"``, ``eval.csv`` as ``"eval"``, a
+        generalist's ``curve.csv`` as ``"curve"``): values in ``columns`` order, ``seed`` and
+        the step (``episode``, else ``iteration``) among them."""
         names = list(columns)
-        i_seed, i_ep = names.index("seed"), names.index("episode")
+        i_seed = names.index("seed")
+        i_ep = names.index("episode" if "episode" in names else "iteration")
         for r in rows:
             w = self.writers[int(float(r[i_seed]))]
             step = int(float(r[i_ep]))

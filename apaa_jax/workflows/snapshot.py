@@ -38,7 +38,7 @@ def state_after(result, episodes: int):
     K, done, target, ours = config.chunk_iterations, 0, episodes // E, []
     while done < target:
         k = min(K, target - done)
-        rs, outs = chunk_fn(progs, config, k, rs, pl)(rs)
+        rs, outs = chunk_fn(config, result.env_params, k, rs, pl)(rs)
         outs = layout.select(pl.to_host(outs))
         ours += list(format_rows(training_rows(outs["metrics"], outs["epsilon"], done * E)))
         done += k
