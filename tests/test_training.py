@@ -338,14 +338,18 @@ def test_a_rerun_in_the_process_reuses_its_programs(fresh_run, tmp_path):
     for name in ("metrics.csv", "eval.csv"):
         assert (tmp_path / "b" / name).read_bytes() == (fresh_run[0] / name).read_bytes()
     pl = LocalPlacement()
-    same = loop._programs(CFG, tiny_params(), pl)  # an equal scenario, built anew
+    same = loop.programs(CFG, tiny_params(), pl)  # an equal scenario, built anew
     assert same["train"] is first.train
-    assert loop._programs(dataclasses.replace(CFG, lr=2e-3), PARAMS, pl)["train"] is not first.train
-    assert loop._programs(CFG, tiny_params(max_steps=21), pl)["train"] is not first.train
+    # Which seeds and how many do not enter a block's program: a seed re-run alone (reproduce)
+    # or a sweep's share reuses it.
+    assert loop.programs(dataclasses.replace(CFG, num_seeds=CFG.num_seeds + 1, seed_offset=3),
+                         PARAMS, pl)["train"] is first.train
+    assert loop.programs(dataclasses.replace(CFG, lr=2e-3), PARAMS, pl)["train"] is not first.train
+    assert loop.programs(CFG, tiny_params(max_steps=21), pl)["train"] is not first.train
     flag = jax.config.read("jax_disable_most_optimizations")
     jax.config.update("jax_disable_most_optimizations", not flag)
     try:
-        assert loop._programs(CFG, PARAMS, pl)["train"] is not first.train
+        assert loop.programs(CFG, PARAMS, pl)["train"] is not first.train
     finally:
         jax.config.update("jax_disable_most_optimizations", flag)
 

@@ -6,7 +6,6 @@ from pathlib import Path
 
 from apaa_jax.cli import options
 from apaa_jax.cli.common import UsageError, default_run_dir, scenario_from_args
-from apaa_jax.reports.training import plot_generalist_run
 from apaa_jax.workflows.train import train_and_report
 
 
@@ -47,25 +46,19 @@ def run_train(args):
     return result
 
 
-def _train_generalist(config, params, args) -> dict:
+def _train_generalist(config, params, args):
     """``train`` with ``network=attention``: the generalist trainer on random scenarios."""
-    from apaa_jax.training.generalist_loop import run_generalist
+    from apaa_jax.workflows.train import train_generalist_and_report
 
     out = Path(args.out) if args.out else default_run_dir("generalist")
     args.out = str(out)  # the resume command printed on Ctrl-C names it
     limit = getattr(args, "max_minutes", None)
-    summary = run_generalist(config, params, out, resume=args.resume, overwrite=args.overwrite,
-                             progress=not args.no_progress,
-                             max_wall_s=None if limit is None else 60.0 * limit)
-    path = plot_generalist_run(out)
-    final = summary["final"]
-    held = ", ".join(f"{k[len('heldout_'):-len('_task_fraction')]} {v:.3f}"
-                     for k, v in final.items() if k.endswith("_task_fraction") and
-                     k.startswith("heldout_"))
-    print(f"trained {summary['iterations']} iterations, {summary['env_steps']:.3g} env steps in "
-          f"{summary['wall_s']:.0f} s (compile {summary['compile_s']:.0f} s)"
-          + (f"; stopped: {summary['stopped']}" if summary.get("stopped") else ""))
-    print(f"held-out task reward / max (greedy) by size: {held}")
-    print(f"wrote {out}/config.json, curve.csv, params.msgpack, summary.json and {path.name}; "
-          f"use it with --policy run:{out}")
-    return summary
+    result = train_generalist_and_report(config, params, out, resume=args.resume,
+                                         overwrite=args.overwrite,
+                                         progress=not args.no_progress,
+                                         max_wall_s=None if limit is None else 60.0 * limit)
+    if result.summary.get("stopped"):
+        print(f"stopped at iteration {result.summary['iterations']} (past --max-minutes "
+              f"{limit:g}); resume with: "
+              f"{options.command_line(['train', '--out', str(out), '--resume'])}")
+    return result

@@ -229,6 +229,12 @@ def plot_generalist_curve(curve: dict, references: dict, path, title: str | None
     """Held-out task reward / max and salvage rate against env steps, one colour per size,
     with the ``random`` floor (dotted) and ``coalition`` (dashed) on the same scenarios."""
     sizes = list(references)
+    if "seed" in curve and len(np.unique(curve["seed"])) > 1:
+        # Several seeds: the mean over seeds at each chunk end.
+        it = np.asarray(curve["iteration"])
+        ends = np.unique(it)
+        curve = {c: np.array([np.mean(np.asarray(v)[it == e]) for e in ends])
+                 for c, v in curve.items()}
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     steps = np.asarray(curve["env_steps"])
     imitation_end = steps[np.asarray(curve["phase"]) == 0]

@@ -307,7 +307,45 @@ def write_evaluation(result, ev: dict, run=None) -> dict:
     return out
 
 
-def plot_generalist_run(run: Path, path: Path | None = None) -> Path:
+def generalist_statistics(result) -> dict:
+    """``summary.json``'s ``heldout`` of a generalist run: per training size and held-out
+    metric, the interval over seeds of the final chunk's greedy value
+    (:func:`apaa_jax.analysis.intervals.summarize`, inside ``[0, 1]``)."""
+    curve = result.metrics
+    last = curve["iteration"] == curve["iteration"].max()
+    out = {}
+    for column in curve:
+        if column.startswith("heldout_"):
+            size, metric = column[len("heldout_"):].split("_", 1)
+            stat = summarize(np.asarray(curve[column])[last], 0.0, 1.0)
+            out.setdefault(size, {})[metric] = {
+                **stat, "label": f"per seed, greedy on the {result.config.eval_scenarios} "
+                                 f"held-out {size} scenarios after the last chunk"}
+    return {"heldout": out}
+
+
+def write_generalist_reports(result, say=print):
+    """``learning_curve.png`` and ``summary.json`` (the run's summary and
+    :func:`generalist_statistics`) of a generalist run; returns the result with the full
+    summary."""
+    out = Path(result.out_dir)
+    summary = {**result.summary, **generalist_statistics(result)}
+    write_json(out / "summary.json", summary)
+    path = plot_generalist_run(out, curve=result.metrics)
+    S = result.num_seeds
+    say(f"trained {summary['iterations']} iterations x {plural(S, 'seed')}, "
+        f"{summary['env_steps']:.3g} env steps per seed in {summary['wall_s']:.0f} s (compile "
+        f"{summary['compile_s']:.0f} s)")
+    for size, stats in summary["heldout"].items():
+        task = stats["task_fraction"]
+        say(f"held-out {size} task reward / max (greedy): {format_stat(task, 3)} "
+            f"({describe(task['method'], S)})")
+    say(f"wrote {out}/config.json, curve.csv, params.msgpack, summary.json and {path.name}; "
+        f"use it with --policy run:{out}")
+    return dataclasses.replace(result, summary=summary)
+
+
+def plot_generalist_run(run: Path, path: Path | None = None, curve: dict | None = None) -> Path:
     """``learning_curve.png`` (or ``path``) of a generalist run (its held-out references are
     computed and stored in ``references.json`` if missing)."""
     import json
@@ -329,6 +367,7 @@ def plot_generalist_run(run: Path, path: Path | None = None) -> Path:
     references = json.loads(ref_path.read_text())
     algo = stored["config"].get("algo", "ppo")
     path = run / "learning_curve.png" if path is None else path
-    plot_generalist_curve(metrics_log.read_csv(run / "curve.csv"), references, path,
-                          learner=algo.upper())
+    if curve is None:
+        curve = metrics_log.read_csv(run / "curve.csv")
+    plot_generalist_curve(curve, references, path, learner=algo.upper())
     return path

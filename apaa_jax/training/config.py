@@ -30,9 +30,6 @@ NOT_FOR_ATTENTION = {
     "per_alpha": "it has no prioritized replay", "per_beta0": "it has no prioritized replay",
     "per_beta1": "it has no prioritized replay", "per_eps": "it has no prioritized replay",
     "per_beta_episodes": "it has no prioritized replay",
-    "num_seeds": "it trains one seed per run", "seed_block": "it trains one seed per run",
-    "seed_offset": "it trains one seed per run", "seed_threads": "it trains one seed per run",
-    "log": "it logs curve.csv only",
 }
 """Fields the generalist trainer (``network=attention``) does not read, and why: set to
 anything but their default with that network they are refused, never silently ignored."""

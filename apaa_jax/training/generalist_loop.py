@@ -1,16 +1,17 @@
-"""The generalist trainer's host loop: compiled chunks, a held-out learning curve, the run
-directory, checkpoints and resume.
+"""The generalist trainer as a :class:`~apaa_jax.training.host.Program`: the attention
+policy's phases (the imitation warm start, then its learner), seeds in seed blocks, and a
+held-out learning curve.
 
-A run directory holds ``config.json`` (the :class:`TrainConfig` and the scenario constants),
-``curve.csv`` (one row per chunk: env steps, wall time, training and held-out metrics),
-``params.msgpack`` (the final network), ``summary.json`` and Orbax ``checkpoints/``.
-:func:`load_generalist` reads it back as a policy.
+A run directory holds ``config.json`` (the trainer, the :class:`TrainConfig`, the scenario
+constants, the seed layout, the provenance), ``curve.csv`` (one row per seed and chunk:
+training and held-out metrics), ``timing.json``, ``params.msgpack`` (the first seed's final
+network; with several seeds ``seed_params.msgpack`` holds every seed's), ``summary.json``,
+``references.json`` and Orbax ``checkpoints/``. :func:`load_generalist` reads the weights back.
 """
 
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import jax
@@ -19,7 +20,6 @@ from flax import serialization
 
 from apaa_jax.env.entities import entity_observation
 from apaa_jax.env.environment import reset
-from apaa_jax.env.scenario_io import params_to_dict
 from apaa_jax.play.evaluation import (
     evaluate_batch,
     evaluate_jit,
@@ -28,9 +28,7 @@ from apaa_jax.play.evaluation import (
     scenario_batch,
 )
 from apaa_jax.policies import CLASSICAL
-from apaa_jax.progress import Bar
-from apaa_jax.training import interrupt, metrics_log, rundir
-from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
+from apaa_jax.training.checkpoint import CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.generalist import (
     make_generalist_train,
@@ -38,20 +36,24 @@ from apaa_jax.training.generalist import (
     network_policy,
     size_template,
 )
-from apaa_jax.training.program_cache import PROGRAM_CACHE_SIZE, ProgramCache
-from apaa_jax.training.provenance import provenance
+from apaa_jax.training.host import Program, run
+from apaa_jax.training.placement import LocalPlacement
+from apaa_jax.training.result import RunResult
 from apaa_jax.training.resume import RESUMABLE_GENERALIST
 from apaa_jax.training.rundir import RunDirError
 
-CURVE_COLUMNS_BASE = ("iteration", "phase", "env_steps", "episodes", "wall_s", "train_salvage_rate",
-                      "train_task_fraction", "reward")
+CURVE_COLUMNS_BASE = ("seed", "iteration", "phase", "env_steps", "episodes",
+                      "train_salvage_rate", "train_task_fraction", "reward")
 """Columns of ``curve.csv`` before the learner's own (its ``log_fields``: PPO's losses and
-entropy, or DDQN's TD loss and epsilon) and the held-out ones (``heldout_<size>_<metric>``)."""
+entropy, or DDQN's TD loss and epsilon) and the held-out ones (``heldout_<size>_<metric>``).
+``phase`` is 0 for the imitation warm start and 1 for the learner; wall time is in
+``timing.json``, so the curve holds only numbers a re-run reproduces."""
 PARAMS_FILE = "params.msgpack"
-"""The final network parameters (``flax.serialization``)."""
-_OWN_FILES = ("config.json", "curve.csv", "summary.json", "references.json", PARAMS_FILE)
-
-
+"""The first seed's final network parameters (``flax.serialization``)."""
+SEED_PARAMS_FILE = "seed_params.msgpack"
+"""Every seed's final parameters, stacked along a leading seed axis (runs of 2+ seeds)."""
+HELDOUT_METRICS = ("salvage_rate", "task_fraction")
+"""The held-out numbers of the learning curve, per size."""
 REFERENCE_POLICIES = ("random", "coalition")
 """The floor and the best classical allocator, drawn beside the learning curve."""
 
@@ -65,7 +67,7 @@ def heldout_batches(train, count: int) -> dict:
 def _fractions(metrics, batch) -> dict:
     """Mean salvage rate and task reward / max of one batch's episode metrics."""
     per = per_scenario(metrics, batch)
-    return {k: float(np.mean(per[k])) for k in ("salvage_rate", "task_fraction")}
+    return {k: float(np.mean(per[k])) for k in HELDOUT_METRICS}
 
 
 def reference_metrics(batches: dict) -> dict:
@@ -73,190 +75,154 @@ def reference_metrics(batches: dict) -> dict:
     on the learning curve's held-out scenarios."""
     # evaluate_jit: one program per policy and batch shape for the whole process, so a second
     # run (a resume, a test) reuses what the first traced and compiled.
+    return {label: {name: _fractions(evaluate_jit(CLASSICAL[name], batch), batch)
+                    for name in REFERENCE_POLICIES} for label, batch in batches.items()}
+
+
+def _lane(tree, s: int):
+    return jax.tree.map(lambda x: x[s], tree)
+
+
+class GeneralistProgram(Program):
+    """The attention generalist (``network=attention``): PPO, DDQN or APAA after an optional
+    imitation warm start, on random scenarios of ``config.sizes``."""
+
+    trainer = "generalist"
+    unit = "iteration"
+    own_files = ("config.json", "curve.csv", "summary.json", "references.json", PARAMS_FILE,
+                 SEED_PARAMS_FILE)
+    resumable = RESUMABLE_GENERALIST
+
+    def __init__(self, config, env_params, placement=None, meta=None):
+        super().__init__(config, env_params, placement, meta)
+        progs = self.programs()
+        self.train, self.batches = progs["train"], progs["batches"]
+        self.logs = {"curve.csv": CURVE_COLUMNS_BASE + self.train.log_fields + tuple(
+            f"heldout_{s}_{k}" for s in self.batches for k in HELDOUT_METRICS)}
+
+    def make(self):
+        return make_generalist_train(self.config, self.env_params)
+
+    def extras(self, train):
+        return {"batches": heldout_batches(train, self.config.eval_scenarios)}
+
+    def phases(self):
+        return [("imitation", self.config.imitation_iterations),
+                (self.config.algo, self.config.ppo_iterations)]
+
+    def chunk_length(self) -> int:
+        return self.config.iters_per_call or 10
+
+    def step_fn(self, train, phase, k):
+        return lambda s: train.chunk(s, k, phase == "imitation")
+
+    def eval_fn(self, train, progs):
+        batches, interface = progs["batches"], self.config.interface
+        return lambda p: {label: evaluate_batch(network_policy(train.network, p, interface), b)
+                          for label, b in batches.items()}
+
+    def eval_input(self, state):
+        return state.params
+
+    def position(self, state) -> int:
+        return int(np.asarray(state.iteration)[0])
+
+    def describe(self, phase):
+        return f"the generalist's {phase} program"
+
+    def bar_desc(self):
+        return f"generalist {self.config.algo}"
+
+    def keep(self, name, done):
+        return lambda r: int(r["iteration"]) <= done
+
+    def chunk_rows(self, ctx, state, outs, start, end, phase):
+        ev = ctx.evaluate(state)
+        steps = self.layout.select(self.placement.to_host(state.env_steps))
+        rows = []
+        for s in range(self.config.num_seeds):
+            logs = _lane(outs, s)
+            row = [s, end, 0 if phase == "imitation" else 1, float(steps[s]),
+                   float(np.sum(logs["episodes"])), float(np.mean(logs["salvage_rate"])),
+                   float(np.mean(logs["task_fraction"]))]
+            row += [float(np.mean(logs[n])) for n in ("reward", *self.train.log_fields)]
+            for label, batch in self.batches.items():
+                fr = _fractions(_lane(ev[label], s), batch)
+                row += [fr[k] for k in HELDOUT_METRICS]
+            rows.append(row)
+        return {"curve.csv": rows}
+
+    def bar_fields(self, outs, rows, k, dt):
+        cols = self.logs["curve.csv"]
+        first = next(iter(self.batches))
+        task = np.mean([r[cols.index(f"heldout_{first}_task_fraction")] for r in rows["curve.csv"]])
+        return {f"held-out {first} task": f"{task:.3f}",
+                "env steps": f"{rows['curve.csv'][0][cols.index('env_steps')]:.2e}"}
+
+    def finish(self, ctx, state, stopped):
+        params = jax.device_get(state.params)
+        if ctx.writer:
+            (ctx.out / PARAMS_FILE).write_bytes(serialization.to_bytes(_lane(params, 0)))
+            if self.config.num_seeds > 1:
+                (ctx.out / SEED_PARAMS_FILE).write_bytes(serialization.to_bytes(params))
+            if not (ctx.out / "references.json").exists():
+                (ctx.out / "references.json").write_text(
+                    json.dumps(reference_metrics(self.batches), indent=1))
+        curve = ctx.logged("curve.csv")
+        extra = {"env_steps": float(self.layout.select(self.placement.to_host(
+            state.env_steps))[0])}
+        if len(curve):
+            last = curve["iteration"] == curve["iteration"].max()
+            extra["final"] = {c: float(np.mean(v[last])) for c, v in curve.items()
+                              if c not in ("seed",)}
+            extra["final_per_seed"] = {c: [float(x) for x in v[last]] for c, v in curve.items()
+                                       if c.startswith("heldout_")}
+        if self.config.algo == "apaa" and stopped is None:
+            extra["heldout_amended"] = amended_heldout(self.train, self.layout.select(state),
+                                                       self.batches)
+        return {}, extra
+
+
+def amended_heldout(train, gs, batches: dict) -> dict:
+    """``{size: {"salvage_rate", "task_fraction"}}``, the mean over seeds, of an APAA run's
+    amended greedy policy on the learning curve's held-out scenarios of each training size
+    (``gs``: the seed-batched final state; the plain greedy network is the curve's last row)."""
+    from apaa_jax.training.generalist_learners import amended_policy
+
+    seeds = int(np.asarray(gs.iteration).shape[0])
     out = {}
-    for label, batch in batches.items():
-        out[label] = {name: _fractions(evaluate_jit(CLASSICAL[name], batch), batch)
-                      for name in REFERENCE_POLICIES}
-    return out
-
-
-_PROGRAMS = ProgramCache(PROGRAM_CACHE_SIZE)
-
-
-def _programs(config: TrainConfig, env_params, scenario_record: dict) -> dict:
-    """The trainer, held-out batches and jitted programs of one configuration, built once per
-    process (:mod:`~apaa_jax.training.program_cache`: keyed by the configuration, the
-    scenario and the JAX and XLA flags, as the paper trainer's)."""
-
-    def build():
-        train = make_generalist_train(config, env_params)
-        batches = heldout_batches(train, config.eval_scenarios)
-        eval_fn = jax.jit(lambda p: {k: evaluate_batch(network_policy(train.network, p,
-                                                                      config.interface), b)
-                                     for k, b in batches.items()})
-        return {"train": train, "batches": batches, "eval": eval_fn,
-                "init": jax.jit(train.init), "chunks": {}}
-
-    return _PROGRAMS.get((config, json.dumps(scenario_record, sort_keys=True)), build)
-
-
-def _chunks(config: TrainConfig):
-    """``[(phase, iterations), ...]`` of the run, at most ``iters_per_call`` (or 10) each."""
-    k = config.iters_per_call or 10
-    out = []
-    for phase, total in (("imitation", config.imitation_iterations),
-                         (config.algo, config.ppo_iterations)):
-        done = 0
-        while done < total:
-            out.append((phase, min(k, total - done)))
-            done += out[-1][1]
+    for i, (label, batch) in enumerate(batches.items()):
+        per_seed = []
+        for s in range(seeds):
+            policy = amended_policy(train.learner, _lane(gs.params, s),
+                                    _lane(gs.learner.sizes[i], s))
+            per_seed.append(_fractions(jax.jit(lambda b, pol=policy: evaluate_batch(pol, b))(
+                batch), batch))
+        out[label] = {k: float(np.mean([f[k] for f in per_seed])) for k in HELDOUT_METRICS}
     return out
 
 
 def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = False,
                    overwrite: bool = False, progress: bool = True, log=print,
-                   max_wall_s: float | None = None) -> dict:
-    """Train the attention generalist of ``config`` into ``out_dir``; returns the summary.
+                   max_wall_s: float | None = None, placement=None,
+                   meta: dict | None = None) -> RunResult:
+    """Train the attention generalist of ``config`` (``num_seeds`` seeds in seed blocks) into
+    ``out_dir``; returns the :class:`~apaa_jax.training.result.RunResult` (``metrics``: the
+    columns of ``curve.csv``).
 
     ``env_params`` gives the model constants (and the size when ``config.sizes`` is empty).
-    ``resume`` continues from the newest checkpoint and gives the numbers of an uninterrupted
-    run. ``max_wall_s`` stops after the first chunk that ends past that much wall time (this
-    segment's, compile included) and keeps what was trained: ``summary.json`` then says
-    ``"stopped": "time limit"``, and ``--resume`` with the same config continues the run.
-    SIGINT stops after the chunk in flight and its checkpoint, raising
-    :class:`~apaa_jax.training.interrupt.Interrupted` at that iteration.
-    """
-    with interrupt.deferred():
-        return _run_generalist(config, env_params, Path(out_dir), resume, overwrite, progress,
-                               log, max_wall_s)
+    Resume, Ctrl-C, ``max_wall_s`` and TensorBoard are the host loop's
+    (:func:`apaa_jax.training.host.run`)."""
+    program = GeneralistProgram(config, env_params,
+                                LocalPlacement() if placement is None else placement, meta)
+    return run(program, out_dir, resume=resume, overwrite=overwrite, progress=progress,
+               log=log, max_wall_s=max_wall_s)
 
 
-def _run_generalist(config, env_params, out, resume, overwrite, progress, log,
-                    max_wall_s) -> dict:
-    record = {"trainer": "generalist", "config": config.to_dict(),
-              "scenario": params_to_dict(env_params), "provenance": provenance()}
-    record = rundir.prepare(out, record, resume=resume, overwrite=overwrite,
-                            resumable=RESUMABLE_GENERALIST, own_files=_OWN_FILES)
-
-    progs = _programs(config, env_params, record["scenario"])
-    train, batches = progs["train"], progs["batches"]
-    if not (out / "references.json").exists():
-        (out / "references.json").write_text(json.dumps(reference_metrics(batches), indent=1))
-    columns = CURVE_COLUMNS_BASE + train.log_fields + tuple(f"heldout_{s}_{k}" for s in batches
-                                         for k in ("salvage_rate", "task_fraction"))
-    gs = progs["init"](jax.random.PRNGKey(config.seed))
-    ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
-    chunks = _chunks(config)
-    done_chunks, prev_wall = 0, 0.0
-    if resume:
-        gs = ck.restore(gs)
-        (out / "config.json").write_text(json.dumps(record, indent=1))
-        it = int(gs.iteration)
-        bounds = np.cumsum([k for _, k in chunks])
-        done_chunks = int(np.searchsorted(bounds, it, side="right"))
-        metrics_log.truncate(out / "curve.csv", lambda r: int(r["iteration"]) <= it)
-        timing = out / "summary.json"
-        prev_wall = json.loads(timing.read_text()).get("wall_s", 0.0) if timing.exists() else 0.0
-        log(f"resuming '{out}' at iteration {it}")
-
-    fns, eval_fn = progs["chunks"], progs["eval"]
-    total_it = sum(k for _, k in chunks)
-    if interrupt.requested():  # Ctrl-C before the first chunk
-        if ck.latest_step() is None:
-            ck.save(int(gs.iteration), gs)
-        ck.close()
-        interrupt.stop_here(int(gs.iteration), total_it, "iteration")
-    t_start = time.perf_counter()
-    compile_s = 0.0
-
-    def compile_chunk(phase: str, k: int) -> None:
-        """Compile the ``phase`` chunk of ``k`` iterations, saying so before and how long it
-        took after (it can take a while, with nothing else on screen)."""
-        nonlocal compile_s
-        log(f"compiling the generalist's {phase} program ({k}-iteration chunks) ...")
-        t_c = time.perf_counter()
-        fns[(phase, k)] = jax.jit(lambda s, k=k, im=phase == "imitation": train.chunk(s, k, im)
-                                  ).lower(gs).compile()
-        took = time.perf_counter() - t_c
-        compile_s += took
-        log(f"compiled the generalist's {phase} program in {took:.1f} s")
-
-    last = {}
-    stopped = None
-    todo = chunks[done_chunks:]
-    # The first chunk compiles before the bar is drawn, so its lines come first.
-    if todo and tuple(todo[0]) not in fns:
-        compile_chunk(*todo[0])
-    bar = Bar(total_it, initial=int(gs.iteration), unit="it", enabled=progress,
-              desc=f"generalist {config.algo}")
-    for index, (phase, k) in enumerate(todo):
-        key = (phase, k)
-        if key not in fns:  # the next phase, or a shorter last chunk
-            compile_chunk(phase, k)
-        gs, logs = fns[key](gs)
-        logs = jax.device_get(logs)
-        ev = jax.device_get(eval_fn(gs.params))
-        wall = prev_wall + time.perf_counter() - t_start
-        row = {"iteration": int(gs.iteration), "phase": phase, "env_steps": float(gs.env_steps),
-               "episodes": float(np.sum(logs["episodes"])), "wall_s": wall,
-               "train_salvage_rate": float(np.mean(logs["salvage_rate"])),
-               "train_task_fraction": float(np.mean(logs["task_fraction"])),
-               **{n: float(np.mean(logs[n])) for n in ("reward", *train.log_fields)}}
-        for label, b in batches.items():
-            for metric, value in _fractions(ev[label], b).items():
-                row[f"heldout_{label}_{metric}"] = value
-        metrics_log.append_rows(out / "curve.csv", columns,
-                                [[row[c] if c != "phase" else (0 if phase == "imitation" else 1)
-                                  for c in columns]])
-        ck.save(int(gs.iteration), gs)
-        last = row
-        first = next(iter(batches))
-        bar.advance(k, {"phase": phase,
-                        f"held-out {first} task": f"{row[f'heldout_{first}_task_fraction']:.3f}",
-                        "env steps": f"{row['env_steps']:.2e}"})
-        (out / "summary.json").write_text(json.dumps(
-            {"wall_s": wall, "compile_s": compile_s, "env_steps": row["env_steps"],
-             "iterations": row["iteration"], "finished": False}, indent=1))
-        if (max_wall_s is not None and time.perf_counter() - t_start > max_wall_s
-                and index + 1 < len(todo)):
-            stopped = "time limit"
-            log(f"stopping at iteration {int(gs.iteration)}: past the time limit of "
-                f"{max_wall_s:.0f} s (--resume continues)")
-            break
-        interrupt.note(int(gs.iteration), total_it, "iteration")
-        if interrupt.requested() and index + 1 < len(todo):
-            bar.close()
-            ck.close()
-            interrupt.stop_here(int(gs.iteration), total_it, "iteration")
-    bar.close()
-    ck.close()
-    (out / PARAMS_FILE).write_bytes(serialization.to_bytes(jax.device_get(gs.params)))
-    summary = {"wall_s": prev_wall + time.perf_counter() - t_start, "compile_s": compile_s,
-               "env_steps": float(gs.env_steps), "iterations": int(gs.iteration),
-               "finished": stopped is None, "stopped": stopped, "final": last}
-    if config.algo == "apaa":
-        summary["heldout_amended"] = amended_heldout(train, gs, batches)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    return summary
-
-
-def amended_heldout(train, gs, batches: dict) -> dict:
-    """``{size: {"salvage_rate", "task_fraction"}}`` of an APAA run's amended greedy policy
-    on the learning curve's held-out scenarios of each training size (the plain greedy
-    network is the curve's last row)."""
-    from apaa_jax.training.generalist_learners import amended_policy
-
-    out = {}
-    for (label, batch), size_state in zip(batches.items(), gs.learner.sizes):
-        policy = amended_policy(train.learner, gs.params, size_state)
-        metrics = jax.jit(lambda b, pol=policy: evaluate_batch(pol, b))(batch)
-        out[label] = _fractions(metrics, batch)
-    return out
-
-
-def load_generalist(run_dir):
+def load_generalist(run_dir, seed: int = 0):
     """``(config, network, net_params)`` of a generalist run directory (or the shipped
-    weights' folder). Errors name the file and what is wrong with it."""
+    weights' folder): seed ``seed`` (its position in the run). Errors name the file and
+    what is wrong with it."""
     run = Path(run_dir)
     cfg_path, params_path = run / "config.json", run / PARAMS_FILE
     if not cfg_path.exists() or not params_path.exists():
@@ -269,6 +235,8 @@ def load_generalist(run_dir):
         raise RunDirError(f"'{cfg_path}' is not a generalist run config ({err})") from None
     if config.network != "attention":
         raise RunDirError(f"'{run}' was trained with network={config.network!r}, not attention")
+    if not 0 <= seed < config.num_seeds:
+        raise ValueError(f"seed must be in 0..{config.num_seeds - 1} for '{run}', got {seed}")
     network = make_network(config)
     # Plain NumPy leaves: the weights may first be loaded while a policy is being traced,
     # and must then become constants of that program, not tracers that outlive it.
@@ -277,6 +245,9 @@ def load_generalist(run_dir):
         _, s0 = reset(None, t)
         shapes = jax.eval_shape(network.init, jax.random.PRNGKey(0), entity_observation(s0, t))
     like = jax.tree.map(lambda x: np.zeros(x.shape, x.dtype), shapes)
+    if seed > 0:
+        params_path = run / SEED_PARAMS_FILE
+        like = jax.tree.map(lambda x: np.zeros((config.num_seeds, *x.shape), x.dtype), like)
     try:
         net_params = serialization.from_bytes(like, params_path.read_bytes())
     except Exception as err:  # msgpack raises many types for a corrupt file
@@ -287,4 +258,6 @@ def load_generalist(run_dir):
         if a.shape != b.shape:
             raise CheckpointError(f"'{params_path}' holds an array of shape {b.shape} where the "
                                   f"network of its config.json has {a.shape}")
+    if seed > 0:
+        net_params = _lane(net_params, seed)
     return config, network, net_params

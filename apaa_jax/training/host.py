@@ -21,6 +21,7 @@ inside an iteration.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -77,7 +78,11 @@ class Program:
         """*trainer*: one seed's ``state -> (state, outs)`` of ``k`` iterations of ``phase``."""
         raise NotImplementedError
 
-    def eval_fn(self, train):
+    def extras(self, train) -> dict:
+        """Host-side pieces built once with the programs (e.g. held-out scenario batches)."""
+        return {}
+
+    def eval_fn(self, train, progs: dict):
         """*trainer*: one seed's evaluation, a function of the state's ``eval_input``."""
         raise NotImplementedError
 
@@ -135,14 +140,19 @@ class Program:
 
         def build():
             train = self.make()
-            return {"train": train, "init": pl.vmap_jit(train.init, c.seed_block, c.seed_threads),
-                    "eval": pl.vmap_jit(self.eval_fn(train), c.seed_block, c.seed_threads),
-                    "chunks": {}}
+            progs = {"train": train, "chunks": {}, **self.extras(train)}
+            progs["init"] = pl.vmap_jit(train.init, c.seed_block, c.seed_threads)
+            progs["eval"] = pl.vmap_jit(self.eval_fn(train, progs), c.seed_block,
+                                        c.seed_threads)
+            return progs
 
         if getattr(pl, "distributed", False):
             return build()
-        return _PROGRAMS.get((self.trainer, c, params_key(self.env_params), type(pl).__name__),
-                             build)
+        # Which seeds, how many, and what is kept or logged on the host do not enter a block's
+        # program: a sweep's runs, and a seed re-run alone, share one entry.
+        same = dataclasses.replace(c, num_seeds=1, seed_offset=0, keep_checkpoints=1, log="none")
+        return _PROGRAMS.get((self.trainer, same, params_key(self.env_params),
+                              type(pl).__name__), build)
 
     def compiled_chunk(self, phase: str, k: int, state):
         """The compiled ``k``-iteration chunk of ``phase`` (compiled for ``state``'s shapes on

@@ -54,7 +54,7 @@ class PaperProgram(Program):
     def step_fn(self, train, phase, k):
         return lambda r: train.chunk(r, k)
 
-    def eval_fn(self, train):
+    def eval_fn(self, train, progs):
         return train.evaluate
 
     def eval_input(self, state):

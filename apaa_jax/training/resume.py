@@ -11,7 +11,7 @@ RESUMABLE = frozenset({"episodes", "keep_checkpoints", "log", "seed_threads"})
 """Fields of the paper-network trainer that a resume may change (``episodes`` extends or
 shortens the run; ``keep_checkpoints`` only prunes old checkpoints; ``log`` only adds or
 stops TensorBoard event files; ``seed_threads`` only decides how many blocks run at once)."""
-RESUMABLE_GENERALIST = frozenset({"ppo_iterations", "keep_checkpoints", "log"})
+RESUMABLE_GENERALIST = frozenset({"ppo_iterations", "keep_checkpoints", "log", "seed_threads"})
 """The same for the generalist trainer (its length is ``ppo_iterations``)."""
 
 

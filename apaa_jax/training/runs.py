@@ -16,29 +16,32 @@ from apaa_jax.play.evaluation import agent_policy
 from apaa_jax.training import metrics_log
 from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.config import TrainConfig
-from apaa_jax.training.loop import programs
+from apaa_jax.training.loop import PaperProgram
 from apaa_jax.training.make_train import make_train, seed_keys
 from apaa_jax.training.result import RunResult
 from apaa_jax.training.rundir import RunDirError, read_record, trainer_of
 from apaa_jax.training.seed_blocks import SeedLayout
 
 
-def load_train_run(run_dir, computed: bool = False):
-    """``(config, env_params, train, runner_state)`` of the newest checkpoint of a run of the
-    paper-network trainer (``network=mlp``): the run's seeds, or with ``computed`` every seed
-    its blocks computed (:mod:`apaa_jax.training.seed_blocks`)."""
-    run = Path(run_dir)
-    stored = read_record(run)
+def _program(stored: dict, run: Path):
+    """The :class:`~apaa_jax.training.host.Program` of a stored run record (its trainer,
+    config and scenario)."""
     config = TrainConfig.from_dict(stored["config"])
-    if trainer_of(stored) != "paper":
-        raise RunDirError(f"'{run}' is a network={config.network} (generalist) run: load its "
-                          "policy with policy_from_run")
     params = params_from_dict(stored["scenario"])
-    # The trainer run_training built for this config and scenario, if this process ran it.
-    train = programs(config, params)["train"]
-    # Shapes only: the restore fills them (running init eagerly would compile each of its
-    # small ops on its own, seconds of work for arrays that are overwritten).
-    # The checkpoint holds every computed seed of the run's layout (whole seed blocks).
+    if trainer_of(stored) == "generalist":
+        from apaa_jax.training.generalist_loop import GeneralistProgram
+
+        return GeneralistProgram(config, params)
+    return PaperProgram(config, params)
+
+
+def _restore(program, stored: dict, run: Path, computed: bool = False):
+    """The newest checkpoint's state: every computed seed of the run's layout (whole seed
+    blocks, :mod:`apaa_jax.training.seed_blocks`), or only its seeds."""
+    # The programs the run built, if this process ran it (shapes only: the restore fills
+    # them; running init eagerly would compile each of its small ops on its own).
+    train = program.programs()["train"]
+    config = program.config
     layout = (SeedLayout.from_dict(stored["layout"]) if "layout" in stored
               else SeedLayout.of(config))
     template = jax.eval_shape(jax.vmap(train.init), seed_keys(config, layout.indices()))
@@ -47,26 +50,46 @@ def load_train_run(run_dir, computed: bool = False):
         state = ck.restore(template)
     finally:
         ck.close()
-    return config, params, train, state if computed else layout.select(state)
+    return train, state if computed else layout.select(state)
+
+
+def load_train_run(run_dir, computed: bool = False):
+    """``(config, env_params, train, runner_state)`` of the newest checkpoint of a run of the
+    paper-network trainer (``network=mlp``): the run's seeds, or with ``computed`` every seed
+    its blocks computed (:mod:`apaa_jax.training.seed_blocks`)."""
+    run = Path(run_dir)
+    stored = read_record(run)
+    if trainer_of(stored) != "paper":
+        raise RunDirError(f"'{run}' is a network=attention (generalist) run: load its "
+                          "policy with policy_from_run")
+    program = _program(stored, run)
+    train, state = _restore(program, stored, run, computed)
+    return program.config, program.env_params, train, state
 
 
 def load_run(run_dir) -> RunResult:
-    """The :class:`~apaa_jax.training.result.RunResult` of a run directory written by
-    :func:`~apaa_jax.training.loop.run_training` (``train``, ``sweep``): the newest
-    checkpoint's state and the logged metrics, evaluations and summary, the same result
-    ``run_training`` returned."""
+    """The :class:`~apaa_jax.training.result.RunResult` of a run directory of either trainer
+    (``train``, ``sweep``): the newest checkpoint's state and the logs and summary, the same
+    result the host loop returned."""
     run = Path(run_dir)
-    config, params, train, state = load_train_run(run)
     stored = read_record(run)
+    program = _program(stored, run)
+    if trainer_of(stored) == "generalist" and "layout" not in stored:
+        raise RunDirError(f"'{run}' is a generalist run from before runs recorded their seed "
+                          "layout: use it as a policy (--policy run:DIR)")
+    train, state = _restore(program, stored, run)
 
     def columns(name):
         return metrics_log.read_csv(run / name) if (run / name).exists() else {}
 
+    names = list(program.logs)
     summary_path = run / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
-    return RunResult(config=config, env_params=params, state=state,
-                     metrics=columns("metrics.csv"), evaluations=columns("eval.csv"),
-                     summary=summary, train=train, out_dir=run, meta=stored.get("meta", {}))
+    return RunResult(config=program.config, env_params=program.env_params, state=state,
+                     metrics=columns(names[0]),
+                     evaluations=columns(names[1]) if len(names) > 1 else {},
+                     summary=summary, train=train, out_dir=run, meta=stored.get("meta", {}),
+                     trainer=program.trainer)
 
 
 def _sized(policy, num_auvs: int, num_targets: int, where: str):
@@ -106,6 +129,11 @@ def policy_from_run(run, *, seed: int = 0, amended: bool = True):
         where = f"run '{run.out_dir}'" if run.out_dir is not None else "the run"
         if not 0 <= seed < run.num_seeds:
             raise ValueError(f"seed must be in 0..{run.num_seeds - 1} for {where}, got {seed}")
+        if run.trainer == "generalist":
+            from apaa_jax.training.generalist import network_policy
+
+            params = jax.tree.map(lambda x: x[seed], run.state.params)
+            return network_policy(run.train.network, params, run.config.interface)
         return _sized(result_policy(run, seed, amended), run.env_params.num_auvs,
                       run.env_params.num_targets, where)
     run = Path(run)
@@ -113,7 +141,7 @@ def policy_from_run(run, *, seed: int = 0, amended: bool = True):
         from apaa_jax.training.generalist import network_policy
         from apaa_jax.training.generalist_loop import load_generalist
 
-        config, net, net_params = load_generalist(run)
+        config, net, net_params = load_generalist(run, seed)
         return network_policy(net, net_params, config.interface)
     config, params, train, rs = load_train_run(run)
     if not 0 <= seed < config.num_seeds:

@@ -82,20 +82,25 @@ def _run_record(run: Path) -> dict:
     stored = _read_json(cfg_path)
     config = _need(stored, "config", cfg_path, "not a training run's config")
     scenario = _need(stored, "scenario", cfg_path, "not a training run's config")
-    if not isinstance(config, dict) or config.get("network", "mlp") != "mlp":
-        raise RecordError(f"'{run}' is a network={config.get('network')} (generalist) run: "
-                          "reproduce re-runs runs of the paper network (network=mlp)")
+    if not isinstance(config, dict):
+        raise RecordError(f"'{cfg_path}' holds no config object")
+    generalist = config.get("network", "mlp") == "attention"
+    if generalist and "layout" not in stored:
+        raise RecordError(f"'{run}' is a generalist run from before runs recorded their seed "
+                          "layout; its trainer has changed since, so it cannot be re-run")
     summary = run / "summary.json"
     if not summary.exists():
         raise RecordError(f"'{run}' holds no summary.json: the run is not finished (resume it "
                           "first)")
-    episodes = _need(_read_json(summary), "episodes", summary)
-    if (run / "metrics.csv").exists():
-        metrics = metrics_log.read_csv(run / "metrics.csv")
+    episodes = None if generalist else _need(_read_json(summary), "episodes", summary)
+    log_name = "curve.csv" if generalist else "metrics.csv"
+    if (run / log_name).exists():
+        metrics = metrics_log.read_csv(run / log_name)
     else:
-        raise RecordError(f"'{run}' holds no metrics.csv")
+        raise RecordError(f"'{run}' holds no {log_name}")
     evals = metrics_log.read_csv(run / "eval.csv") if (run / "eval.csv").exists() else {}
-    window = final_window(int(episodes))
+    # A generalist's curve has one row per chunk: its final level is the last chunk's.
+    window = 1 if generalist else final_window(int(episodes))
     algo = config.get("algo", "run")
     entry = {"config": config, "scenario": scenario, "final_episodes": window,
              "seeds": seed_fingerprints(metrics, evals, window, int(config.get("seed_offset", 0)))}
@@ -193,9 +198,16 @@ def reproduce(record: dict, seeds=None, algos=None, out_dir=None, *, progress: b
                 raise RecordError(f"'{record['source']}': the recorded config or scenario of "
                                   f"{algo} cannot be used: {err}") from None
             window = int(run.get("final_episodes") or _default_window(config))
-            log(f"[{algo} seed {s}] {n}/{len(chosen)}: training {config.episodes} episodes alone")
-            result = run_training(config, params, base / f"{algo}-seed{s}", overwrite=True,
-                                  progress=progress, log=log)
+            if config.network == "attention":
+                from apaa_jax.training.generalist_loop import run_generalist as trainer
+
+                length = (f"{config.imitation_iterations + config.ppo_iterations} "
+                          "generalist iterations")
+            else:
+                trainer, length = run_training, f"{config.episodes} episodes"
+            log(f"[{algo} seed {s}] {n}/{len(chosen)}: training {length} alone")
+            result = trainer(config, params, base / f"{algo}-seed{s}", overwrite=True,
+                             progress=progress, log=log)
             now = seed_fingerprints(result.metrics, result.evaluations, window, s)[0]
             row = {"algo": algo, "seed": s, "recorded": fp, "now": now,
                    **compare_fingerprints(fp, now)}
@@ -303,7 +315,8 @@ def exit_status(rows: list[dict]) -> int:
 def _default_window(config) -> int:
     from apaa_jax.analysis.windows import final_window
 
-    return final_window(config.episodes)
+    # A generalist's curve has one row per chunk: its final level is the last chunk's.
+    return 1 if config.network == "attention" else final_window(config.episodes)
 
 
 def format_table(rows: list[dict]) -> str:

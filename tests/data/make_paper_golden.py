@@ -1,7 +1,10 @@
 """Per-episode logs of each paper learner's short run, as the trainer before the unified
 host loop wrote them (commit 003ab51): the test that the unified loop changed no number."""
-import json, sys, tempfile
+import json
+import sys
+import tempfile
 from pathlib import Path
+
 from apaa_jax.env import load_scenario
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training
