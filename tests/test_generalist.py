@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from types import SimpleNamespace
@@ -96,7 +97,69 @@ def tiny_runs(compile_cache, tmp_path_factory):
     resumed = run_generalist(config, paper_params(), root / "part", resume=True, progress=False,
                              log=said["resumed"].append).summary
     (root / "said.json").write_text(json.dumps(said))
+    # Two seeds, and seed 1 alone: block programs of width 1, the ones compiled above.
+    run_generalist(dataclasses.replace(config, num_seeds=2), paper_params(), root / "two",
+                   progress=False, log=lambda *a: None)
+    run_generalist(dataclasses.replace(config, seed_offset=1), paper_params(), root / "seed1",
+                   progress=False, log=lambda *a: None)
     return config, root, full, part, resumed
+
+
+def test_seed_one_alone_is_seed_one_of_two(tiny_runs):
+    """``--seeds 2`` trains in seed blocks: seed 1's curve rows and final weights are the same
+    alone (``seed_offset = 1``) as inside the two-seed run, and seed 0 is the one-seed run."""
+    from apaa_jax.training.runs import load_run
+
+    _, root, *_ = tiny_runs
+    two = metrics_log.read_csv(root / "two" / "curve.csv")
+    for other, lane in (("seed1", 1), ("full", 0)):
+        one = metrics_log.read_csv(root / other / "curve.csv")
+        sel = two["seed"] == lane
+        for column in one:
+            if column != "seed":
+                np.testing.assert_array_equal(two[column][sel], one[column], err_msg=column)
+    _, _, p1 = load_generalist(root / "two", seed=1)
+    _, _, alone = load_generalist(root / "seed1")
+    for a, b in zip(jax.tree.leaves(p1), jax.tree.leaves(alone)):
+        np.testing.assert_array_equal(a, b)
+    # The run directory reads back as the result the loop returned, every seed's state.
+    result = load_run(root / "two")
+    assert result.trainer == "generalist" and result.num_seeds == 2
+    assert np.asarray(result.state.iteration).tolist() == [6, 6]
+    record = json.loads((root / "two" / "config.json").read_text())
+    assert record["layout"]["computed_seeds"] == [0, 2]
+    summary = json.loads((root / "two" / "summary.json").read_text())
+    assert summary["seeds"] == 2 and len(summary["final_per_seed"]["heldout_2x3_task_fraction"]) == 2
+
+
+def test_reproduce_accepts_a_generalist_run(tiny_runs, tmp_path):
+    from apaa_jax.workflows.reproduce import exit_status, load_record, reproduce
+
+    _, root, *_ = tiny_runs
+    record = load_record(root / "two")
+    rows = reproduce(record, seeds=[1], out_dir=tmp_path, progress=False, log=lambda *a: None)
+    assert [r["verdict"] for r in rows] == ["bit-identical"] and exit_status(rows) == 0
+    assert rows[0]["recorded"]["metrics_sha256"] == rows[0]["now"]["metrics_sha256"]
+
+
+def test_generalist_chunks_and_resume_positions_by_hand(tiny_runs):
+    """Phases imitation 4 and PPO 2 in chunks of 2; a phase that is no multiple of K ends in
+    a shorter chunk, and a resume at iteration ``n`` goes on from there, phase by phase."""
+    config, root, *_ = tiny_runs
+    program = GeneralistProgram(config, paper_params())
+    assert program.schedule(0) == [("imitation", 2), ("imitation", 2), ("ppo", 2)]
+    assert program.schedule(2) == [("imitation", 2), ("ppo", 2)]
+    assert program.schedule(4) == [("ppo", 2)] and program.schedule(6) == []
+    odd = GeneralistProgram(dataclasses.replace(config, imitation_iterations=3,
+                                                ppo_iterations=3), paper_params())
+    assert odd.schedule(0) == [("imitation", 2), ("imitation", 1), ("ppo", 2), ("ppo", 1)]
+    assert odd.schedule(3) == [("ppo", 2), ("ppo", 1)]
+    assert odd.schedule(4) == [("ppo", 2)]  # inside the PPO phase, off its chunk grid
+    # The interrupted run resumed at iteration 2, inside the imitation phase, said so.
+    said = json.loads((root / "said.json").read_text())
+    assert any("at iteration 2 of 6" in line for line in said["resumed"])
+    curve = metrics_log.read_csv(root / "part" / "curve.csv")
+    assert curve["iteration"].tolist() == [2, 4, 6] and curve["phase"].tolist() == [0, 0, 1]
 
 
 def test_compiling_is_announced_and_timed(tiny_runs):

@@ -18,6 +18,7 @@ from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.defaults import EPS_MIN
 from apaa_jax.learners.losses import batched_double_q_td_error, l2_loss, l2_regularization_mask
 from apaa_jax.learners.networks import MLP
+from apaa_jax.learners.schedules import decayed_epsilon, periodic_target
 
 
 @struct.dataclass
@@ -102,9 +103,8 @@ class DDQN:
             upd, opt_state = self.optimizer.update(grads, state.opt_state, state.params)
             params = optax.apply_updates(state.params, upd)
         updates = state.updates + 1
-        copy = (updates % self.target_period) == 0
         with jax.named_scope("target_copy"):
-            target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), params, state.target_params)
+            target = periodic_target(params, state.target_params, updates, self.target_period)
         return state.replace(params=params, target_params=target, opt_state=opt_state, updates=updates)
 
     def update_on(self, state: DQNState, idx) -> DQNState:
@@ -147,7 +147,7 @@ class DDQN:
             with jax.named_scope("sample"):
                 idx = jax.vmap(lambda k: rb.sample_indices(state.buffer, k, self.batch_size))(keys)
             state, _ = jax.lax.scan(lambda s, i: (self.update_on(s, i), None), state, idx)
-        return state.replace(epsilon=jnp.maximum(state.epsilon * self.eps_decay, self.eps_min))
+        return state.replace(epsilon=decayed_epsilon(state.epsilon, self.eps_decay, self.eps_min))
 
     def exploration_draw(self, key, num_auvs: int):
         """The random numbers one epsilon-greedy choice of ``num_auvs`` AUVs uses, drawn from

@@ -45,6 +45,7 @@ from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.attention import NEG_INF, AllocationNet
 from apaa_jax.learners.losses import batched_double_q_td_error, l2_loss, large_margin_loss
 from apaa_jax.learners.ppo import gae_advantages
+from apaa_jax.learners.schedules import decayed_epsilon, periodic_target, step_discounts
 from apaa_jax.policies.macro import macro_to_motion
 
 
@@ -98,7 +99,7 @@ class PPOLearner:
         c = self.config
         value = rec.aux["value"]
         next_values = jnp.concatenate([value[1:], last_value[None]], axis=0)
-        discounts = c.gamma * (1.0 - rec.done.astype(jnp.float32))[..., None]
+        discounts = step_discounts(c.gamma, rec.done)[..., None]
         discounts = jnp.broadcast_to(discounts, rec.reward.shape)
         valid = jnp.ones(rec.reward.shape[:1], bool)
         gae = jax.vmap(jax.vmap(gae_advantages, in_axes=(1, 1, 1, 1, None, None), out_axes=1),
@@ -290,17 +291,22 @@ class DQNLearner:
         total = td_loss + (margin_loss if imitation else 0.0)
         return total, {"td_loss": td_loss, "imitation_loss": margin_loss}
 
+    def transitions(self, rec) -> EntityTransition:
+        """One size's rollout (leading axes ``T, E``) as pool rows (``T * E``), the discount 0
+        after a step that ended its episode (the next observation is that episode's last)."""
+        flat = lambda x: x.reshape((-1, *x.shape[2:]))  # noqa: E731
+        return EntityTransition(
+            obs=jax.tree.map(flat, rec.obs), action=flat(rec.action), reward=flat(rec.reward),
+            next_obs=jax.tree.map(flat, rec.next_obs),
+            discount=flat(step_discounts(self.config.gamma, rec.done)),
+            teacher=flat(rec.teacher))
+
     def update(self, net_params, opt_state, learner, key, rollouts, last_obs, imitation):
         del last_obs
         c = self.config
-        flat = lambda x: x.reshape((-1, *x.shape[2:]))  # noqa: E731
         sizes = []
         for size_state, rec in zip(learner.sizes, rollouts):
-            rows = EntityTransition(
-                obs=jax.tree.map(flat, rec.obs), action=flat(rec.action), reward=flat(rec.reward),
-                next_obs=jax.tree.map(flat, rec.next_obs),
-                discount=flat(c.gamma * (1.0 - rec.done.astype(jnp.float32))),
-                teacher=flat(rec.teacher))
+            rows = self.transitions(rec)
             pool = rb.add_masked(self._pool_of(size_state), rows,
                                  jnp.ones(rows.action.shape[:1], bool))
             sizes.append(self._with_pool(size_state, pool))
@@ -315,8 +321,7 @@ class DQNLearner:
             upd, opt = self.optimizer.update(grads, opt, params)
             params = optax.apply_updates(params, upd)
             updates = shared.updates + 1
-            copy = (updates % c.target_period) == 0
-            target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), params, shared.target_params)
+            target = periodic_target(params, shared.target_params, updates, c.target_period)
             return (params, opt, shared.replace(target_params=target, updates=updates)), metrics
 
         (net_params, opt_state, shared), metrics = jax.lax.scan(
@@ -324,7 +329,7 @@ class DQNLearner:
             jax.random.split(key, c.updates_per_round))
         metrics = jax.tree.map(jnp.mean, metrics)
         metrics["epsilon"] = shared.epsilon
-        shared = shared.replace(epsilon=jnp.maximum(shared.epsilon * c.eps_decay, c.eps_min))
+        shared = shared.replace(epsilon=decayed_epsilon(shared.epsilon, c.eps_decay, c.eps_min))
         return net_params, opt_state, LearnerState(shared=shared, sizes=tuple(sizes)), metrics
 
 
