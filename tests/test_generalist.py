@@ -335,3 +335,43 @@ def test_help_texts_render(command, capsys):
         main(["--help"] if command is None else [command, "--help"])
     assert exit_info.value.code == 0
     assert "usage:" in capsys.readouterr().out
+
+
+def test_generalist_sweep_equals_one_process(tiny_runs, tmp_path):
+    """``sweep --preset generalist`` over two worker processes merges into the run directory
+    one ``train`` of both seeds writes: the same curve rows (bit for bit), weights of every
+    seed, a checkpoint that reads back as the run, and the held-out intervals."""
+    from apaa_jax.training.runs import load_run
+
+    config, root, *_ = tiny_runs
+    sets = sum((["--set", f"{k}={v}"] for k, v in TINY.items() if k not in ("algo",)), [])
+    sets += ["--set", f"imitation_iterations={config.imitation_iterations}",
+             "--set", f"ppo_iterations={config.ppo_iterations}"]
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--preset", "generalist", *sets, "--seeds", "2", "--workers", "2",
+                 "--out", str(out), "--no-progress"]) == 0
+    def curve(path):
+        data = metrics_log.read_csv(path)
+        order = np.lexsort((data["iteration"], data["seed"]))
+        return {c: v[order] for c, v in data.items()}
+
+    # The reference: the same command line through one `train` of both seeds, in this
+    # process (the preset's fields that the sets above leave, e.g. lr, differ from TINY's).
+    ref = tmp_path / "train"
+    assert main(["train", "--preset", "generalist", *sets, "--seeds", "2", "--out", str(ref),
+                 "--no-progress"]) == 0
+    a, b = curve(out / "curve.csv"), curve(ref / "curve.csv")
+    assert set(a) == set(b)
+    for c in a:
+        np.testing.assert_array_equal(a[c], b[c], err_msg=c)
+    for seed in (0, 1):
+        _, _, x = load_generalist(out, seed=seed)
+        _, _, y = load_generalist(ref, seed=seed)
+        for u, v in zip(jax.tree.leaves(x), jax.tree.leaves(y)):
+            np.testing.assert_array_equal(u, v)
+    merged = load_run(out)
+    total = config.imitation_iterations + config.ppo_iterations
+    assert np.asarray(merged.state.iteration).tolist() == [total, total]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seeds"] == 2 and summary["heldout"]["2x3"]["task_fraction"]["n"] == 2
+    assert (out / "learning_curve.png").stat().st_size > 0

@@ -84,6 +84,13 @@ SHOWS_PROGRESS = ("train", "compare", "generalize", "study", "plan", "sweep", "e
 """Commands with a progress bar or line, which ``--no-progress`` turns off."""
 
 
+def _add_preset(p) -> None:
+    p.add_argument("--preset", default=None,
+                   help="named config overrides applied before --set: 'generalist' trains the "
+                   "size-agnostic attention policy on random scenarios (docs/generalization.md); "
+                   "also 'generalist-ddqn', 'generalist-apaa' (default: none)")
+
+
 def _add_set(p: argparse.ArgumentParser, help: str) -> None:
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help=help)
 
@@ -135,10 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint, with the settings "
                    "of its config.json (flags given again must match)")
-    p.add_argument("--preset", default=None,
-                   help="named config overrides applied before --set: 'generalist' trains the "
-                   "size-agnostic attention policy on random scenarios (docs/generalization.md); "
-                   "also 'generalist-ddqn', 'generalist-apaa' (default: none)")
+    _add_preset(p)
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after the chunk that passes this wall time and keep what was "
                    "trained (checkpoint and logs); --resume continues (default: no limit)")
@@ -257,6 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_args(p, "train", SEED_HELP)
     _add_training_size(p, 8)
     p.add_argument("--workers", type=int, default=2, help="worker processes (each pinned to a core)")
+    _add_preset(p)
     _add_set(p, "override a config field (repeatable; not num_seeds or seed_offset, "
                 "which the sweep sets) (default: none)")
     _add_out(p, required=True, help="sweep directory", overwrite="replace results already in --out")

@@ -28,14 +28,25 @@ from apaa_jax.workflows.sweep import (
 __all__ = ["run_sweep", "split_seeds"]
 
 
-def _member_argv(args) -> list[str]:
-    """The sweep's own options, for the processes a launcher starts."""
-    argv = ["--algo", args.algo, "--scenario", args.scenario, "--seed", str(args.seed),
-            "--episodes", str(args.episodes), "--envs", str(args.envs), "--seeds", str(args.seeds),
-            "--auvs", str(args.auvs), "--targets", str(args.targets), "--out", str(args.out)]
+def _config_argv(args, episodes: int | None = None) -> list[str]:
+    """The options that make a member's config: learner, preset, length, envs, ``--set``."""
+    argv = ["--algo", args.algo] if options.given(args, "algo") or not args.preset else []
+    if args.preset:
+        argv += ["--preset", args.preset]
+    if options.given(args, "episodes") or episodes is not None:
+        argv += ["--episodes", str(args.episodes if episodes is None else episodes)]
+    if options.given(args, "envs"):
+        argv += ["--envs", str(args.envs)]
     for x in args.set or []:
         argv += ["--set", x]
     return argv
+
+
+def _member_argv(args) -> list[str]:
+    """The sweep's own options, for the processes a launcher starts."""
+    return [*_config_argv(args), "--scenario", args.scenario, "--seed", str(args.seed),
+            "--seeds", str(args.seeds), "--auvs", str(args.auvs), "--targets",
+            str(args.targets), "--out", str(args.out)]
 
 
 def run_member(args) -> dict:
@@ -128,6 +139,7 @@ def run_sweep(args) -> dict:
     else:
         out = prepare_out_dir(args.out, args.overwrite)
         write_record(out, config, params, args.scenario, blocks)
+    generalist = config.network == "attention"
     cmds = []
     for w, (offset, count) in enumerate(blocks):
         wdir = out / f"worker-{w}"
@@ -136,20 +148,23 @@ def run_sweep(args) -> dict:
             cmds.append([*cmd, "--resume", "--no-progress",
                          *sum((["--set", c] for c in changes), [])])
         else:
-            cmds.append([*cmd[:3], "--algo", args.algo, "--scenario", args.scenario, "--seed",
-                         str(args.seed), "--episodes", str(config.episodes), "--envs",
-                         str(args.envs), "--seeds", str(count), "--set", f"seed_offset={offset}",
-                         *cmd[3:], "--no-progress", "--overwrite", "--auvs", str(args.auvs),
-                         "--targets", str(args.targets),
-                         *sum((["--set", x] for x in (args.set or [])), [])])
+            cmds.append([*cmd[:3],
+                         *_config_argv(args, None if generalist else config.episodes),
+                         "--scenario", args.scenario, "--seed", str(args.seed), "--seeds",
+                         str(count), "--set", f"seed_offset={offset}", *cmd[3:],
+                         "--no-progress", "--overwrite", "--auvs", str(args.auvs),
+                         "--targets", str(args.targets)])
     runs = [(out / f"worker-{w}", count) for w, (_, count) in enumerate(blocks)]
-    episodes = config.iterations * config.num_envs
+    # Progress in seed-episodes, or the generalist's seed-iterations.
+    length = (config.imitation_iterations + config.ppo_iterations if generalist
+              else config.iterations * config.num_envs)
     failed, wall = run_processes(
         cmds, [(out / f"worker-{w}.log", "a" if args.resume else "w") for w in range(len(blocks))],
         [f"worker {w}: seeds {off}..{off + n - 1}" for w, (off, n) in enumerate(blocks)], runs,
-        args.seeds * episodes, not args.no_progress,
-        f"{args.algo} x{args.seeds} seeds, {len(blocks)} workers", episodes,
-        f"{len(blocks)} workers")
+        args.seeds * length, not args.no_progress,
+        f"{'generalist ' if generalist else ''}{config.algo} x{args.seeds} seeds, "
+        f"{len(blocks)} workers", length, f"{len(blocks)} workers",
+        unit="it" if generalist else "ep")
     if failed:
         raise UsageError(f"sweep workers {failed} failed; see {out}/worker-<w>.log")
     if stored is not None and changes:  # the record follows its workers once they resumed
@@ -159,8 +174,11 @@ def run_sweep(args) -> dict:
     info = merge_workers(out, blocks, config, wall, args.scenario)
     info = {"algo": args.algo, **info}
     write_json(out / "sweep.json", info)
-    print(f"{args.seeds} seeds x {info['episodes']} episodes on {len(blocks)} worker(s) in "
-          f"{wall:.1f} s ({info['seed_episodes_per_s']:.0f} seed-episodes/s); merged "
-          f"{info['rows']} rows into {out}/metrics.csv and eval.csv; wrote config.json, "
-          "checkpoints/, summary.json and learning_curves.png (eval and plot take this folder)")
+    unit = "iterations" if generalist else "episodes"
+    logs = "curve.csv" if generalist else "metrics.csv and eval.csv"
+    figure = "learning_curve.png" if generalist else "learning_curves.png"
+    print(f"{args.seeds} seeds x {info[unit]} {unit} on {len(blocks)} worker(s) in "
+          f"{wall:.1f} s ({info[f'seed_{unit}_per_s']:.1f} seed-{unit}/s); merged "
+          f"{info['rows']} rows into {out}/{logs}; wrote config.json, checkpoints/, "
+          f"summary.json and {figure}")
     return info

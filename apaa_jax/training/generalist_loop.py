@@ -160,11 +160,9 @@ class GeneralistProgram(Program):
                 "env steps": f"{rows['curve.csv'][0][cols.index('env_steps')]:.2e}"}
 
     def finish(self, ctx, state, stopped):
-        params = jax.device_get(state.params)
         if ctx.writer:
-            (ctx.out / PARAMS_FILE).write_bytes(serialization.to_bytes(_lane(params, 0)))
-            if self.config.num_seeds > 1:
-                (ctx.out / SEED_PARAMS_FILE).write_bytes(serialization.to_bytes(params))
+            write_params(ctx.out, self.layout.select(self.placement.to_host(state.params)),
+                         self.config.num_seeds)
             if not (ctx.out / "references.json").exists():
                 (ctx.out / "references.json").write_text(
                     json.dumps(reference_metrics(self.batches), indent=1))
@@ -181,6 +179,15 @@ class GeneralistProgram(Program):
             extra["heldout_amended"] = amended_heldout(self.train, self.layout.select(state),
                                                        self.batches)
         return {}, extra
+
+
+def write_params(out: Path, seed_params, seeds: int) -> None:
+    """``params.msgpack`` (the first seed's network) and, with 2+ seeds,
+    ``seed_params.msgpack`` (every seed's, stacked) from seed-batched parameters."""
+    params = jax.device_get(seed_params)
+    (out / PARAMS_FILE).write_bytes(serialization.to_bytes(_lane(params, 0)))
+    if seeds > 1:
+        (out / SEED_PARAMS_FILE).write_bytes(serialization.to_bytes(params))
 
 
 def amended_heldout(train, gs, batches: dict) -> dict:

@@ -23,7 +23,7 @@ from apaa_jax.training.rundir import RunDirError, read_record, trainer_of
 from apaa_jax.training.seed_blocks import SeedLayout
 
 
-def _program(stored: dict, run: Path):
+def program_of(stored: dict):
     """The :class:`~apaa_jax.training.host.Program` of a stored run record (its trainer,
     config and scenario)."""
     config = TrainConfig.from_dict(stored["config"])
@@ -35,9 +35,14 @@ def _program(stored: dict, run: Path):
     return PaperProgram(config, params)
 
 
+def restore_state(run: Path, stored: dict, computed: bool = False):
+    """``(bundle, state)`` of the newest checkpoint of the run in ``run`` (``stored``: its
+    record): every computed seed of the run's layout (whole seed blocks,
+    :mod:`apaa_jax.training.seed_blocks`), or only its seeds."""
+    return _restore(program_of(stored), stored, Path(run), computed)
+
+
 def _restore(program, stored: dict, run: Path, computed: bool = False):
-    """The newest checkpoint's state: every computed seed of the run's layout (whole seed
-    blocks, :mod:`apaa_jax.training.seed_blocks`), or only its seeds."""
     # The programs the run built, if this process ran it (shapes only: the restore fills
     # them; running init eagerly would compile each of its small ops on its own).
     train = program.programs()["train"]
@@ -62,7 +67,7 @@ def load_train_run(run_dir, computed: bool = False):
     if trainer_of(stored) != "paper":
         raise RunDirError(f"'{run}' is a network=attention (generalist) run: load its "
                           "policy with policy_from_run")
-    program = _program(stored, run)
+    program = program_of(stored)
     train, state = _restore(program, stored, run, computed)
     return program.config, program.env_params, train, state
 
@@ -73,7 +78,7 @@ def load_run(run_dir) -> RunResult:
     result the host loop returned."""
     run = Path(run_dir)
     stored = read_record(run)
-    program = _program(stored, run)
+    program = program_of(stored)
     if trainer_of(stored) == "generalist" and "layout" not in stored:
         raise RunDirError(f"'{run}' is a generalist run from before runs recorded their seed "
                           "layout: use it as a policy (--policy run:DIR)")

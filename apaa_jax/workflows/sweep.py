@@ -42,18 +42,20 @@ def start_pinned(cmd, env, log, core):
 
 
 def episodes_done(path: Path) -> int:
-    """Episodes per seed a run directory has checkpointed (its ``timing.json``)."""
+    """Episodes (the paper trainer) or iterations (the generalist) per seed a run directory
+    has checkpointed (its ``timing.json``)."""
     try:
-        return int(json.loads((path / "timing.json").read_text()).get("episodes", 0))
+        timing = json.loads((path / "timing.json").read_text())
     except (OSError, ValueError):
         return 0
+    return int(timing.get("episodes", timing.get("iterations", 0)))
 
 
-def wait_all(procs, runs, total: int, progress: bool, desc: str) -> list[int]:
-    """Wait for every process, showing seed-episodes done (``runs``: ``[(dir, seeds)]``,
-    polled from each ``timing.json``); on Ctrl-C send each live process one SIGINT (it stops
-    at its next checkpoint). Returns the exit codes."""
-    bar = Bar(total, unit="ep", desc=desc, enabled=progress)
+def wait_all(procs, runs, total: int, progress: bool, desc: str, unit: str = "ep") -> list[int]:
+    """Wait for every process, showing seed-episodes (or seed-iterations, ``unit="it"``) done
+    (``runs``: ``[(dir, seeds)]``, polled from each ``timing.json``); on Ctrl-C send each live
+    process one SIGINT (it stops at its next checkpoint). Returns the exit codes."""
+    bar = Bar(total, unit=unit, desc=desc, enabled=progress)
     shown, t0, forwarded = 0, time.perf_counter(), False
     while True:
         if interrupt.requested() and not forwarded:
@@ -63,7 +65,8 @@ def wait_all(procs, runs, total: int, progress: bool, desc: str) -> list[int]:
                     p.send_signal(signal.SIGINT)
         now = sum(episodes_done(d) * n for d, n in runs)
         if now > shown:
-            bar.advance(now - shown, {"ep/s": f"{now / max(time.perf_counter() - t0, 1e-9):.0f}"})
+            rate = now / max(time.perf_counter() - t0, 1e-9)
+            bar.advance(now - shown, {f"{unit}/s": f"{rate:.0f}"})
             shown = now
         if all(p.poll() is not None for p in procs):
             break
@@ -100,7 +103,8 @@ def merge_csv(parts: list[tuple[Path, int]], out: Path) -> int:
                 rows.append(r)
     if header is None:
         return 0
-    rows.sort(key=lambda r: (int(r["seed"]), int(r["episode"])))
+    step = "episode" if "episode" in header else "iteration"
+    rows.sort(key=lambda r: (int(r["seed"]), int(r[step])))
     with out.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=header)
         w.writeheader()
@@ -140,21 +144,22 @@ def launch(cmds, logs, labels) -> tuple[list, list]:
     return procs, files
 
 
-def merge_checkpoints(parts: list[Path], out: Path, config) -> None:
+def merge_checkpoints(parts: list[Path], out: Path, program) -> None:
     """One checkpoint in ``out/checkpoints`` holding every worker's final state, seeds in
     order: the sweep directory then restores like one ``train`` run of all the seeds."""
     import jax
     import numpy as np
 
     from apaa_jax.training.checkpoint import Checkpointer
-    from apaa_jax.training.runs import load_train_run
+    from apaa_jax.training.rundir import read_record
+    from apaa_jax.training.runs import restore_state
 
     # Each worker's share starts on a seed-block boundary, so their computed seeds tile the
     # sweep's own layout (whole blocks) exactly.
-    states = [load_train_run(p, computed=True)[3] for p in parts]
+    states = [restore_state(p, read_record(p), computed=True)[1] for p in parts]
     merged = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *states)
-    ck = Checkpointer(out / "checkpoints", keep=config.keep_checkpoints)
-    ck.save(config.iterations, merged)
+    ck = Checkpointer(out / "checkpoints", keep=program.config.keep_checkpoints)
+    ck.save(program.total(), merged)
     ck.close()
 
 
@@ -163,7 +168,12 @@ def check_resume(out: Path, config, params, workers: int, asked_workers: int) ->
     asked for now match it: a :class:`~apaa_jax.training.resume.ResumeConflict` lists every
     difference; a folder that is no ``processes`` sweep is a ``ValueError``."""
     from apaa_jax.env.scenario_io import params_to_dict
-    from apaa_jax.training.resume import RESUMABLE, ResumeConflict, config_differences
+    from apaa_jax.training.resume import (
+        RESUMABLE,
+        RESUMABLE_GENERALIST,
+        ResumeConflict,
+        config_differences,
+    )
 
     path = out / "config.json"
     if not path.exists():
@@ -173,7 +183,8 @@ def check_resume(out: Path, config, params, workers: int, asked_workers: int) ->
     if not sweep or sweep.get("runtime") != "processes":
         raise ValueError(f"--resume: '{out}' is not a 'processes' sweep (resume a distributed "
                          "one with --runtime distributed)")
-    problems = config_differences(stored["config"], config.to_dict(), RESUMABLE)
+    allowed = RESUMABLE_GENERALIST if config.network == "attention" else RESUMABLE
+    problems = config_differences(stored["config"], config.to_dict(), allowed)
     if stored["scenario"] != params_to_dict(params):
         problems.append("the scenario differs from the one the sweep used")
     if sweep["workers"] != workers:
@@ -185,41 +196,55 @@ def check_resume(out: Path, config, params, workers: int, asked_workers: int) ->
 
 def merge_workers(out: Path, blocks, config, wall: float, scenario_label: str) -> dict:
     """Merge the worker folders ``out/worker-<w>`` (seed blocks ``blocks``) into ``out``: logs,
-    one checkpoint of every seed, ``summary.json`` and the run's reports
-    (:func:`apaa_jax.reports.training.write_run_reports`). Returns the sweep's record."""
+    one checkpoint of every seed, the generalist's weights, ``summary.json`` and the run's
+    reports (:mod:`apaa_jax.reports.training`). Returns the sweep's record."""
     import dataclasses
+    import shutil
 
     from apaa_jax.reports.files import write_json
-    from apaa_jax.reports.training import write_run_reports
-    from apaa_jax.training.runs import load_run
+    from apaa_jax.reports.training import write_generalist_reports, write_run_reports
+    from apaa_jax.training.runs import load_run, program_of
 
+    program = program_of(json.loads((out / "config.json").read_text()))
+    generalist = program.trainer == "generalist"
     seeds = sum(n for _, n in blocks)
     parts = [(out / f"worker-{w}", off) for w, (off, _) in enumerate(blocks)]
-    n = merge_csv([(p / "metrics.csv", off) for p, off in parts], out / "metrics.csv")
-    merge_csv([(p / "eval.csv", off) for p, off in parts], out / "eval.csv")
-    merge_checkpoints([p for p, _ in parts], out, config)
+    n = 0
+    for name in program.logs:
+        rows = merge_csv([(p / name, off) for p, off in parts], out / name)
+        n = n or rows
+    merge_checkpoints([p for p, _ in parts], out, program)
     details = [json.loads((p / "summary.json").read_text()) for p, _ in parts]
-    episodes = config.iterations * config.num_envs
+    length = program.total() * program.per_iteration()  # episodes, or iterations
     compile_s = max(d["compile_s"] for d in details)
-    summary = {"episodes": episodes, "seeds": seeds, "wall_s": wall, "compile_s": compile_s,
-               "episodes_per_s": episodes * seeds / max(wall - compile_s, 1e-9)}
-    write_json(out / "summary.json", summary)
+    unit = f"{program.unit}s"
+    summary = {unit: length, "iterations": program.total(), "seeds": seeds, "wall_s": wall,
+               "compile_s": compile_s,
+               f"{unit}_per_s": length * seeds / max(wall - compile_s, 1e-9)}
     merged = load_run(out)  # the workers' results, as merged into the folder above
-    write_run_reports(dataclasses.replace(merged, summary=summary), scenario_label,
-                      say=lambda *a: None)
-    return {"seeds": seeds, "workers": len(blocks), "episodes": episodes,
+    if generalist:
+        from apaa_jax.training.generalist_loop import write_params
+
+        shutil.copy(parts[0][0] / "references.json", out / "references.json")
+        write_params(out, merged.state.params, seeds)
+        summary["env_steps"] = max(d["env_steps"] for d in details)
+    write_json(out / "summary.json", summary)
+    report = write_generalist_reports if generalist else (
+        lambda r, say: write_run_reports(r, scenario_label, say))
+    report(dataclasses.replace(merged, summary=summary), say=lambda *a: None)
+    return {"seeds": seeds, "workers": len(blocks), unit: length,
             "runtime": "processes", "wall_s": wall, "rows": n,
-            "seed_episodes_per_s": seeds * episodes / wall, "workers_detail": details}
+            f"seed_{unit}_per_s": seeds * length / wall, "workers_detail": details}
 
 
 def run_processes(cmds, logs, labels, runs, total: int, progress: bool, desc: str,
-                  episodes: int, what: str) -> tuple[list[int], float]:
+                  episodes: int, what: str, unit: str = "ep") -> tuple[list[int], float]:
     """:func:`launch` the commands, :func:`wait_all` for them (``runs``: ``[(dir, seeds)]``,
     ``total`` seed-episodes), close their logs and stop at the fewest checkpointed episodes if
     one stopped on Ctrl-C. Returns ``(failed process indices, wall seconds)``."""
     t0 = time.perf_counter()
     procs, files = launch(cmds, logs, labels)
-    codes = wait_all(procs, runs, total, progress, desc)
+    codes = wait_all(procs, runs, total, progress, desc, unit)
     for f in files:
         f.close()
     wall = time.perf_counter() - t0
@@ -236,7 +261,7 @@ def train_member(config, make_params, out: Path, scenario_label: str, *, coordin
     summary."""
     from apaa_jax.reports.files import write_json
     from apaa_jax.training.placement import SeedSharded, initialize_distributed
-    from apaa_jax.workflows.train import train_and_report
+    from apaa_jax.workflows.train import train_and_report, train_generalist_and_report
 
     initialize_distributed(coordinator, num_processes, process_id)
     import jax
@@ -244,10 +269,13 @@ def train_member(config, make_params, out: Path, scenario_label: str, *, coordin
     placement = SeedSharded()
     params = make_params()
     t0 = time.perf_counter()
-    summary = train_and_report(config, params, out, scenario_label=scenario_label,
-                               resume=resume, overwrite=overwrite,
-                               progress=progress and placement.is_writer,
-                               quiet=not placement.is_writer, placement=placement).summary
+    common = dict(resume=resume, overwrite=overwrite, progress=progress and placement.is_writer,
+                  quiet=not placement.is_writer, placement=placement)
+    if config.network == "attention":
+        summary = train_generalist_and_report(config, params, out, **common).summary
+    else:
+        summary = train_and_report(config, params, out, scenario_label=scenario_label,
+                                   **common).summary
     wall = time.perf_counter() - t0
     if placement.is_writer:
         seeds, episodes = config.num_seeds, config.episodes
@@ -270,6 +298,7 @@ def write_record(out: Path, config, params, scenario_label: str, blocks) -> None
     from apaa_jax.training.seed_blocks import SeedLayout
 
     write_json(out / "config.json", {
+        "trainer": "generalist" if config.network == "attention" else "paper",
         "config": config.to_dict(), "scenario": params_to_dict(params),
         "layout": SeedLayout.of(config).to_dict(),
         "meta": {"scenario": scenario_label,
