@@ -148,9 +148,15 @@ def test_field_docs_are_every_fields_docstring():
 # A valid value other than the default for each field the generalist trainer does not read.
 NOT_DEFAULT = {"episodes": 10, "eval_every": 7, "hidden": 8, "layers": 1, "l2": 0.0,
                "train_every": 2, "random_scenarios": True, "per_alpha": 0.5, "per_beta0": 0.5,
-               "per_beta1": 0.5, "per_eps": 0.1, "per_beta_episodes": 3, "num_seeds": 2,
-               "seed_block": 2, "seed_offset": 1, "seed_threads": 1, "log": "tensorboard"}
+               "per_beta1": 0.5, "per_eps": 0.1, "per_beta_episodes": 3}
 GENERALIST = dict(network="attention", interface="macro", algo="ppo", num_envs=2)
+# The same for each field only the generalist trainer reads (valid with GENERALIST).
+GENERALIST_NOT_DEFAULT = {"sizes": "2x3", "rollout_steps": 4, "ppo_iterations": 3,
+                          "imitation_iterations": 2, "expert_iterations": 2, "search_budget": 2,
+                          "imitation_mix": 0.7,
+                          "imitation_margin": 0.5, "attention_dim": 16, "attention_heads": 2,
+                          "reward_task": 0.5, "reward_energy": 0.1, "reward_move": 0.0,
+                          "reward_collision": 0.5, "eval_scenarios": 8}
 
 
 @pytest.mark.parametrize("name", sorted(config_module.NOT_FOR_ATTENTION))
@@ -162,6 +168,24 @@ def test_a_field_the_generalist_does_not_read_is_refused_not_ignored(name):
         TrainConfig(**GENERALIST, **{name: NOT_DEFAULT[name]})
     TrainConfig(**{**GENERALIST, "network": "mlp", "interface": "motion"},
                 **{name: NOT_DEFAULT[name]})  # the paper trainer reads it
+
+
+@pytest.mark.parametrize("name", sorted(config_module.NOT_FOR_PAPER))
+def test_a_generalist_field_is_refused_by_the_paper_trainer(name):
+    value = GENERALIST_NOT_DEFAULT[name]
+    with pytest.raises(ValueError, match=f"config field '{name}' does not apply to "
+                                         "network=mlp"):
+        TrainConfig(**{name: value})
+    TrainConfig(**GENERALIST, **{name: value})  # the generalist reads it
+
+
+def test_the_paper_trainer_reads_none_of_the_generalist_fields():
+    sources = "".join(p.read_text() for p in (
+        PKG / "training" / "make_train.py", PKG / "training" / "agents.py",
+        PKG / "training" / "loop.py", *sorted((PKG / "learners").glob("*.py"))))
+    for name in config_module.NOT_FOR_PAPER:
+        assert not re.search(rf"\b(config|c|cfg)\.{name}\b", sources), name
+    assert set(GENERALIST_NOT_DEFAULT) == set(config_module.NOT_FOR_PAPER)
 
 
 def test_the_generalist_trainer_reads_none_of_the_refused_fields():

@@ -9,11 +9,13 @@ import re
 from types import SimpleNamespace
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from apaa_jax.cli.run import main
 from apaa_jax.env import paper_params
+from apaa_jax.env.entities import entity_observation
 from apaa_jax.named_policies import POLICIES, PRETRAINED_DIR, policy_from_spec
 from apaa_jax.play.evaluation import (
     evaluate_batch,
@@ -375,3 +377,40 @@ def test_generalist_sweep_equals_one_process(tiny_runs, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["seeds"] == 2 and summary["heldout"]["2x3"]["task_fraction"]["n"] == 2
     assert (out / "learning_curve.png").stat().st_size > 0
+
+
+def test_expert_iteration_distils_the_network_improved_by_its_own_rollouts(tmp_path):
+    """The ``expert`` phase: its teacher (the network's choice improved by rollouts of the
+    network) is worth at least the network's own choice at every state tried, and a run of
+    it logs phase 2 rows with the distillation loss."""
+    from apaa_jax.env.environment import reset
+    from apaa_jax.planning.improve import trial_value
+
+    config = TrainConfig(**{**TINY, "num_envs": 2, "rollout_steps": 4, "iters_per_call": 1,
+                            "eval_scenarios": 4}, expert_iterations=1, ppo_iterations=0,
+                         search_budget=2)
+    train = make_generalist_train(config)
+    net = train.network.init(jax.random.PRNGKey(1), _example_obs(train))
+    teacher = train.teacher("expert", net)
+    base = train.policy(net)
+    batch = evaluation_scenarios(train.templates[0], 4, 9)
+
+    def values(p):
+        _, s = reset(None, p)
+        own = jnp.argmax(train.network.apply(net, entity_observation(s, p))[0], -1)
+        return (trial_value(s, p, own.astype(jnp.int32), base),
+                trial_value(s, p, teacher(s, p), base))
+
+    own, taught = jax.jit(jax.vmap(values))(batch)
+    assert (np.asarray(taught) >= np.asarray(own)).all(), (own, taught)
+    result = run_generalist(config, paper_params(), tmp_path / "expert", progress=False,
+                            log=lambda *a: None)
+    assert result.metrics["phase"].tolist() == [2]
+    assert np.isfinite(result.metrics["imitation_loss"]).all()
+
+
+def _example_obs(train):
+    from apaa_jax.env.environment import reset
+
+    _, s0 = reset(None, train.templates[0])
+    return entity_observation(s0, train.templates[0])

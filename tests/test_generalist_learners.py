@@ -157,7 +157,7 @@ def test_tiny_macro_q_run_improves_on_its_initial_policy(algo, compile_cache):
                          amend_after=2)
     train = make_generalist_train(config)
     gs = jax.jit(train.init)(jax.random.PRNGKey(0))
-    after, logs = jax.jit(lambda s: train.chunk(s, 10, True))(gs)
+    after, logs = jax.jit(lambda s: train.chunk(s, 10, "imitation"))(gs)
     before, trained = _task_fractions(train, gs.params, after.params)
     assert trained > before + 0.1, (before, trained)
     assert np.asarray(logs["imitation_loss"])[-1] < np.asarray(logs["imitation_loss"])[0]
@@ -196,7 +196,8 @@ def test_amended_policy_with_an_empty_apam_is_the_plain_network():
     train = make_generalist_train(config)
     gs = jax.jit(train.init)(jax.random.PRNGKey(0))
     batch = evaluation_scenarios(train.templates[0], 8, 4)
-    amended = amended_heldout(train, gs, {"2x3": batch})["2x3"]
+    # amended_heldout reads a run's seed-batched final state: one seed here.
+    amended = amended_heldout(train, jax.tree.map(lambda x: x[None], gs), {"2x3": batch})["2x3"]
     plain = jax.jit(lambda b: evaluate_batch(train.policy(gs.params), b))(batch)
     # Two programs (the amended policy's and the plain network's) play the same actions: the
     # salvage rate (from integer salvages) agrees exactly, the task fraction to the

@@ -119,7 +119,8 @@ def test_generalize_writes_every_file_and_resumes(tmp_path, capsys, compile_cach
     assert [b["size"] for b in res["sizes"]] == ["3x5"]
     first = res["sizes"][0]
     assert set(first["results"]) == {"heldout", "paper"}
-    methods = {"apaa", "apaa-plain", "random", "heading", "greedy", "assign", "coalition"}
+    methods = {"apaa", "apaa-plain", "random", "random-macro", "heading", "greedy", "assign",
+               "coalition"}
     assert set(first["results"]["heldout"]) == methods
     for m in methods:
         stat = first["results"]["heldout"][m]

@@ -27,23 +27,24 @@ GOLDEN = Path(__file__).parent / "data" / "paper_golden.json"
 
 
 @pytest.mark.full_optimization  # the setup of the record: XLA's default optimisation
-@pytest.mark.parametrize("algo", ["ddqn", "per", "ppo", "apaa"])
-def test_paper_learners_give_the_numbers_of_the_trainer_before_the_unified_loop(algo, tmp_path):
+def test_paper_learners_give_the_numbers_of_the_trainer_before_the_unified_loop(tmp_path):
     """Each paper learner's short run (2 seeds, 16 episodes, evaluations at 8 and 16) writes
     byte for byte the ``metrics.csv`` and ``eval.csv`` that the trainer before the unified
     host loop wrote (``tests/data/make_paper_golden.py`` at 003ab51), on the setup that
     recorded them. Another CPU may round differently (docs/reproducibility.md): there the
-    bits are not this test's to judge."""
+    bits are not this test's to judge. (One test for the four learners: one fresh
+    interpreter.)"""
     golden = json.loads(GOLDEN.read_text())
     differs = setup_differences(golden["provenance"], provenance())
     if differs:
         pytest.skip("recorded on another setup: " + "; ".join(differs))
-    rec = golden["runs"][algo]
     params = load_scenario(tiny_scenario(tmp_path / "tiny.json"))
-    run_training(TrainConfig(**rec["config"]), params, tmp_path / algo, progress=False,
-                 log=lambda *a: None)
-    for name in ("metrics.csv", "eval.csv"):
-        assert (tmp_path / algo / name).read_text() == rec[name], name
+    assert sorted(golden["runs"]) == ["apaa", "ddqn", "per", "ppo"]
+    for algo, rec in golden["runs"].items():
+        run_training(TrainConfig(**rec["config"]), params, tmp_path / algo, progress=False,
+                     log=lambda *a: None)
+        for name in ("metrics.csv", "eval.csv"):
+            assert (tmp_path / algo / name).read_text() == rec[name], (algo, name)
 
 
 @pytest.fixture(scope="module")

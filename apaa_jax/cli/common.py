@@ -58,7 +58,7 @@ def read_json(path, what: str):
         raise UsageError(f"{what} file '{path}' is not valid JSON: {err}") from None
 
 
-def policies_from_specs(specs) -> dict:
+def policies_from_specs(specs, search_budget: int | None = None) -> dict:
     """Each ``--policy`` spec resolved to its policy (spec -> policy), before the command
     creates or replaces anything: a name outside the table, or a ``run:DIR`` that cannot be
     read, is a usage error that names the allowed values and leaves ``--out`` untouched."""
@@ -67,7 +67,7 @@ def policies_from_specs(specs) -> dict:
     policies = {}
     for spec in specs or []:
         try:
-            policies[spec] = policy_from_spec(spec)
+            policies[spec] = policy_from_spec(spec, search_budget=search_budget)
         except (ValueError, RuntimeError) as err:
             raise UsageError(str(err)) from None
     return policies

@@ -41,10 +41,10 @@ def scenarios_from_args(args):
 
 
 def run_evaluate(args) -> dict:
-    specs = args.policy or ["learned", "coalition", "greedy", "random"]
+    specs = args.policy or ["learned", "coalition", "greedy", "random-macro", "random"]
     if len(set(specs)) != len(specs):
         raise UsageError(f"--policy names a policy twice: {specs}")
-    policies = policies_from_specs(specs)
+    policies = policies_from_specs(specs, args.search_budget)
     batch, label = scenarios_from_args(args)
     out = check_new_file(args.out, args.overwrite)  # after every check: it creates the folder
     result = {"policies": {}, "ci95": {}, "settings": {

@@ -29,7 +29,7 @@ def _print_metrics(m: dict) -> None:
 
 def run_rollout(args) -> dict:
     params = scenario_from_args(args)
-    policy = policies_from_specs([args.policy])[args.policy]  # before --out is created
+    policy = policies_from_specs([args.policy], args.search_budget)[args.policy]  # before --out
     out = prepare_out_dir(args.out or default_run_dir("rollout"), args.overwrite)
     # params traced, not baked in as constants (`play`): XLA would fold them differently from
     # `replay`'s program and the replayed steps could differ by an ulp.

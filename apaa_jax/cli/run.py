@@ -91,6 +91,14 @@ def _add_preset(p) -> None:
                    "also 'generalist-ddqn', 'generalist-apaa' (default: none)")
 
 
+def _add_search_budget(p) -> None:
+    from apaa_jax.training.config import SEARCH_BUDGET
+
+    p.add_argument("--search-budget", type=int, default=None, metavar="K",
+                   help="learned-search: the network's K best choices tried per AUV at every "
+                   f"decision, each scored by a rollout of the network (default: {SEARCH_BUDGET})")
+
+
 def _add_set(p: argparse.ArgumentParser, help: str) -> None:
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help=help)
 
@@ -229,9 +237,10 @@ def build_parser() -> argparse.ArgumentParser:
             description="Play every --policy on the same N random scenarios (or on one "
             "scenario) and write means with 95 % intervals clipped to what is possible.")
     p.add_argument("--policy", action="append", metavar="P",
-                   help="a policy (repeatable): random, heading, greedy, assign, coalition, "
-                   "learned (the shipped generalist) or run:DIR (default: learned, coalition, "
-                   "greedy, random)")
+                   help="a policy (repeatable): random, random-macro, heading, greedy, assign, "
+                   "coalition, learned (the shipped generalist) or run:DIR (default: learned, "
+                   "coalition, greedy, random-macro, random)")
+    _add_search_budget(p)
     p.add_argument("--scenarios", type=int, default=1000, help="N random scenarios")
     p.add_argument("--scenario-seed", type=int, default=0, metavar="K",
                    help="K: scenario i is drawn from fold_in(PRNGKey(K), i)")
@@ -317,6 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
             "and its picture",
             description="One episode of a policy on one scenario: trajectory.json, "
             "actions.json (replayable), scenario.json and rollout.png.")
+    _add_search_budget(p)
     _add_scenario_args(p, "fixed", "random seed K of the policy and of a --scenario random")
     p.add_argument("--policy", default="greedy",
                    help="random, heading, greedy, assign, coalition, learned (the shipped "

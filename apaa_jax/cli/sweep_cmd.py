@@ -156,7 +156,7 @@ def run_sweep(args) -> dict:
                          "--targets", str(args.targets)])
     runs = [(out / f"worker-{w}", count) for w, (_, count) in enumerate(blocks)]
     # Progress in seed-episodes, or the generalist's seed-iterations.
-    length = (config.imitation_iterations + config.ppo_iterations if generalist
+    length = (config.generalist_iterations if generalist
               else config.iterations * config.num_envs)
     failed, wall = run_processes(
         cmds, [(out / f"worker-{w}.log", "a" if args.resume else "w") for w in range(len(blocks))],

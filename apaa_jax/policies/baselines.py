@@ -7,6 +7,7 @@ import jax.numpy as jnp
 
 from apaa_jax.env.actions import DIRECTIONS, NUM_ACTIONS, STAY
 from apaa_jax.env.current import current_at, episode_time
+from apaa_jax.policies.macro import macro_to_motion
 from apaa_jax.policies.steering import next_target_pos, steer
 
 
@@ -43,3 +44,16 @@ def heading_policy(key, state, params):
     cos = goal @ jnp.asarray(DIRECTIONS).T  # (N_u, 8); argmax of cos = argmax of dot product
     action = 1 + jnp.argmax(cos, axis=1).astype(jnp.int32)
     return jnp.where(jnp.any(is_open), action, STAY)
+
+
+def random_macro_policy(key, state, params):
+    """Each AUV pursues a target drawn uniformly from the open ones, anew every step, with
+    the allocators' current-compensated steering (:func:`~apaa_jax.policies.macro.macro_to_motion`);
+    with no target open it stays. The floor of a target-level policy: what the macro actions
+    and their steering earn with no allocation at all."""
+    is_open = state.open_targets()
+    n_u = state.auv_pos.shape[0]
+    logits = jnp.where(is_open, 0.0, -jnp.inf)
+    target = jax.random.categorical(key, jnp.broadcast_to(logits, (n_u, logits.shape[0])))
+    macro = jnp.where(jnp.any(is_open), target + 1, 0).astype(jnp.int32)
+    return macro_to_motion(state, params, macro)

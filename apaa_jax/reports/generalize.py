@@ -135,7 +135,7 @@ def scenario_sets(template, heldout_count: int, paper=None) -> dict:
     return sets
 
 
-FLOOR = ("random", "heading")
+FLOOR = ("random", "random-macro", "heading")
 """Policies every generalization table shows as the floor."""
 
 

@@ -20,7 +20,7 @@ INTERFACES = ("motion", "macro")
 ATTENTION_ALGOS = ("ppo", "ddqn", "apaa")
 """Learners the attention trainer runs (``docs/generalization.md``)."""
 NOT_FOR_ATTENTION = {
-    "episodes": "its length is imitation_iterations + ppo_iterations iterations",
+    "episodes": "its length is imitation_iterations + expert_iterations + ppo_iterations iterations",
     "eval_every": "it evaluates on held-out scenarios after every chunk of iters_per_call",
     "hidden": "the attention network's width is attention_dim",
     "layers": "the attention network's depth is fixed (docs/generalization.md)",
@@ -33,7 +33,18 @@ NOT_FOR_ATTENTION = {
 }
 """Fields the generalist trainer (``network=attention``) does not read, and why: set to
 anything but their default with that network they are refused, never silently ignored."""
+_GENERALIST_ONLY = "only the generalist trainer (network=attention) reads it"
+NOT_FOR_PAPER = {name: _GENERALIST_ONLY for name in (
+    "sizes", "rollout_steps", "ppo_iterations", "imitation_iterations", "expert_iterations",
+    "search_budget", "imitation_mix",
+    "imitation_margin", "attention_dim", "attention_heads", "reward_task", "reward_energy",
+    "reward_move", "reward_collision", "eval_scenarios")}
+"""Fields the paper trainer (``network=mlp``) does not read: refused there the same way."""
 
+
+SEARCH_BUDGET = 3
+"""``learned-search``'s default budget: the network's best choices tried per AUV at every
+decision (``--search-budget``)."""
 
 BEFORE_IT_EXISTED = {"tsm_unique": False}
 """Fields whose default differs from the behaviour runs had before the field existed: the
@@ -176,6 +187,14 @@ class TrainConfig:
     imitation_iterations: int = 0
     """Attention trainer: warm-start iterations that imitate the coalition allocator
     (DAgger: labels on the states the mixed policy visits; ``macro`` only)."""
+    expert_iterations: int = 0
+    """Attention trainer: iterations of expert iteration after the imitation warm start: the
+    network's own choices, improved by rollouts of itself (``search_budget`` candidates per
+    AUV), label the states the mixed policy visits and the network is distilled on them
+    (``macro`` only; docs/generalization.md)."""
+    search_budget: int = SEARCH_BUDGET
+    """Attention trainer: candidates per AUV (the network's best choices) that expert
+    iteration's teacher tries at every decision, each scored by a rollout of the network."""
     imitation_mix: float = 0.5
     """Attention trainer: probability that an AUV executes the teacher's action during the
     warm start (the rest sample the learner's own policy)."""
@@ -256,11 +275,20 @@ class TrainConfig:
         need(self.apaa_key in AMEND_KEYS, "apaa_key", f"one of {list(AMEND_KEYS)}")
         need(self.network in NETWORKS, "network", f"one of {list(NETWORKS)}")
         need(self.interface in INTERFACES, "interface", f"one of {list(INTERFACES)}")
+        refused = NOT_FOR_ATTENTION if self.network == "attention" else NOT_FOR_PAPER
+        for name, why in refused.items():
+            default = TrainConfig.__dataclass_fields__[name].default
+            if getattr(self, name) != default:
+                raise ValueError(
+                    f"config field '{name}' does not apply to network={self.network} ({why}); "
+                    f"leave it at its default {default!r}, got {getattr(self, name)!r}")
         for name in ("rollout_steps", "attention_dim", "attention_heads",
                      "eval_scenarios"):
             need(isinstance(getattr(self, name), int) and getattr(self, name) >= 1, name,
                  "an integer >= 1")
-        for name in ("imitation_iterations", "ppo_iterations"):
+        need(isinstance(self.search_budget, int) and self.search_budget >= 1, "search_budget",
+             "an integer >= 1")
+        for name in ("imitation_iterations", "expert_iterations", "ppo_iterations"):
             need(isinstance(getattr(self, name), int) and getattr(self, name) >= 0, name,
                  "an integer >= 0")
         need(0 <= self.imitation_mix <= 1, "imitation_mix", "in [0, 1]")
@@ -279,13 +307,8 @@ class TrainConfig:
              "nothing across random scenarios)")
         need(self.imitation_iterations == 0 or self.interface == "macro", "imitation_iterations",
              "0 unless interface=macro (the teacher allocates targets)")
-        if self.network == "attention":
-            for name, why in NOT_FOR_ATTENTION.items():
-                default = TrainConfig.__dataclass_fields__[name].default
-                if getattr(self, name) != default:
-                    raise ValueError(
-                        f"config field '{name}' does not apply to network=attention ({why}); "
-                        f"leave it at its default {default!r}, got {getattr(self, name)!r}")
+        need(self.expert_iterations == 0 or self.interface == "macro", "expert_iterations",
+             "0 unless interface=macro (the teacher improves target choices)")
         if self.sizes:
             parse_sizes(self.sizes)
         need(self.num_envs % self.train_every == 0, "num_envs", f"a multiple of train_every={self.train_every}")
@@ -294,6 +317,11 @@ class TrainConfig:
     def iterations(self) -> int:
         """Training iterations per seed: ``ceil(episodes / E)`` (the last one may overshoot)."""
         return -(-self.episodes // self.num_envs)
+
+    @property
+    def generalist_iterations(self) -> int:
+        """The generalist trainer's length: its phases' iterations together."""
+        return self.imitation_iterations + self.expert_iterations + self.ppo_iterations
 
     @property
     def per_beta_iterations(self) -> int:

@@ -29,6 +29,7 @@ from apaa_jax.env.observation import agent_view
 from apaa_jax.env.params import EnvParams, EnvState
 from apaa_jax.env.scenarios import RandomScenarioConfig, random_params, random_params_like
 from apaa_jax.learners.attention import AllocationNet
+from apaa_jax.planning.improve import improve_choice, improved_policy, top_candidates
 from apaa_jax.policies.coalition import coalition_plan
 from apaa_jax.policies.macro import macro_from_targets, macro_to_motion
 from apaa_jax.training.config import ATTENTION_ALGOS, TrainConfig, parse_sizes
@@ -58,6 +59,23 @@ def greedy_actions(network, net_params, state, params, interface: str):
     return choice
 
 
+def search_policy(network, net_params, budget: int):
+    """``learned-search``: the macro network improved at every decision by rollouts of
+    itself (:func:`apaa_jax.planning.improve.improved_policy`): each AUV in turn tries the
+    network's ``budget`` best choices (``budget = 1``: the network alone), each scored by
+    playing the network to the end of the episode; never worse than the network from any
+    state."""
+    if budget < 1:
+        raise ValueError(f"--search-budget must be >= 1 (candidates per AUV), got {budget}")
+
+    def logits(state, params):
+        return network.apply(net_params, entity_observation(state, params))[0]
+
+    return improved_policy(lambda s, p: jnp.argmax(logits(s, p), axis=-1).astype(jnp.int32),
+                           lambda s, p: top_candidates(logits(s, p), budget),
+                           network_policy(network, net_params, "macro"))
+
+
 def network_policy(network, net_params, interface: str):
     """``policy(key, state, params)`` of a trained network (greedy), usable by ``rollout``."""
 
@@ -66,6 +84,10 @@ def network_policy(network, net_params, interface: str):
         return greedy_actions(network, net_params, state, params, interface)
 
     return policy
+
+
+DISTILL_PHASES = ("imitation", "expert")
+"""Phases whose updates distil a teacher's labels (the others are the learner's own)."""
 
 
 @struct.dataclass
@@ -162,12 +184,32 @@ class GeneralistTrain:
         return (c.reward_task * info["r_c"][..., None] + c.reward_energy * info["r_e"]
                 + c.reward_move * info["r_m"] + c.reward_collision * info["r_o"])
 
+    def teacher(self, phase: str, net_params):
+        """The teacher of a distillation phase, one episode's ``(state, params) -> (N_u,)``
+        macro choice: ``imitation``, the coalition allocator; ``expert``, the network's own
+        choice improved by rollouts of itself (``search_budget`` candidates per AUV,
+        :func:`apaa_jax.planning.improve.improve_choice`), so that each round's teacher is
+        the network of that round made better, never worse (expert iteration)."""
+        if phase == "imitation":
+            return lambda s, p: macro_from_targets(coalition_plan(s, p))
+        base = network_policy(self.network, net_params, "macro")
+
+        def improved(s, p):
+            logits = self.network.apply(net_params, entity_observation(s, p))[0]
+            return improve_choice(s, p, jnp.argmax(logits, axis=-1).astype(jnp.int32),
+                                  top_candidates(logits, self.config.search_budget), base)
+
+        return improved
+
     def _rollout(self, shared, net_params, envs: Envs, size_state, template, key,
-                 imitation: bool):
+                 phase: str):
         """``rollout_steps`` steps of one size (``shared``: the learner's state common to all
-        sizes); returns ``(envs, size_state, Rollout, last_obs, log)``."""
+        sizes); returns ``(envs, size_state, Rollout, last_obs, log)``. In a distillation
+        phase (:data:`DISTILL_PHASES`) the teacher's choices are mixed into the actions."""
         c = self.config
         learner = self.learner
+        distill = phase in DISTILL_PHASES
+        teach = self.teacher(phase, jax.lax.stop_gradient(net_params)) if distill else None
 
         def one(carry, k):
             envs, size_state = carry
@@ -176,9 +218,8 @@ class GeneralistTrain:
             obs = jax.vmap(entity_observation)(state, params)
             view = jax.vmap(agent_view)(state, obs)
             own, aux = learner.act(shared, size_state, net_params, k_act, view, params)
-            if imitation:
-                teacher = jax.vmap(lambda s, p: macro_from_targets(coalition_plan(s, p)))(
-                    state, params)
+            if distill:
+                teacher = jax.vmap(teach)(state, params)
                 mix = jax.random.bernoulli(k_mix, c.imitation_mix, own.shape)
                 action = jnp.where(mix, teacher, own)
             else:
@@ -218,8 +259,9 @@ class GeneralistTrain:
         last_obs = jax.vmap(entity_observation)(envs.state, envs.params)
         return envs, size_state, rec, last_obs, jax.tree.map(jnp.sum, finished)
 
-    def iteration(self, gs: GeneralistState, imitation: bool = False):
-        """Roll out every size, then one learner update; returns ``(state, log)``."""
+    def iteration(self, gs: GeneralistState, phase: str = "learn"):
+        """Roll out every size, then one learner update (a distillation update in
+        :data:`DISTILL_PHASES`); returns ``(state, log)``."""
         c = self.config
         key, k_roll, k_upd = jax.random.split(gs.key, 3)
         new_envs, new_sizes, rollouts, lasts = [], [], [], []
@@ -228,7 +270,7 @@ class GeneralistTrain:
                 gs.envs, gs.learner.sizes, self.templates,
                 jax.random.split(k_roll, len(self.templates))):
             envs, size_state, rec, last_obs, finished = self._rollout(
-                gs.learner.shared, gs.params, envs, size_state, template, k, imitation)
+                gs.learner.shared, gs.params, envs, size_state, template, k, phase)
             new_envs.append(envs)
             new_sizes.append(size_state)
             rollouts.append(rec)
@@ -238,7 +280,7 @@ class GeneralistTrain:
             log["reward"] = log["reward"] + jnp.mean(rec.reward)
         learner = gs.learner.replace(sizes=tuple(new_sizes))
         params, opt_state, learner, metrics = self.learner.update(
-            gs.params, gs.opt_state, learner, k_upd, rollouts, lasts, imitation)
+            gs.params, gs.opt_state, learner, k_upd, rollouts, lasts, phase in DISTILL_PHASES)
         steps = c.rollout_steps * c.num_envs * len(self.templates)
         log = {"episodes": log["episodes"],
                "salvage_rate": log["salvage_rate"] / jnp.maximum(log["episodes"], 1.0),
@@ -249,9 +291,10 @@ class GeneralistTrain:
                              env_steps=gs.env_steps + steps)
         return gs, log
 
-    def chunk(self, gs: GeneralistState, num_iterations: int, imitation: bool = False):
-        """``num_iterations`` iterations as one ``lax.scan``; logs stacked ``(K,)``."""
-        return jax.lax.scan(lambda s, _: self.iteration(s, imitation), gs, None,
+    def chunk(self, gs: GeneralistState, num_iterations: int, phase: str = "learn"):
+        """``num_iterations`` iterations of ``phase`` as one ``lax.scan``; logs stacked
+        ``(K,)``."""
+        return jax.lax.scan(lambda s, _: self.iteration(s, phase), gs, None,
                             length=num_iterations)
 
     def policy(self, net_params):

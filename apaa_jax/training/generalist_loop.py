@@ -52,6 +52,8 @@ PARAMS_FILE = "params.msgpack"
 """The first seed's final network parameters (``flax.serialization``)."""
 SEED_PARAMS_FILE = "seed_params.msgpack"
 """Every seed's final parameters, stacked along a leading seed axis (runs of 2+ seeds)."""
+PHASE_CODES = {"imitation": 0, "expert": 2}
+"""``curve.csv``'s ``phase``: 0 the imitation warm start, 2 expert iteration, 1 the learner."""
 HELDOUT_METRICS = ("salvage_rate", "task_fraction")
 """The held-out numbers of the learning curve, per size."""
 REFERENCE_POLICIES = ("random", "coalition")
@@ -108,13 +110,14 @@ class GeneralistProgram(Program):
 
     def phases(self):
         return [("imitation", self.config.imitation_iterations),
+                ("expert", self.config.expert_iterations),
                 (self.config.algo, self.config.ppo_iterations)]
 
     def chunk_length(self) -> int:
         return self.config.iters_per_call or 10
 
     def step_fn(self, train, phase, k):
-        return lambda s: train.chunk(s, k, phase == "imitation")
+        return lambda s: train.chunk(s, k, phase)
 
     def eval_fn(self, train, progs):
         batches, interface = progs["batches"], self.config.interface
@@ -142,7 +145,7 @@ class GeneralistProgram(Program):
         rows = []
         for s in range(self.config.num_seeds):
             logs = _lane(outs, s)
-            row = [s, end, 0 if phase == "imitation" else 1, float(steps[s]),
+            row = [s, end, PHASE_CODES.get(phase, 1), float(steps[s]),
                    float(np.sum(logs["episodes"])), float(np.mean(logs["salvage_rate"])),
                    float(np.mean(logs["task_fraction"]))]
             row += [float(np.mean(logs[n])) for n in ("reward", *self.train.log_fields)]

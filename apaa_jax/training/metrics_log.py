@@ -38,11 +38,6 @@ def write_rows(path, columns, text_rows) -> None:
         w.writerows(text_rows)
 
 
-def append_rows(path, columns, rows) -> None:
-    """Append rows (sequences in ``columns`` order), writing the header for a new file."""
-    write_rows(path, columns, format_rows(rows))
-
-
 def _column(name: str, values) -> np.ndarray:
     """One column as :func:`read_csv` gives it: parsed from the logged text."""
     vals = np.array([float(v) for v in values])

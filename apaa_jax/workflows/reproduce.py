@@ -201,7 +201,7 @@ def reproduce(record: dict, seeds=None, algos=None, out_dir=None, *, progress: b
             if config.network == "attention":
                 from apaa_jax.training.generalist_loop import run_generalist as trainer
 
-                length = (f"{config.imitation_iterations + config.ppo_iterations} "
+                length = (f"{config.generalist_iterations} "
                           "generalist iterations")
             else:
                 trainer, length = run_training, f"{config.episodes} episodes"
