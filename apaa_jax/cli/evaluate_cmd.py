@@ -49,7 +49,8 @@ def run_evaluate(args) -> dict:
     out = check_new_file(args.out, args.overwrite)  # after every check: it creates the folder
     result = {"policies": {}, "ci95": {}, "settings": {
         "scenarios": label, "policies": specs, "scenario_seed": args.scenario_seed,
-        "auvs": args.auvs, "targets": args.targets, "scenario": args.scenario}}
+        "auvs": args.auvs, "targets": args.targets, "scenario": args.scenario,
+        "search_budget": args.search_budget}, "wall_s": {}}
     print(f"evaluating {len(specs)} policies on {label}")
     for spec, policy in policies.items():
         t0 = time.perf_counter()
@@ -63,6 +64,8 @@ def run_evaluate(args) -> dict:
         except ValueError as err:
             raise UsageError(f"--policy {spec}: {err}") from None
         print(file=sys.stderr)
+        # Compile included: what a user waits for, per policy.
+        result["wall_s"][spec] = time.perf_counter() - t0
         means, cis = summarize_evaluation(per, batch)
         result["policies"][spec], result["ci95"][spec] = means, cis
     write_json(out, result)
