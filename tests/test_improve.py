@@ -72,7 +72,7 @@ def test_the_improved_choice_is_never_worse_than_the_base(scenarios):
         out = []
         for s in (s0, s8):
             base = _coalition_macro(s, p)
-            better = improve_choice(s, p, base, _every_choice(s, p), coalition_policy)
+            better = improve_choice(s, p, _every_choice(s, p), coalition_policy)
             out.append((trial_value(s, p, base, coalition_policy),
                         trial_value(s, p, better, coalition_policy)))
         return jnp.array(out)
@@ -92,7 +92,7 @@ def test_one_candidate_is_the_base_itself(scenarios):
     def same(p):
         _, s0 = reset(None, p)
         base = _coalition_macro(s0, p)
-        chosen = improve_choice(s0, p, base, base[:, None], coalition_policy)
+        chosen = improve_choice(s0, p, base[:, None], coalition_policy)
         return jnp.all(chosen == base), jnp.all(macro_to_motion(s0, p, chosen)
                                                 == coalition_policy(None, s0, p))
 

@@ -49,6 +49,12 @@ def runs(tmp_path_factory):
     (base / "c.toml").write_text(CONFIG_TOML)
     argv = ["train", "--algo", "ddqn", "--scenario", str(scenario), "--episodes", "8",
             "--envs", "4", "--seeds", "2", "--config", str(base / "c.toml"), "--no-progress"]
+    # The programs kept in this process may already hold this config (another test of the
+    # worker trained it: `log` does not enter the program's key); start without them, so the
+    # first run compiles and announces it.
+    from apaa_jax.training import host
+
+    host._PROGRAMS.clear()
     for name, extra in (("tb", ["--log", "tensorboard"]), ("plain", [])):
         printed = io.StringIO()  # what the user reads, kept beside the run for the tests
         with contextlib.redirect_stdout(printed):

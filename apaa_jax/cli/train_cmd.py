@@ -23,8 +23,6 @@ def run_train(args):
         config = config_from_args(args)
         params = scenario_from_args(args)
         label = args.scenario
-    if config.network == "attention":
-        return _train_generalist(config, params, args)
     if config.log == "tensorboard":
         from apaa_jax.env.extras import MissingExtra
         from apaa_jax.training.tensorboard import check_available
@@ -33,32 +31,18 @@ def run_train(args):
             check_available()
         except MissingExtra as err:
             raise UsageError(str(err)) from None
-    out = Path(args.out) if args.out else default_run_dir(config.algo)
+    generalist = config.network == "attention"
+    out = Path(args.out) if args.out else default_run_dir(
+        "generalist" if generalist else config.algo)
     args.out = str(out)  # the resume command printed on Ctrl-C names it
     limit = getattr(args, "max_minutes", None)
     result = train_and_report(config, params, out, scenario_label=label, resume=args.resume,
                               overwrite=args.overwrite, progress=not args.no_progress,
                               max_wall_s=None if limit is None else 60.0 * limit)
     if result.summary.get("stopped"):
-        print(f"stopped at episode {result.summary['episodes']} of {config.episodes} (past "
+        unit, total = (("iteration", config.generalist_iterations) if generalist
+                       else ("episode", config.episodes))
+        print(f"stopped at {unit} {result.summary[unit + 's']} of {total} (past "
               f"--max-minutes {limit:g}); resume with: "
-              f"{options.command_line(['train', '--out', str(out), '--resume'])}")
-    return result
-
-
-def _train_generalist(config, params, args):
-    """``train`` with ``network=attention``: the generalist trainer on random scenarios."""
-    from apaa_jax.workflows.train import train_generalist_and_report
-
-    out = Path(args.out) if args.out else default_run_dir("generalist")
-    args.out = str(out)  # the resume command printed on Ctrl-C names it
-    limit = getattr(args, "max_minutes", None)
-    result = train_generalist_and_report(config, params, out, resume=args.resume,
-                                         overwrite=args.overwrite,
-                                         progress=not args.no_progress,
-                                         max_wall_s=None if limit is None else 60.0 * limit)
-    if result.summary.get("stopped"):
-        print(f"stopped at iteration {result.summary['iterations']} (past --max-minutes "
-              f"{limit:g}); resume with: "
               f"{options.command_line(['train', '--out', str(out), '--resume'])}")
     return result

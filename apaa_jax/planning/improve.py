@@ -42,18 +42,17 @@ def trial_value(state, params, macro, base_policy):
     return play_out(nxt, params, base_policy).metrics.task_reward
 
 
-def improve_choice(state, params, base_macro, candidates, base_policy):
+def improve_choice(state, params, candidates, base_policy):
     """The improved joint macro choice ``(N_u,)`` at ``state``.
 
     Args:
-      base_macro: ``(N_u,)`` the base policy's macro choice here (what ``base_policy``
-        plays as motion).
-      candidates: ``(N_u, K)`` macro choices tried per AUV; column 0 must be
-        ``base_macro`` (the guarantee rests on it).
+      candidates: ``(N_u, K)`` macro choices tried per AUV; column 0 is the base policy's
+        own choice here (what ``base_policy`` plays as motion), the start of the search and
+        what the guarantee rests on.
       base_policy: ``policy(key, state, params) -> (N_u,)`` motion actions, the base played
         after each trial's first step.
     """
-    joint = jnp.asarray(base_macro, jnp.int32)
+    joint = jnp.asarray(candidates[:, 0], jnp.int32)
     for i in range(joint.shape[0]):  # static: one vmapped batch of K trials per AUV
         trials = jnp.broadcast_to(joint, (candidates.shape[1], joint.shape[0]))
         trials = trials.at[:, i].set(candidates[i])
@@ -63,17 +62,15 @@ def improve_choice(state, params, base_macro, candidates, base_policy):
     return joint
 
 
-def improved_policy(base_macro_fn, candidates_fn, base_policy):
+def improved_policy(candidates_fn, base_policy):
     """``policy(key, state, params)`` that plays :func:`improve_choice` at every step.
 
-    ``base_macro_fn(state, params) -> (N_u,)`` and ``candidates_fn(state, params) -> (N_u,
-    K)`` give the base's choice and the candidates (column 0 the base's); ``base_policy``
-    is the base as a motion policy, played inside every trial."""
+    ``candidates_fn(state, params) -> (N_u, K)`` gives the candidates (column 0 the base's
+    own choice); ``base_policy`` is the base as a motion policy, played inside every trial."""
 
     def policy(key, state, params):
         del key
-        macro = improve_choice(state, params, base_macro_fn(state, params),
-                               candidates_fn(state, params), base_policy)
+        macro = improve_choice(state, params, candidates_fn(state, params), base_policy)
         return macro_to_motion(state, params, macro)
 
     return policy

@@ -68,12 +68,11 @@ def search_policy(network, net_params, budget: int):
     if budget < 1:
         raise ValueError(f"--search-budget must be >= 1 (candidates per AUV), got {budget}")
 
-    def logits(state, params):
-        return network.apply(net_params, entity_observation(state, params))[0]
+    def candidates(state, params):
+        logits = network.apply(net_params, entity_observation(state, params))[0]
+        return top_candidates(logits, budget)  # the argmax first: the network's own choice
 
-    return improved_policy(lambda s, p: jnp.argmax(logits(s, p), axis=-1).astype(jnp.int32),
-                           lambda s, p: top_candidates(logits(s, p), budget),
-                           network_policy(network, net_params, "macro"))
+    return improved_policy(candidates, network_policy(network, net_params, "macro"))
 
 
 def network_policy(network, net_params, interface: str):
@@ -196,8 +195,7 @@ class GeneralistTrain:
 
         def improved(s, p):
             logits = self.network.apply(net_params, entity_observation(s, p))[0]
-            return improve_choice(s, p, jnp.argmax(logits, axis=-1).astype(jnp.int32),
-                                  top_candidates(logits, self.config.search_budget), base)
+            return improve_choice(s, p, top_candidates(logits, self.config.search_budget), base)
 
         return improved
 

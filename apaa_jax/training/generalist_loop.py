@@ -196,18 +196,16 @@ def write_params(out: Path, seed_params, seeds: int) -> None:
 def amended_heldout(train, gs, batches: dict) -> dict:
     """``{size: {"salvage_rate", "task_fraction"}}``, the mean over seeds, of an APAA run's
     amended greedy policy on the learning curve's held-out scenarios of each training size
-    (``gs``: the seed-batched final state; the plain greedy network is the curve's last row)."""
+    (``gs``: the seed-batched final state; the plain greedy network is the curve's last row).
+    One program per size, vmapped over the seeds."""
     from apaa_jax.training.generalist_learners import amended_policy
 
     seeds = int(np.asarray(gs.iteration).shape[0])
     out = {}
     for i, (label, batch) in enumerate(batches.items()):
-        per_seed = []
-        for s in range(seeds):
-            policy = amended_policy(train.learner, _lane(gs.params, s),
-                                    _lane(gs.learner.sizes[i], s))
-            per_seed.append(_fractions(jax.jit(lambda b, pol=policy: evaluate_batch(pol, b))(
-                batch), batch))
+        metrics = jax.jit(jax.vmap(lambda p, size, b=batch: evaluate_batch(
+            amended_policy(train.learner, p, size), b)))(gs.params, gs.learner.sizes[i])
+        per_seed = [_fractions(_lane(metrics, s), batch) for s in range(seeds)]
         out[label] = {k: float(np.mean([f[k] for f in per_seed])) for k in HELDOUT_METRICS}
     return out
 

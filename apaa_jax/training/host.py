@@ -111,7 +111,7 @@ class Program:
 
     def chunk_rows(self, ctx, state, outs, start: int, end: int, phase: str) -> dict:
         """*trainer*: ``{log name: rows}`` after the chunk from iteration ``start`` to ``end``
-        (``outs`` host-side, cut to the asked-for seeds); may call ``ctx.evaluate()``."""
+        (``outs`` host-side, cut to the asked-for seeds); may call ``ctx.evaluate(state)``."""
         raise NotImplementedError
 
     def bar_fields(self, outs, rows: dict, k: int, dt: float) -> dict:
@@ -190,20 +190,19 @@ class Program:
 class Context:
     """What a program's host hooks may use during :func:`run`."""
 
-    def __init__(self, program: Program, out: Path, writer: bool, state_ref, columns: dict):
+    def __init__(self, program: Program, out: Path, writer: bool, columns: dict):
         self.program, self.out, self.writer = program, out, writer
-        self._state, self._columns = state_ref, columns
+        self._columns = columns
 
     def logged(self, name: str) -> dict:
         """Log ``name``'s columns so far (earlier segments included), as arrays."""
         return self._columns[name].arrays()
 
-    def evaluate(self, state=None):
-        """The compiled evaluation of ``state`` (default: the current one), host-side, cut to
-        the asked-for seeds."""
+    def evaluate(self, state):
+        """The compiled evaluation of the (seed-batched) ``state``, host-side, cut to the
+        asked-for seeds."""
         p = self.program
-        st = self._state() if state is None else state
-        ev = p.programs()["eval"](p.eval_input(st))
+        ev = p.programs()["eval"](p.eval_input(state))
         return p.layout.select(p.placement.to_host(ev))
 
 
@@ -300,7 +299,7 @@ def _run(p: Program, out: Path, resume, overwrite, progress, log, max_wall_s) ->
                 step = _step_column(cols)
                 sel = cols[step] >= (0 if fresh else done * scale) if cols else None
                 board.add_columns(_kind(name), {c: v[sel] for c, v in cols.items()})
-    ctx = Context(p, out, writer, lambda: state, columns)
+    ctx = Context(p, out, writer, columns)
 
     def write(rows_by_log: dict) -> None:
         for name, rows in rows_by_log.items():
@@ -341,7 +340,7 @@ def _run(p: Program, out: Path, resume, overwrite, progress, log, max_wall_s) ->
     # The first chunk compiles before the bar is drawn, so its lines come first.
     if todo and tuple(todo[0]) not in progs["chunks"]:
         compile_chunk(*todo[0])
-    bar = Bar(total * scale, initial=done * scale, unit=unit[:2] if unit == "episode" else "it",
+    bar = Bar(total * scale, initial=done * scale, unit={"episode": "ep"}.get(unit, "it"),
               enabled=progress, desc=f"{p.bar_desc()} x{seeds} seed{'' if seeds == 1 else 's'}")
     timing_path = out / "timing.json"
     earlier = json.loads(timing_path.read_text()) if resume and timing_path.exists() else {}

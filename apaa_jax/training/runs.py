@@ -23,16 +23,21 @@ from apaa_jax.training.rundir import RunDirError, read_record, trainer_of
 from apaa_jax.training.seed_blocks import SeedLayout
 
 
-def program_of(stored: dict):
-    """The :class:`~apaa_jax.training.host.Program` of a stored run record (its trainer,
-    config and scenario)."""
-    config = TrainConfig.from_dict(stored["config"])
-    params = params_from_dict(stored["scenario"])
-    if trainer_of(stored) == "generalist":
+def program_for(config: TrainConfig, env_params, placement=None, meta: dict | None = None):
+    """The :class:`~apaa_jax.training.host.Program` that trains ``config``: the generalist's
+    for ``network=attention``, else the paper trainer's."""
+    if config.network == "attention":
         from apaa_jax.training.generalist_loop import GeneralistProgram
 
-        return GeneralistProgram(config, params)
-    return PaperProgram(config, params)
+        return GeneralistProgram(config, env_params, placement, meta)
+    return PaperProgram(config, env_params, placement, meta)
+
+
+def program_of(stored: dict):
+    """The :class:`~apaa_jax.training.host.Program` of a stored run record (its config and
+    scenario)."""
+    return program_for(TrainConfig.from_dict(stored["config"]),
+                       params_from_dict(stored["scenario"]))
 
 
 def restore_state(run: Path, stored: dict, computed: bool = False):

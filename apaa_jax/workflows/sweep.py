@@ -209,10 +209,8 @@ def merge_workers(out: Path, blocks, config, wall: float, scenario_label: str) -
     generalist = program.trainer == "generalist"
     seeds = sum(n for _, n in blocks)
     parts = [(out / f"worker-{w}", off) for w, (off, _) in enumerate(blocks)]
-    n = 0
-    for name in program.logs:
-        rows = merge_csv([(p / name, off) for p, off in parts], out / name)
-        n = n or rows
+    n = [merge_csv([(p / name, off) for p, off in parts], out / name)
+         for name in program.logs][0]  # rows of the main log
     merge_checkpoints([p for p, _ in parts], out, program)
     details = [json.loads((p / "summary.json").read_text()) for p, _ in parts]
     length = program.total() * program.per_iteration()  # episodes, or iterations
@@ -261,7 +259,7 @@ def train_member(config, make_params, out: Path, scenario_label: str, *, coordin
     summary."""
     from apaa_jax.reports.files import write_json
     from apaa_jax.training.placement import SeedSharded, initialize_distributed
-    from apaa_jax.workflows.train import train_and_report, train_generalist_and_report
+    from apaa_jax.workflows.train import train_and_report
 
     initialize_distributed(coordinator, num_processes, process_id)
     import jax
@@ -269,13 +267,10 @@ def train_member(config, make_params, out: Path, scenario_label: str, *, coordin
     placement = SeedSharded()
     params = make_params()
     t0 = time.perf_counter()
-    common = dict(resume=resume, overwrite=overwrite, progress=progress and placement.is_writer,
-                  quiet=not placement.is_writer, placement=placement)
-    if config.network == "attention":
-        summary = train_generalist_and_report(config, params, out, **common).summary
-    else:
-        summary = train_and_report(config, params, out, scenario_label=scenario_label,
-                                   **common).summary
+    summary = train_and_report(config, params, out, scenario_label=scenario_label,
+                               resume=resume, overwrite=overwrite,
+                               progress=progress and placement.is_writer,
+                               quiet=not placement.is_writer, placement=placement).summary
     wall = time.perf_counter() - t0
     if placement.is_writer:
         seeds, episodes = config.num_seeds, config.episodes
