@@ -73,7 +73,8 @@ def bench_chunk(config: TrainConfig, iterations: int) -> dict:
     run_s = time.perf_counter() - t0
     episodes = iterations * config.num_envs * config.num_seeds
     steps = float(np.asarray(out["metrics"].time).sum())
-    updates = iterations * config.rounds_per_iteration * config.updates_per_round * config.num_seeds
+    updates = (iterations * config.rounds_per_iteration * config.dqn.updates_per_round
+               * config.num_seeds)
     return {"envs": config.num_envs, "seeds": config.num_seeds, "iterations": iterations,
             "compile_s": compile_s, "run_s": run_s, "episodes_per_s": episodes / run_s,
             "env_steps_per_s": steps / run_s, "updates_per_s": updates / run_s}

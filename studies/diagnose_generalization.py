@@ -185,11 +185,12 @@ def train_learner(algo: str, episodes: int, template, seed: int = 0):
             "steps": float(m.time[sl].mean() / float(template.dt)),
         })
     info = {"config": {"algo": algo, "episodes": episodes, "random_scenarios": True,
-                       "seed": seed, "gamma": config.gamma, "eps0": config.eps0,
-                       "eps_decay": config.eps_decay},
+                       "seed": seed, "gamma": config.gamma, "eps0": config.dqn.eps0,
+                       "eps_decay": config.dqn.eps_decay},
             "compile_s": compile_s, "train_s": run_s, "training_curve": curve}
     if algo != "ppo":
-        info["epsilon_schedule"] = epsilon_schedule(eps, config.eps0, config.eps_decay, episodes)
+        info["epsilon_schedule"] = epsilon_schedule(eps, config.dqn.eps0, config.dqn.eps_decay,
+                                                    episodes)
     return train, rs.agent, info
 
 

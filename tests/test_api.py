@@ -52,7 +52,7 @@ def test_package_exports_the_api_with_a_docstring():
         assert name in ap.__all__, name
         assert getattr(ap, name) is not None
         assert f"``{name}" in ap.__doc__, name
-    assert ap.TrainConfig(algo="apaa", episodes=10).episodes == 10
+    assert ap.TrainConfig(algo="apaa", episodes=10).paper.episodes == 10
     with pytest.raises(AttributeError):
         ap.no_such_name  # noqa: B018
 

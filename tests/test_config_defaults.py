@@ -1,5 +1,5 @@
-"""Each default is stated once: TrainConfig takes the amendment's and the learners' defaults
-from their own configs, and the learners are built from TrainConfig by one named mapping."""
+"""Each default is stated once: TrainConfig holds the amendment's and the learners' own
+configs as its sections (no field re-declared, no mapping table), and the learners read them."""
 
 from __future__ import annotations
 
@@ -13,19 +13,13 @@ from pathlib import Path
 import pytest
 
 from apaa_jax.amendment import config as amendment_config_module
-from apaa_jax.amendment.config import TRAIN_CONFIG_FIELDS, AmendmentConfig, amendment_config
+from apaa_jax.amendment.config import AmendmentConfig
 from apaa_jax.learners import defaults
-from apaa_jax.learners.defaults import PER_FIELDS, PPO_FIELDS, PERConfig, PPOConfig
+from apaa_jax.learners.defaults import DQNConfig, PERConfig, PPOConfig
 from apaa_jax.training import config as config_module
-from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.config import GeneralistConfig, PaperConfig, TrainConfig
 
 PKG = Path(config_module.__file__).resolve().parents[1]
-
-MAPPINGS = [
-    (AmendmentConfig, TRAIN_CONFIG_FIELDS),
-    (PPOConfig, PPO_FIELDS),
-    (PERConfig, PER_FIELDS),
-]
 
 
 def _defaults(cls) -> dict:
@@ -40,28 +34,74 @@ def _default_nodes(source: str, class_name: str) -> dict:
             if isinstance(n, ast.AnnAssign) and n.value is not None}
 
 
-@pytest.mark.parametrize("source_cls, mapping", MAPPINGS, ids=lambda x: getattr(x, "__name__", ""))
-def test_mapping_covers_the_source_and_defaults_agree(source_cls, mapping):
-    tc = _defaults(TrainConfig)
-    assert sorted(mapping.values()) == sorted(_defaults(source_cls)), "every field mapped once"
-    for theirs, ours in mapping.items():
-        assert theirs in tc
-        assert tc[theirs] == getattr(source_cls, ours)
-        assert type(tc[theirs]) is type(getattr(source_cls, ours))
+def test_the_sections_are_the_learners_own_configs():
+    assert config_module.SECTIONS == {"dqn": DQNConfig, "per": PERConfig, "ppo": PPOConfig,
+                                      "amendment": AmendmentConfig, "paper": PaperConfig,
+                                      "generalist": GeneralistConfig}
+    config = TrainConfig()
+    for name, cls in config_module.SECTIONS.items():
+        assert getattr(config, name) == cls()
+        assert TrainConfig.__dataclass_fields__[name].type in (cls.__name__, cls)
+    # TrainConfig's own body declares the run fields and the sections, no section field.
+    own = set(_default_nodes(inspect.getsource(config_module), "TrainConfig"))
+    section_fields = {f.name for cls in config_module.SECTIONS.values()
+                      for f in dataclasses.fields(cls)}
+    assert not own & (section_fields | set(config_module.SHORT_NAMES)), own & section_fields
 
 
-def test_train_config_states_no_mapped_default_itself():
-    """TrainConfig's mapped fields (and eps_min) default to an attribute of the source
-    config, never to a literal of their own."""
-    nodes = _default_nodes(inspect.getsource(config_module), "TrainConfig")
-    sources = {"AmendmentConfig": TRAIN_CONFIG_FIELDS, "PPOConfig": PPO_FIELDS,
-               "PERConfig": PER_FIELDS}
-    for cls_name, mapping in sources.items():
-        for theirs, ours in mapping.items():
-            node = nodes[theirs]
-            assert isinstance(node, ast.Attribute), f"{theirs} states its own default"
-            assert (node.value.id, node.attr) == (cls_name, ours)
-    assert isinstance(nodes["eps_min"], ast.Name) and nodes["eps_min"].id == "EPS_MIN"
+def test_short_names_cover_every_section_field_once():
+    paths = list(config_module.SHORT_NAMES.values())
+    assert len(set(paths)) == len(paths)
+    assert set(paths) == {(sec, f.name) for sec, cls in config_module.SECTIONS.items()
+                          for f in dataclasses.fields(cls)}
+    run = {f.name for f in dataclasses.fields(TrainConfig)} - set(config_module.SECTIONS)
+    assert not run & set(config_module.SHORT_NAMES)
+    # The names these fields had before the sections, spelled out by hand.
+    for short, path in {"ppo_lambda": ("ppo", "lam"), "ppo_clip": ("ppo", "clip"),
+                        "per_beta_episodes": ("per", "beta_episodes"),
+                        "eps_min": ("dqn", "eps_min"),
+                        "apaa_terms": ("amendment", "terms"), "apaa_key": ("amendment", "key"),
+                        "apam_renormalize": ("amendment", "renormalize"),
+                        "episodes": ("paper", "episodes"), "tsm_size": ("amendment", "tsm_size"),
+                        "learn_iterations": ("generalist", "learn_iterations")}.items():
+        assert config_module.SHORT_NAMES[short] == path
+
+
+def test_a_field_is_set_by_short_name_section_path_or_old_name():
+    a = TrainConfig(algo="ppo", ppo_clip=0.3, episodes=40, num_envs=4)
+    b = TrainConfig(algo="ppo", ppo=PPOConfig(clip=0.3), paper=PaperConfig(episodes=40),
+                    num_envs=4)
+    c = TrainConfig(algo="ppo", num_envs=4, **{"ppo.clip": 0.3, "paper.episodes": 40})
+    assert a == b == c and hash(a) == hash(b)
+    assert (a.ppo.clip, a.paper.episodes, a.get("ppo_clip"), a.get("paper.episodes")) == (
+        0.3, 40, 0.3, 40)
+    # dataclasses.replace takes short names on top of the sections it copies.
+    d = dataclasses.replace(a, ppo_epochs=2)
+    assert (d.ppo.clip, d.ppo.epochs, d.paper.episodes) == (0.3, 2, 40)
+    assert a.with_overrides(["ppo.clip=0.25", "episodes=8"]).flat()["ppo_clip"] == 0.25
+    g = TrainConfig(network="attention", interface="macro", algo="ppo", ppo_iterations=7)
+    assert g.generalist.learn_iterations == 7  # the old name reads as the new
+    with pytest.raises(ValueError, match="unknown config field 'ppo.bogus'"):
+        TrainConfig(**{"ppo.bogus": 1})
+    with pytest.raises(ValueError, match="config section 'ppo' must be a PPOConfig"):
+        TrainConfig(ppo=PERConfig())
+
+
+def test_records_round_trip_sectioned_and_flat():
+    config = TrainConfig(algo="apaa", episodes=20, num_envs=4, tsm_size=5, apaa_key="weight",
+                         eps_min=0.1, per_beta_episodes=0)
+    record = config.to_dict()
+    assert record["amendment"]["key"] == "weight" and record["paper"]["episodes"] == 20
+    assert record["dqn"]["eps_min"] == 0.1 and "tsm_size" not in record
+    assert TrainConfig.from_dict(record) == config
+    assert TrainConfig.from_dict(json.loads(json.dumps(record))) == config
+    flat = config.flat()
+    assert flat["apaa_key"] == "weight" and len(flat) == len(set(flat))
+    assert TrainConfig.from_dict(flat) == config  # as records were written before sections
+    old = {k: v for k, v in flat.items() if k != "tsm_unique"}
+    assert TrainConfig.from_dict(old).amendment.tsm_unique is False  # BEFORE_IT_EXISTED
+    with pytest.raises(ValueError, match="unknown config field 'dqn.bogus'"):
+        TrainConfig.from_dict({**record, "dqn": {**record["dqn"], "bogus": 1}})
 
 
 def test_learners_state_no_default_of_their_own():
@@ -93,17 +133,20 @@ def test_learners_state_no_default_of_their_own():
         assert not calls, rel
 
 
-def test_learners_built_from_train_config_read_every_mapped_field():
+def test_learners_built_from_train_config_read_every_section_field():
     from apaa_jax.learners.ddqn import make_ddqn
     from apaa_jax.learners.ppo import make_ppo
+    from apaa_jax.training.agents import make_agent
 
     cfg = TrainConfig(algo="apaa", tsm_size=3, tsm_unique=False, eta=0.2, w2=0.5, w3=0.6,
                       amend_after=7, apaa_terms="tcr+sr", apaa_momentum=False,
                       apam_renormalize=False, entropy_clip=3.0, apaa_key="weight")
-    assert amendment_config(cfg) == AmendmentConfig(
+    expected = AmendmentConfig(
         tsm_size=3, tsm_unique=False, eta=0.2, w2=0.5, w3=0.6, amend_after=7, terms="tcr+sr",
         momentum=False, renormalize=False, entropy_clip=3.0, key="weight")
-    assert amendment_config(TrainConfig()) == AmendmentConfig()
+    assert cfg.amendment == expected
+    assert make_agent(cfg, obs_dim=4, num_actions=17, num_auvs=2,
+                      num_targets=3).amendment == expected
     cfg = TrainConfig(algo="ppo", ppo_lambda=0.5, ppo_clip=0.3, ppo_epochs=2, ppo_minibatches=3,
                       ppo_ent_coef=0.2, ppo_vf_coef=0.4, gamma=0.9)
     ppo = make_ppo(cfg, obs_dim=4, num_actions=17)
@@ -126,23 +169,35 @@ def test_default_sources_stay_free_of_jax():
         assert not imported & {"jax", "flax", "optax", "distrax"}, module.__name__
 
 
+def _docstrings(cls) -> dict:
+    body = ast.parse(inspect.getsource(cls)).body[0].body
+    return {node.target.id: " ".join(nxt.value.value.split())
+            for node, nxt in zip(body, body[1:])
+            if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)}
+
+
 def test_field_docs_are_every_fields_docstring():
     """The help text's field docs (read with ``tokenize``, which is thread-safe) equal the
-    docstrings the syntax tree gives, for every field; every field has one."""
-    from apaa_jax.training.config import describe_fields, field_docs
+    docstrings the syntax tree gives, for every field of the run and of every section, by
+    short name; every field has one."""
+    from apaa_jax.training.config import SHORT_NAMES, describe_fields, field_docs
 
-    body = ast.parse(inspect.getsource(TrainConfig)).body[0].body
-    expected = {node.target.id: " ".join(nxt.value.value.split())
-                for node, nxt in zip(body, body[1:])
-                if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr)
-                and isinstance(nxt.value, ast.Constant)}
-    names = [f.name for f in dataclasses.fields(TrainConfig)]
+    expected = {name: doc for name, doc in _docstrings(TrainConfig).items()
+                if name not in config_module.SECTIONS}
+    for name, (sec, field) in SHORT_NAMES.items():
+        expected[name] = _docstrings(config_module.SECTIONS[sec])[field]
+    names = list(TrainConfig().flat())
     assert set(expected) == set(names)
     assert field_docs() == expected
     assert all(expected.values())
-    text = describe_fields().splitlines()
-    assert [line.split(" = ")[0].strip() for line in text] == names
-    assert text[names.index("gamma")].endswith(expected["gamma"])
+    lines = describe_fields().splitlines()
+    fields = [line.split(" = ")[0].strip() for line in lines if " = " in line]
+    assert fields == names
+    assert [line.strip() for line in lines if " = " not in line] == [
+        "run:", *(f"{sec} ({cls.__name__}):" for sec, cls in config_module.SECTIONS.items())]
+    gamma = next(line for line in lines if line.strip().startswith("gamma = "))
+    assert gamma.endswith(expected["gamma"])
 
 
 # A valid value other than the default for each field the generalist trainer does not read.
@@ -151,7 +206,7 @@ NOT_DEFAULT = {"episodes": 10, "eval_every": 7, "hidden": 8, "layers": 1, "l2": 
                "per_beta1": 0.5, "per_eps": 0.1, "per_beta_episodes": 3}
 GENERALIST = dict(network="attention", interface="macro", algo="ppo", num_envs=2)
 # The same for each field only the generalist trainer reads (valid with GENERALIST).
-GENERALIST_NOT_DEFAULT = {"sizes": "2x3", "rollout_steps": 4, "ppo_iterations": 3,
+GENERALIST_NOT_DEFAULT = {"sizes": "2x3", "rollout_steps": 4, "learn_iterations": 3,
                           "imitation_iterations": 2, "expert_iterations": 2, "search_budget": 2,
                           "imitation_mix": 0.7,
                           "imitation_margin": 0.5, "attention_dim": 16, "attention_heads": 2,
@@ -161,7 +216,7 @@ GENERALIST_NOT_DEFAULT = {"sizes": "2x3", "rollout_steps": 4, "ppo_iterations": 
 
 @pytest.mark.parametrize("name", sorted(config_module.NOT_FOR_ATTENTION))
 def test_a_field_the_generalist_does_not_read_is_refused_not_ignored(name):
-    assert NOT_DEFAULT[name] != getattr(TrainConfig(), name)
+    assert NOT_DEFAULT[name] != TrainConfig().get(name)
     TrainConfig(**GENERALIST)  # the defaults are fine
     with pytest.raises(ValueError, match=f"config field '{name}' does not apply to "
                                          "network=attention"):

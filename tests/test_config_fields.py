@@ -2,13 +2,13 @@
 function of ``make_train`` changes its result when set away from its default.
 
 A field dropped anywhere between the config and the function that reads it (``make_ddqn``,
-``make_ppo``, ``amendment_config``, ``Train.collect``, ``agent.learn``) leaves the default in
+``make_ppo``, ``config.amendment``, ``Train.collect``, ``agent.learn``) leaves the default in
 place, and these tests see the default's result. The learners are compared on one shared
 batch of episodes; the amendment on one shared list of episodes. Where the effect has a
 simple closed form (a shape, a counter, an exploration rate) the expected value is stated.
 
 Fields of the attention trainer (``network``, ``interface``, ``sizes``, ``rollout_steps``,
-``attention_*``, ``imitation_*``, ``reward_*``, ``eval_scenarios``, ``ppo_iterations``) and the
+``attention_*``, ``imitation_*``, ``reward_*``, ``eval_scenarios``, ``learn_iterations``) and the
 host loop (``eval_every``, ``iters_per_call``, ``keep_checkpoints``, ``log``) never reach
 ``make_train``'s programs and are not covered here.
 """
@@ -23,15 +23,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from apaa_jax.amendment.config import TRAIN_CONFIG_FIELDS, amendment_config
 from apaa_jax.amendment.state import init_amendment, observe_episodes
 from apaa_jax.env import EnvParams, make_scenario
 from apaa_jax.env.observation import AgentView, obs_dim
-from apaa_jax.learners.defaults import PER_FIELDS, PPO_FIELDS
 from apaa_jax.training.agents import make_agent
-from apaa_jax.training.config import TrainConfig
+from apaa_jax.training.config import SHORT_NAMES, TrainConfig
 from apaa_jax.training.make_train import make_train, seed_keys
 from tests.trees import CROSS_PROGRAM_ATOL, CROSS_PROGRAM_RTOL, trees_close
+
+
+def section_names(section: str) -> set:
+    """The short names of a config section's fields."""
+    return {name for name, (sec, _) in SHORT_NAMES.items() if sec == section}
+
 
 pytestmark = pytest.mark.xdist_group("config_fields")  # one worker builds the module's shared fixtures
 
@@ -204,11 +208,11 @@ def test_ddqn_fields_change_the_learned_network(base_ddqn, batch, field, value):
 
 # episodes sets the run's total updates, over which beta anneals from beta0 to beta1.
 PER_VALUES = {"per_alpha": 0.2, "per_beta0": 0.9, "per_beta1": 0.5, "per_eps": 0.5,
-              "episodes": 40}
+              "per_beta_episodes": 40, "episodes": 40}
 
 
 def test_every_per_field_is_covered():
-    assert set(PER_FIELDS) <= set(PER_VALUES)
+    assert section_names("per") <= set(PER_VALUES)
 
 
 @pytest.mark.parametrize("field", list(PER_VALUES))
@@ -226,7 +230,7 @@ PPO_VALUES = {"ppo_lambda": 0.5, "ppo_clip": 0.05, "ppo_epochs": 1, "ppo_minibat
 
 
 def test_every_ppo_field_is_covered():
-    assert set(PPO_FIELDS) <= set(PPO_VALUES)
+    assert section_names("ppo") <= set(PPO_VALUES)
 
 
 @pytest.mark.parametrize("field", list(PPO_VALUES))
@@ -253,7 +257,7 @@ def _episodes(n=18):
 
 @functools.cache
 def amended(config):
-    acfg = amendment_config(config)
+    acfg = config.amendment
     run = jax.jit(lambda s, q, t, r: observe_episodes(acfg, s, q, t, r))
     return run(init_amendment(acfg, N_U, N_M), *_episodes())
 
@@ -284,7 +288,7 @@ def test_amendment_field_effects(base_amend):
 
 def test_every_amendment_field_is_covered():
     # The act-side fields are checked by the distribution test below.
-    assert set(TRAIN_CONFIG_FIELDS) == set(AMEND_VALUES) | {"amend_after", "apaa_momentum",
+    assert section_names("amendment") == set(AMEND_VALUES) | {"amend_after", "apaa_momentum",
                                                             "apaa_key", "tsm_unique"}
 
 
@@ -294,7 +298,7 @@ def test_tsm_unique_reaches_the_tsm():
     seqs = seqs.at[2].set(seqs[0])
     states = {}
     for unique in (False, True):
-        acfg = amendment_config(cfg(algo="apaa", tsm_unique=unique))
+        acfg = cfg(algo="apaa", tsm_unique=unique).amendment
         run = jax.jit(lambda s, q, t, r, a=acfg: observe_episodes(a, s, q, t, r))
         states[unique] = run(init_amendment(acfg, N_U, N_M), seqs, tcr, sr)
     assert int(states[False].changes) == 3 and int(states[True].changes) == 2

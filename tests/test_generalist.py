@@ -89,7 +89,7 @@ def tiny_runs(compile_cache, tmp_path_factory):
     """One macro run (imitation then PPO) written to disk, and the same run interrupted after
     its first chunk and resumed."""
     root = tmp_path_factory.mktemp("generalist")
-    config = TrainConfig(**TINY, imitation_iterations=4, ppo_iterations=2)
+    config = TrainConfig(**TINY, imitation_iterations=4, learn_iterations=2)
     said = {"full": [], "part": [], "resumed": []}  # what each run's log printed
     full = run_generalist(config, paper_params(), root / "full", progress=False,
                           log=said["full"].append).summary
@@ -153,7 +153,7 @@ def test_generalist_chunks_and_resume_positions_by_hand(tiny_runs):
     assert program.schedule(2) == [("imitation", 2), ("ppo", 2)]
     assert program.schedule(4) == [("ppo", 2)] and program.schedule(6) == []
     odd = GeneralistProgram(dataclasses.replace(config, imitation_iterations=3,
-                                                ppo_iterations=3), paper_params())
+                                                learn_iterations=3), paper_params())
     assert odd.schedule(0) == [("imitation", 2), ("imitation", 1), ("ppo", 2), ("ppo", 1)]
     assert odd.schedule(3) == [("ppo", 2), ("ppo", 1)]
     assert odd.schedule(4) == [("ppo", 2)]  # inside the PPO phase, off its chunk grid
@@ -200,7 +200,7 @@ def test_resume_refuses_another_config(tiny_runs):
     config, root, *_ = tiny_runs
     from apaa_jax.training.checkpoint import CheckpointError
 
-    other = TrainConfig(**{**TINY, "lr": 5e-4}, imitation_iterations=4, ppo_iterations=2)
+    other = TrainConfig(**{**TINY, "lr": 5e-4}, imitation_iterations=4, learn_iterations=2)
     with pytest.raises(CheckpointError, match="config field 'lr'"):
         run_generalist(other, paper_params(), root / "full", resume=True, progress=False)
     # The scenario's constants are checked on resume too, as for every trainer.
@@ -347,8 +347,8 @@ def test_generalist_sweep_equals_one_process(tiny_runs, tmp_path):
 
     config, root, *_ = tiny_runs
     sets = sum((["--set", f"{k}={v}"] for k, v in TINY.items() if k not in ("algo",)), [])
-    sets += ["--set", f"imitation_iterations={config.imitation_iterations}",
-             "--set", f"ppo_iterations={config.ppo_iterations}"]
+    sets += ["--set", f"imitation_iterations={config.generalist.imitation_iterations}",
+             "--set", f"learn_iterations={config.generalist.learn_iterations}"]
     out = tmp_path / "sweep"
     assert main(["sweep", "--preset", "generalist", *sets, "--seeds", "2", "--workers", "2",
                  "--out", str(out), "--no-progress"]) == 0
@@ -372,7 +372,7 @@ def test_generalist_sweep_equals_one_process(tiny_runs, tmp_path):
         for u, v in zip(jax.tree.leaves(x), jax.tree.leaves(y)):
             np.testing.assert_array_equal(u, v)
     merged = load_run(out)
-    total = config.imitation_iterations + config.ppo_iterations
+    total = config.generalist.imitation_iterations + config.generalist.learn_iterations
     assert np.asarray(merged.state.iteration).tolist() == [total, total]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["seeds"] == 2 and summary["heldout"]["2x3"]["task_fraction"]["n"] == 2
@@ -387,7 +387,7 @@ def test_expert_iteration_distils_the_network_improved_by_its_own_rollouts(tmp_p
     from apaa_jax.planning.improve import trial_value
 
     config = TrainConfig(**{**TINY, "num_envs": 2, "rollout_steps": 4, "iters_per_call": 1,
-                            "eval_scenarios": 4}, expert_iterations=1, ppo_iterations=0,
+                            "eval_scenarios": 4}, expert_iterations=1, learn_iterations=0,
                          search_budget=2)
     train = make_generalist_train(config)
     net = train.network.init(jax.random.PRNGKey(1), _example_obs(train))

@@ -337,13 +337,13 @@ def test_ddqn_weighted_loss_round_trip():
                       target_period=3, eps0=0.5, eps_decay=0.9, updates_per_round=1, lr=1e-2)
     learner = make_ddqn(cfg, OBS, 4)
     params = learner.init(jax.random.PRNGKey(0)).params
-    buf = per.init_prioritized(example(), cfg.buffer_size)
+    buf = per.init_prioritized(example(), cfg.dqn.buffer_size)
     data = rows(0, 20).replace(action=jnp.arange(20, dtype=jnp.int32) % 4)
     buf = add(buf, data, jnp.ones((20,), bool))
 
     @jax.jit
     def step(buf, key):
-        batch, idx, w = per.sample_prioritized(buf, key, cfg.batch_size,
+        batch, idx, w = per.sample_prioritized(buf, key, cfg.dqn.batch_size,
                                                per.beta_schedule(0.0))
         (loss, td) = learner.loss(params, params, batch, w)
         return update(buf, idx, td), loss, td, idx, w
@@ -354,7 +354,7 @@ def test_ddqn_weighted_loss_round_trip():
     got = np.asarray(new.priorities)[np.asarray(idx)]
     # Duplicate indices keep one of their values; unique ones match exactly.
     uniq, first = np.unique(np.asarray(idx), return_index=True)
-    counts = np.bincount(np.asarray(idx), minlength=cfg.buffer_size)[uniq]
+    counts = np.bincount(np.asarray(idx), minlength=cfg.dqn.buffer_size)[uniq]
     np.testing.assert_allclose(got[first][counts == 1], expect[first][counts == 1], rtol=1e-5)
     assert float(new.max_priority) == pytest.approx(max(1.0, expect.max()), rel=1e-6)
 
@@ -424,10 +424,10 @@ def per_learner_state():
 def _hand_update(learner, state, key, progress=5 / 20):
     """One PER update from its pieces: beta at 5/20 of the anneal, a prioritized batch with
     its importance weights, the weighted double-Q gradient, the new priorities."""
-    beta = per.beta_schedule(progress, PER_CFG.per_beta0, PER_CFG.per_beta1)
-    batch, idx, w = per.sample_prioritized(state.buffer, key, PER_CFG.batch_size, beta)
+    beta = per.beta_schedule(progress, PER_CFG.per.beta0, PER_CFG.per.beta1)
+    batch, idx, w = per.sample_prioritized(state.buffer, key, PER_CFG.dqn.batch_size, beta)
     grads, td = jax.grad(learner.loss, has_aux=True)(state.params, state.target_params, batch, w)
-    pool = per.update_priorities(state.buffer, idx, td, PER_CFG.per_alpha, PER_CFG.per_eps)
+    pool = per.update_priorities(state.buffer, idx, td, PER_CFG.per.alpha, PER_CFG.per.eps)
     return learner.apply_gradients(state.replace(buffer=pool), grads), idx, td
 
 

@@ -154,7 +154,7 @@ def test_per_beta_horizon_by_hand():
 def test_extending_per_needs_its_beta_horizon_pinned():
     from apaa_jax.training.resume import ResumeConflict, config_differences, reconcile
 
-    stored = TrainConfig(algo="per", episodes=250).to_dict()
+    stored = TrainConfig(algo="per", episodes=250).flat()
     longer = {**stored, "episodes": 500}
     assert any("--set per_beta_episodes=250" in p for p in config_differences(stored, longer))
     assert config_differences(stored, {**longer, "per_beta_episodes": 250}) == []
@@ -166,19 +166,19 @@ def test_extending_per_needs_its_beta_horizon_pinned():
                                 "per_beta_episodes": (250, "--set per_beta_episodes=250", True)})
     assert merged["episodes"] == 500 and merged["per_beta_episodes"] == 250
     # DDQN has no run-length schedule: episodes alone may change.
-    ddqn = TrainConfig(algo="ddqn", episodes=250).to_dict()
+    ddqn = TrainConfig(algo="ddqn", episodes=250).flat()
     assert config_differences(ddqn, {**ddqn, "episodes": 500}) == []
 
 
 def test_a_field_added_since_the_run_reads_as_its_default():
     from apaa_jax.training.resume import config_differences
 
-    asked = TrainConfig(algo="apaa", episodes=250).to_dict()
+    asked = TrainConfig(algo="apaa", episodes=250).flat()
     older = {k: v for k, v in asked.items() if k not in ("tsm_unique", "per_beta_episodes")}
     # per_beta_episodes arrived with the behaviour runs had (0: the run's length) as its
     # default; tsm_unique arrived as False, and its default is True since.
     was = TrainConfig.from_dict(older)
-    assert was.per_beta_episodes == 0 and was.tsm_unique is False and asked["tsm_unique"]
+    assert was.per.beta_episodes == 0 and was.amendment.tsm_unique is False and asked["tsm_unique"]
     assert config_differences(older, {**asked, "tsm_unique": False}) == []
     assert config_differences(older, asked) == [
         "config field 'tsm_unique' is True but the run used False"]

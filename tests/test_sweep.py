@@ -80,7 +80,7 @@ def test_two_worker_sweep_equals_one_process(tmp_path, one_process, tiny):
     _same_runs(one_process / "metrics.csv", sweep / "metrics.csv", 4 * 12, exact=True)
     info = json.loads((sweep / "sweep.json").read_text())
     assert info["workers"] == 2 and info["rows"] == 48
-    assert json.loads((sweep / "config.json").read_text())["config"]["episodes"] == 12
+    assert json.loads((sweep / "config.json").read_text())["config"]["paper"]["episodes"] == 12
     assert json.loads((sweep / "summary.json").read_text())["episodes"] == 12
     assert sorted({int(r["seed"]) for r in _rows(sweep / "eval.csv")}) == [0, 1, 2, 3]
 
@@ -141,10 +141,10 @@ def test_a_resumed_sweep_keeps_what_the_command_does_not_change():
         return resumed_config(args, stored)
 
     config, changes = resumed(["--resume"])
-    assert (config.episodes, config.log, changes) == (8, "none", [])
+    assert (config.paper.episodes, config.log, changes) == (8, "none", [])
     config, changes = resumed(["--resume", "--episodes", "12"])
-    assert config.episodes == 12 and changes == ["episodes=12"]
+    assert config.paper.episodes == 12 and changes == ["episodes=12"]
     config, changes = resumed(["--resume", "--set", "episodes=16", "--set", "seed_threads=1"])
-    assert (config.episodes, config.seed_threads) == (16, 1)
+    assert (config.paper.episodes, config.seed_threads) == (16, 1)
     assert changes == ["episodes=16", "seed_threads=1"]
     assert config.num_envs == 4  # not resumable: left to check_resume, kept here

@@ -84,7 +84,7 @@ def test_event_files_hold_the_logged_numbers(runs):
     base, _ = runs
     _check_events_equal_logs(base / "tb")
     stored = json.loads((base / "tb" / "config.json").read_text())["config"]
-    assert stored["log"] == "tensorboard" and stored["hidden"] == 16  # from the config file
+    assert stored["log"] == "tensorboard" and stored["paper"]["hidden"] == 16  # from the config file
 
 
 def test_logging_changes_no_result(runs):

@@ -203,10 +203,11 @@ def test_short_run_beats_random_and_untrained_policies(chunked):
 def cli_argv(config: TrainConfig, scenario, out) -> list[str]:
     """``run.py train`` arguments that rebuild ``config`` exactly (every other field by --set)."""
     argv = ["train", "--algo", config.algo, "--scenario", str(scenario), "--episodes",
-            str(config.episodes), "--envs", str(config.num_envs), "--seeds", str(config.num_seeds),
+            str(config.paper.episodes), "--envs", str(config.num_envs), "--seeds",
+            str(config.num_seeds),
             "--seed", str(config.seed), "--out", str(out), "--no-progress"]
     own = {"algo", "episodes", "num_envs", "num_seeds", "seed"}
-    for name, value in config.to_dict().items():
+    for name, value in config.flat().items():
         if name not in own:
             argv += ["--set", f"{name}={value if isinstance(value, str) else repr(value)}"]
     return argv
@@ -268,7 +269,7 @@ def test_run_training_writes_its_files(fresh_run):
     rows = read_rows(out / "metrics.csv")
     assert rows[0] == TRAIN_HEADER
     body = rows[1:]
-    assert len(body) == CFG.num_seeds * CFG.episodes
+    assert len(body) == CFG.num_seeds * CFG.paper.episodes
     # Appended chunk by chunk (K E = 100 episodes of every seed), each (seed, episode) once.
     pairs = [(int(r[0]), int(r[1])) for r in body]
     assert pairs[:300] == [(s, e) for s in range(3) for e in range(1, 101)]
@@ -314,7 +315,7 @@ def test_overwrite_then_resume_equals_uninterrupted(fresh_run, copy_of):
     assert len(read_rows(run / "metrics.csv")) == 1 + 3 * 200
     assert checkpoint_steps(run) == [25, 50]
     assert [int(r[1]) for r in read_rows(run / "eval.csv")[1:]] == [200] * 3
-    assert json.loads((run / "config.json").read_text())["config"]["episodes"] == 200
+    assert json.loads((run / "config.json").read_text())["config"]["paper"]["episodes"] == 200
     assert (run / "stray.txt").read_text() == "not ours"  # only the run's own files go
 
     run_training(CFG, PARAMS, run, resume=True, **QUIET)
@@ -506,7 +507,7 @@ def test_config_validation_names_the_field(changes, field):
 
 def test_config_overrides_and_derived_sizes():
     cfg = TrainConfig().with_overrides(["gamma=0.95", "num_envs=8", "train_every=4", "episodes=100"])
-    assert (cfg.gamma, cfg.num_envs, cfg.train_every) == (0.95, 8, 4)
+    assert (cfg.gamma, cfg.num_envs, cfg.paper.train_every) == (0.95, 8, 4)
     assert cfg.iterations == 13  # ceil(100 / 8)
     assert cfg.rounds_per_iteration == 2
     assert cfg.chunk_iterations == 250 // 8

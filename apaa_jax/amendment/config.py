@@ -1,7 +1,7 @@
 """APAA's constants (Table 5, docs/apaa.md): the one place their defaults are stated.
 
 Kept free of JAX so that :class:`~apaa_jax.training.config.TrainConfig` (and ``--help``) can
-take its APAA defaults from here without importing an accelerator stack.
+hold it as its ``amendment`` section without importing an accelerator stack.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ class AmendmentConfig:
     """``N``: rows of the task sequence matrix (Eq. 19, Table 5)."""
     tsm_unique: bool = True
     """Admit an episode only if no row holds its task sequences yet (Eq. 19's "when a new
-    task sequence emerges"); False admits repeats as new rows (docs/apaa.md)."""
+    task sequence emerges"); False lets a repeat fill a row, as runs did before this field
+    existed (docs/apaa.md)."""
     eta: float = 0.1
     """Cap of the ``P_sr`` weight ``w1`` (Eq. 29, Table 5)."""
     w2: float = 0.9
@@ -33,35 +34,15 @@ class AmendmentConfig:
     amend_after: int = 50
     """``M``: amendment starts in episode ``M + 1`` (Algorithm 1 line 8)."""
     terms: str = "tcr+e+sr"
-    """Indicators in the APAM (Eq. 30; the others are ablations)."""
+    """Indicators in the APAM: ``tcr``, ``tcr+e``, ``tcr+sr`` or ``tcr+e+sr`` (Eq. 30; the
+    others are ablations)."""
     momentum: bool = True
-    """Add the momentum ``d`` in even episodes (Eq. 32)."""
+    """Add the momentum ``d`` in even episodes (Eq. 32); False for the ablation."""
     renormalize: bool = True
     """Renormalise Eq. 30's weights over the defined indicators (docs/apaa.md)."""
     entropy_clip: float = 10.0
     """Clip of the exponent of ``w_e`` (Eq. 25)."""
     key: str = "index"
-    """What the TSM rows are keyed by (:mod:`apaa_jax.amendment.keys`)."""
-
-
-TRAIN_CONFIG_FIELDS = {
-    "tsm_size": "tsm_size",
-    "tsm_unique": "tsm_unique",
-    "eta": "eta",
-    "w2": "w2",
-    "w3": "w3",
-    "amend_after": "amend_after",
-    "apaa_terms": "terms",
-    "apaa_momentum": "momentum",
-    "apam_renormalize": "renormalize",
-    "entropy_clip": "entropy_clip",
-    "apaa_key": "key",
-}
-"""``TrainConfig`` field -> :class:`AmendmentConfig` field: the one mapping between the
-command-line names and the amendment's own."""
-
-
-def amendment_config(config) -> AmendmentConfig:
-    """The :class:`AmendmentConfig` of a :class:`~apaa_jax.training.config.TrainConfig`."""
-    return AmendmentConfig(**{ours: getattr(config, theirs)
-                              for theirs, ours in TRAIN_CONFIG_FIELDS.items()})
+    """What the TSM and APAM rows are keyed by: ``index`` (the paper's target index,
+    Sec. 5.1), or the target's rank by initial ``emergency`` or by initial ``weight`` (largest
+    first), which means the same thing in every scenario (:mod:`apaa_jax.amendment.keys`)."""

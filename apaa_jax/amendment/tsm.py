@@ -51,7 +51,7 @@ def choose_row(tsm: TSM, tcr, seq=None, unique: bool = False):
 
     An empty row is filled first (the lowest-index one); in a full TSM the episode replaces
     the lowest-``V_R`` row (the first on ties) only if ``tcr`` is strictly greater. With
-    ``unique`` (``TrainConfig.tsm_unique``), an episode whose sequences ``seq`` a row already
+    ``unique`` (``config.amendment.tsm_unique``), an episode whose sequences ``seq`` a row already
     holds is not admitted at all: Eq. 19 updates the TSM "when a new task sequence emerges",
     read literally (docs/apaa.md).
     """

@@ -199,7 +199,7 @@ def field_source(args, field: str, sets: dict | None = None) -> str:
 def check_episodes_multiple(config, episodes_source: str, envs_source: str) -> None:
     """Refuse episodes that ``num_envs`` does not divide (the last iteration would play more
     episodes than asked); the message names both sources and the nearest multiples."""
-    n, e = config.episodes, config.num_envs
+    n, e = config.paper.episodes, config.num_envs
     if n % e:
         lo, hi = (n // e) * e, (n // e + 1) * e
         near = f"{lo} or {hi}" if lo else f"{hi}"
@@ -242,7 +242,7 @@ def resume_settings(args, scenario_from_args):
     import json
 
     from apaa_jax.env.scenario_io import params_from_dict, params_to_dict
-    from apaa_jax.training.config import TrainConfig
+    from apaa_jax.training.config import TrainConfig, short_name
     from apaa_jax.training.resume import (
         RESUMABLE,
         RESUMABLE_GENERALIST,
@@ -267,12 +267,13 @@ def resume_settings(args, scenario_from_args):
                              field in FLAG_CHANGES_ON_RESUME)
     if args.preset:
         for item in preset_items(args.preset):
-            name = item.split("=", 1)[0]
-            value = getattr(base.with_overrides([item]), name)
+            name = short_name(item.split("=", 1)[0].strip())
+            value = base.with_overrides([item]).get(name)
             given_[name] = (value, f"--preset {args.preset} ({item})", False)
     for name, raw, text in [*_config_file(args), *parse_sets(args.set)]:
         try:
-            value = getattr(base.with_overrides([f"{name}={raw}"]), name)
+            value = base.with_overrides([f"{name}={raw}"]).get(name)
+            name = short_name(name)
         except ValueError as err:
             raise UsageError(str(err)) from None
         given_[name] = (value, text, True)
@@ -280,7 +281,7 @@ def resume_settings(args, scenario_from_args):
     try:
         # Against every field (defaults filled in): a run made before a field existed
         # still resumes, and may set the new field where it is resumable.
-        merged = reconcile(base.to_dict(), given_,
+        merged = reconcile(base.flat(), given_,
                            RESUMABLE_GENERALIST if generalist else RESUMABLE, str(args.out))
     except ResumeConflict as err:
         problems, merged = err.problems, None

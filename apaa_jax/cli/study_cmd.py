@@ -15,7 +15,6 @@ and the best classical allocator on the same scenario as references (docs/studie
 from __future__ import annotations
 
 import copy
-import dataclasses
 import difflib
 import re
 from pathlib import Path
@@ -77,7 +76,7 @@ def _settings(args) -> dict:
 def check_param(name: str) -> None:
     """Refuse a ``--param`` that is no :class:`TrainConfig` field (listing close names) or
     one the study decides itself."""
-    fields = [f.name for f in dataclasses.fields(TrainConfig)]
+    fields = list(TrainConfig().flat())
     if name not in fields:
         close = difflib.get_close_matches(name, fields, n=CLOSE_MATCHES, cutoff=CLOSE_CUTOFF)
         hint = (f"close matches: {', '.join(close)}" if close
@@ -112,7 +111,7 @@ def value_configs(args) -> list:
             if param not in str(err):
                 raise
             raise UsageError(f"--values {raw}: {err}") from None
-        parsed = getattr(config, param)
+        parsed = config.get(param)
         if parsed in seen:
             raise UsageError(f"--values {seen[parsed]} and {raw} are the same {param} "
                              f"({parsed!r}); give each value once")

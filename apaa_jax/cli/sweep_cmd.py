@@ -110,8 +110,8 @@ def resumed_config(args, stored: dict):
         config = base.with_overrides(items) if items else base
     except ValueError as err:
         raise UsageError(str(err)) from None
-    changes = [f"{name}={getattr(config, name)}" for name in sorted(RESUMABLE)
-               if getattr(config, name) != getattr(base, name)]
+    changes = [f"{name}={config.get(name)}" for name in sorted(RESUMABLE)
+               if config.get(name) != base.get(name)]
     return config, changes
 
 
@@ -149,14 +149,14 @@ def run_sweep(args) -> dict:
                          *sum((["--set", c] for c in changes), [])])
         else:
             cmds.append([*cmd[:3],
-                         *_config_argv(args, None if generalist else config.episodes),
+                         *_config_argv(args, None if generalist else config.paper.episodes),
                          "--scenario", args.scenario, "--seed", str(args.seed), "--seeds",
                          str(count), "--set", f"seed_offset={offset}", *cmd[3:],
                          "--no-progress", "--overwrite", "--auvs", str(args.auvs),
                          "--targets", str(args.targets)])
     runs = [(out / f"worker-{w}", count) for w, (_, count) in enumerate(blocks)]
     # Progress in seed-episodes, or the generalist's seed-iterations.
-    length = (config.generalist_iterations if generalist
+    length = (config.generalist.iterations if generalist
               else config.iterations * config.num_envs)
     failed, wall = run_processes(
         cmds, [(out / f"worker-{w}.log", "a" if args.resume else "w") for w in range(len(blocks))],

@@ -40,8 +40,8 @@ def run_train(args):
                               overwrite=args.overwrite, progress=not args.no_progress,
                               max_wall_s=None if limit is None else 60.0 * limit)
     if result.summary.get("stopped"):
-        unit, total = (("iteration", config.generalist_iterations) if generalist
-                       else ("episode", config.episodes))
+        unit, total = (("iteration", config.generalist.iterations) if generalist
+                       else ("episode", config.paper.episodes))
         print(f"stopped at {unit} {result.summary[unit + 's']} of {total} (past "
               f"--max-minutes {limit:g}); resume with: "
               f"{options.command_line(['train', '--out', str(out), '--resume'])}")

@@ -69,9 +69,9 @@ class AllocationNet(nn.Module):
     """
 
     dim: int
-    """Embedding width (``TrainConfig.attention_dim``)."""
+    """Embedding width (``TrainConfig.generalist.attention_dim``)."""
     heads: int
-    """Attention heads (``TrainConfig.attention_heads``)."""
+    """Attention heads (``TrainConfig.generalist.attention_heads``)."""
     interface: str = "macro"
     num_motion_actions: int = NUM_ACTIONS
 

@@ -21,7 +21,7 @@ import optax
 from flax import struct
 
 from apaa_jax.learners import replay_buffer as rb
-from apaa_jax.learners.defaults import PPO_FIELDS, PPOConfig
+from apaa_jax.learners.defaults import PPOConfig
 from apaa_jax.learners.networks import MLP
 
 
@@ -252,11 +252,12 @@ def make_optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformat
 
 def make_ppo(config, obs_dim: int, num_actions: int) -> PPO:
     """Build the learner from a :class:`~apaa_jax.training.config.TrainConfig` (its
-    ``ppo_*`` fields map to the learner's through :data:`~apaa_jax.learners.defaults.PPO_FIELDS`)."""
-    hp = {ours: getattr(config, theirs) for theirs, ours in PPO_FIELDS.items()}
+    ``ppo`` section, :class:`~apaa_jax.learners.defaults.PPOConfig`)."""
+    hp = dataclasses.asdict(config.ppo)
     max_grad_norm = hp.pop("max_grad_norm")
     return PPO(
-        network=ActorCritic(num_actions=num_actions, hidden=config.hidden, layers=config.layers),
+        network=ActorCritic(num_actions=num_actions, hidden=config.paper.hidden,
+                            layers=config.paper.layers),
         optimizer=make_optimizer(config.lr, max_grad_norm),
         gamma=config.gamma,
         obs_dim=obs_dim,

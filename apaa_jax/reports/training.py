@@ -319,7 +319,8 @@ def generalist_statistics(result) -> dict:
             size, metric = column[len("heldout_"):].split("_", 1)
             stat = summarize(np.asarray(curve[column])[last], 0.0, 1.0)
             out.setdefault(size, {})[metric] = {
-                **stat, "label": f"per seed, greedy on the {result.config.eval_scenarios} "
+                **stat, "label": "per seed, greedy on the "
+                f"{result.config.generalist.eval_scenarios} "
                                  f"held-out {size} scenarios after the last chunk"}
     return {"heldout": out}
 
@@ -363,7 +364,8 @@ def plot_generalist_run(run: Path, path: Path | None = None, curve: dict | None 
     if not ref_path.exists():
         config = TrainConfig.from_dict(stored["config"])
         train = make_generalist_train(config, params_from_dict(stored["scenario"]))
-        write_json(ref_path, reference_metrics(heldout_batches(train, config.eval_scenarios)))
+        batches = heldout_batches(train, config.generalist.eval_scenarios)
+        write_json(ref_path, reference_metrics(batches))
     references = json.loads(ref_path.read_text())
     algo = stored["config"].get("algo", "ppo")
     path = run / "learning_curve.png" if path is None else path

@@ -32,7 +32,7 @@ from flax import struct
 
 from apaa_jax.amendment.action import amended_distributions
 from apaa_jax.amendment.apam import apam_for_episode
-from apaa_jax.amendment.config import AmendmentConfig, amendment_config
+from apaa_jax.amendment.config import AmendmentConfig
 from apaa_jax.amendment.keys import apam_by_target, sequences_to_ranks, target_ranks
 from apaa_jax.amendment.sequences import TaskSequences
 from apaa_jax.amendment.state import AmendmentState, init_amendment, observe_episodes
@@ -248,5 +248,5 @@ def make_agent(config, obs_dim: int, num_actions: int, num_auvs: int = 3, num_ta
     if config.algo == "ppo":
         return PPOAgent(make_ppo(config, obs_dim, num_actions))
     if config.algo == "apaa":
-        return APAAAgent(dqn, amendment_config(config), num_auvs, num_targets)
+        return APAAAgent(dqn, config.amendment, num_auvs, num_targets)
     raise ValueError(f"config field 'algo' must be one of {list(ALGOS)}, got {config.algo!r}")

@@ -1,8 +1,8 @@
 """The generalist trainer: one attention policy for random scenarios of many sizes.
 
 PureJaxRL-style, everything here is pure and jittable. ``GeneralistTrain.iteration`` is one
-XLA program: for every scenario size of ``config.sizes`` (a static Python loop, each size its
-own static shapes) ``num_envs`` episodes step ``rollout_steps`` times, every episode that ends
+XLA program: for every scenario size of ``config.generalist.sizes`` (a static Python loop, each
+size its own static shapes) ``num_envs`` episodes step ``rollout_steps`` times, every episode that ends
 auto-resets to a fresh random scenario (Sec. 6.1 ranges), and then the learner updates once on
 all sizes together. During the imitation warm start the coalition allocator's choices are
 mixed into the actions and the learner's loss imitates them (DAgger).
@@ -45,8 +45,8 @@ def size_template(num_auvs: int, num_targets: int, **overrides) -> EnvParams:
 
 def make_network(config: TrainConfig) -> AllocationNet:
     """The :class:`AllocationNet` of ``config``."""
-    return AllocationNet(interface=config.interface, dim=config.attention_dim,
-                         heads=config.attention_heads)
+    return AllocationNet(interface=config.interface, dim=config.generalist.attention_dim,
+                         heads=config.generalist.attention_heads)
 
 
 def greedy_actions(network, net_params, state, params, interface: str):
@@ -105,7 +105,7 @@ class GeneralistState:
     learner: LearnerState
     """The learner's own state (target network, replay pools, amendment, ...)."""
     envs: tuple
-    """One :class:`Envs` per size of ``config.sizes``."""
+    """One :class:`Envs` per size of ``config.generalist.sizes``."""
     key: jnp.ndarray
     """Split every iteration, never reused."""
     iteration: jnp.ndarray
@@ -178,10 +178,10 @@ class GeneralistTrain:
 
     # -------------------------------------------------------------- rollouts
     def _reward(self, info):
-        c = self.config
         # r_c is one value per episode, paid to every AUV (Eq. 17).
-        return (c.reward_task * info["r_c"][..., None] + c.reward_energy * info["r_e"]
-                + c.reward_move * info["r_m"] + c.reward_collision * info["r_o"])
+        g = self.config.generalist
+        return (g.reward_task * info["r_c"][..., None] + g.reward_energy * info["r_e"]
+                + g.reward_move * info["r_m"] + g.reward_collision * info["r_o"])
 
     def teacher(self, phase: str, net_params):
         """The teacher of a distillation phase, one episode's ``(state, params) -> (N_u,)``
@@ -195,7 +195,8 @@ class GeneralistTrain:
 
         def improved(s, p):
             logits = self.network.apply(net_params, entity_observation(s, p))[0]
-            return improve_choice(s, p, top_candidates(logits, self.config.search_budget), base)
+            candidates = top_candidates(logits, self.config.generalist.search_budget)
+            return improve_choice(s, p, candidates, base)
 
         return improved
 
@@ -218,7 +219,7 @@ class GeneralistTrain:
             own, aux = learner.act(shared, size_state, net_params, k_act, view, params)
             if distill:
                 teacher = jax.vmap(teach)(state, params)
-                mix = jax.random.bernoulli(k_mix, c.imitation_mix, own.shape)
+                mix = jax.random.bernoulli(k_mix, c.generalist.imitation_mix, own.shape)
                 action = jnp.where(mix, teacher, own)
             else:
                 teacher = jnp.zeros_like(own)
@@ -253,7 +254,7 @@ class GeneralistTrain:
             return (envs, size_state), (rec, finished)
 
         (envs, size_state), (rec, finished) = jax.lax.scan(
-            one, (envs, size_state), jax.random.split(key, c.rollout_steps))
+            one, (envs, size_state), jax.random.split(key, c.generalist.rollout_steps))
         last_obs = jax.vmap(entity_observation)(envs.state, envs.params)
         return envs, size_state, rec, last_obs, jax.tree.map(jnp.sum, finished)
 
@@ -279,7 +280,7 @@ class GeneralistTrain:
         learner = gs.learner.replace(sizes=tuple(new_sizes))
         params, opt_state, learner, metrics = self.learner.update(
             gs.params, gs.opt_state, learner, k_upd, rollouts, lasts, phase in DISTILL_PHASES)
-        steps = c.rollout_steps * c.num_envs * len(self.templates)
+        steps = c.generalist.rollout_steps * c.num_envs * len(self.templates)
         log = {"episodes": log["episodes"],
                "salvage_rate": log["salvage_rate"] / jnp.maximum(log["episodes"], 1.0),
                "task_fraction": log["task_fraction"] / jnp.maximum(log["episodes"], 1.0),
@@ -309,34 +310,33 @@ def make_learner(config: TrainConfig, network: AllocationNet, optimizer):
     if config.algo == "ddqn":
         return gl.DQNLearner(config=config, network=network, optimizer=optimizer)
     if config.algo == "apaa":
-        from apaa_jax.amendment.config import amendment_config
 
         return gl.APAALearner(config=config, network=network, optimizer=optimizer,
-                              amendment=amendment_config(config))
+                              amendment=config.amendment)
     raise ValueError(f"config field 'algo' must be one of {list(ATTENTION_ALGOS)} with "
                      f"network=attention, got {config.algo!r}")
 
 
 def make_generalist_train(config: TrainConfig, env_params: EnvParams | None = None):
-    """Bind ``config`` (``network=attention``) to its sizes: ``config.sizes``, or the size of
-    ``env_params`` when that is empty. ``env_params`` also supplies the model constants."""
-    if config.sizes:
-        sizes = parse_sizes(config.sizes)
+    """Bind ``config`` (``network=attention``) to its sizes: ``config.generalist.sizes``, or the
+    size of ``env_params`` when that is empty. ``env_params`` also supplies the model constants."""
+    if config.generalist.sizes:
+        sizes = parse_sizes(config.generalist.sizes)
     elif env_params is not None:
         sizes = ((env_params.num_auvs, env_params.num_targets),)
     else:
         raise ValueError("config field 'sizes' must name at least one size (e.g. 3x5) when "
                          "no scenario is given")
-    rows = config.rollout_steps * config.num_envs
-    if config.algo == "ppo" and rows % config.ppo_minibatches:
+    rows = config.generalist.rollout_steps * config.num_envs
+    if config.algo == "ppo" and rows % config.ppo.minibatches:
         raise ValueError(f"config field 'ppo_minibatches' must divide rollout_steps x num_envs "
-                         f"= {rows}, got {config.ppo_minibatches}")
+                         f"= {rows}, got {config.ppo.minibatches}")
     overrides = {}
     if env_params is not None:
         overrides = {f.name: getattr(env_params, f.name) for f in dataclasses.fields(env_params)
                      if f.name not in ("scenario", "region")}
     templates = tuple(size_template(u, m, **overrides) for u, m in sizes)
-    optimizer = optax.chain(optax.clip_by_global_norm(config.ppo_max_grad_norm),
+    optimizer = optax.chain(optax.clip_by_global_norm(config.ppo.max_grad_norm),
                             optax.adam(config.lr))
     network = make_network(config)
     return GeneralistTrain(config=config, sizes=sizes, templates=templates, network=network,

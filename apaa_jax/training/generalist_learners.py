@@ -104,7 +104,7 @@ class PPOLearner:
         valid = jnp.ones(rec.reward.shape[:1], bool)
         gae = jax.vmap(jax.vmap(gae_advantages, in_axes=(1, 1, 1, 1, None, None), out_axes=1),
                        in_axes=(1, 1, 1, 1, None, None), out_axes=1)
-        return gae(rec.reward, value, next_values, discounts, valid, c.ppo_lambda)
+        return gae(rec.reward, value, next_values, discounts, valid, c.ppo.lam)
 
     def _loss(self, net_params, batches, imitation: bool):
         """Mean over every real AUV-step of every size's minibatch slice."""
@@ -118,7 +118,7 @@ class PPOLearner:
             logp = jnp.take_along_axis(logp_all, b["action"][..., None], axis=-1)[..., 0]
             ratio = jnp.exp(logp - b["logp"])
             adv = b["adv"]
-            surr = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - c.ppo_clip, 1 + c.ppo_clip) * adv)
+            surr = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - c.ppo.clip, 1 + c.ppo.clip) * adv)
             probs = jnp.exp(logp_all)
             ent = -jnp.sum(jnp.where(probs > 0, probs * logp_all, 0.0), axis=-1)
             bc = -jnp.take_along_axis(logp_all, b["teacher"][..., None], axis=-1)[..., 0]
@@ -130,9 +130,9 @@ class PPOLearner:
         n = jnp.maximum(sums["n"], 1.0)
         pg, vf, ent, bc = (sums[k] / n for k in ("pg", "vf", "ent", "bc"))
         if imitation:
-            total = bc + c.ppo_vf_coef * vf
+            total = bc + c.ppo.vf_coef * vf
         else:
-            total = pg + c.ppo_vf_coef * vf - c.ppo_ent_coef * ent
+            total = pg + c.ppo.vf_coef * vf - c.ppo.ent_coef * ent
         return total, {"policy_loss": pg, "value_loss": vf, "entropy": ent, "imitation_loss": bc}
 
     def update(self, net_params, opt_state, learner, key, rollouts, last_obs, imitation):
@@ -153,8 +153,8 @@ class PPOLearner:
         var = sum(jnp.sum(jnp.square(d["adv"] - mean) * m) for d, m in zip(data, masks)) / n
         data = [dict(d, adv=(d["adv"] - mean) / (jnp.sqrt(var) + 1e-8) * m)
                 for d, m in zip(data, masks)]
-        rows = c.rollout_steps * c.num_envs
-        size = rows // c.ppo_minibatches
+        rows = c.generalist.rollout_steps * c.num_envs
+        size = rows // c.ppo.minibatches
         grad_fn = jax.grad(self._loss, has_aux=True)
 
         def minibatch(carry, idx_per_size):
@@ -166,12 +166,12 @@ class PPOLearner:
 
         def epoch(carry, k):
             ks = jax.random.split(k, len(data))
-            perms = tuple(jax.random.permutation(kk, rows)[: size * c.ppo_minibatches]
-                          .reshape(c.ppo_minibatches, size) for kk in ks)
+            perms = tuple(jax.random.permutation(kk, rows)[: size * c.ppo.minibatches]
+                          .reshape(c.ppo.minibatches, size) for kk in ks)
             return jax.lax.scan(minibatch, carry, perms)
 
         (net_params, opt_state), metrics = jax.lax.scan(
-            epoch, (net_params, opt_state), jax.random.split(key, c.ppo_epochs))
+            epoch, (net_params, opt_state), jax.random.split(key, c.ppo.epochs))
         return net_params, opt_state, learner, jax.tree.map(jnp.mean, metrics)
 
 
@@ -235,11 +235,11 @@ class DQNLearner:
         example = EntityTransition(obs=example_obs, action=ints,
                                    reward=jnp.zeros((n_u,), jnp.float32), next_obs=example_obs,
                                    discount=jnp.zeros((), jnp.float32), teacher=ints)
-        return rb.init_buffer(example, self.config.buffer_size)
+        return rb.init_buffer(example, self.config.dqn.buffer_size)
 
     def init(self, net_params, examples) -> LearnerState:
         shared = QShared(target_params=net_params,
-                         epsilon=jnp.asarray(self.config.eps0, jnp.float32),
+                         epsilon=jnp.asarray(self.config.dqn.eps0, jnp.float32),
                          updates=jnp.zeros((), jnp.int32))
         return LearnerState(shared=shared, sizes=tuple(self._pool(e) for e in examples))
 
@@ -282,7 +282,7 @@ class DQNLearner:
                 jax.lax.stop_gradient(q_next_online).reshape(-1, n_a))
             margin = jax.vmap(large_margin_loss, in_axes=(0, 0, 0, None))(
                 q.reshape(-1, n_a), b.teacher.reshape(-1), _valid(q).reshape(-1, n_a),
-                c.imitation_margin)
+                c.generalist.imitation_margin)
             td_sum += jnp.sum(l2_loss(td) * mask)
             margin_sum += jnp.sum(margin * mask)
             count += jnp.sum(mask)
@@ -315,21 +315,22 @@ class DQNLearner:
 
         def one(carry, k):
             params, opt, shared = carry
-            batches = [rb.sample_uniform(p, kk, c.batch_size)
+            batches = [rb.sample_uniform(p, kk, c.dqn.batch_size)
                        for p, kk in zip(pools, jax.random.split(k, len(pools)))]
             grads, metrics = grad_fn(params, shared.target_params, batches, imitation)
             upd, opt = self.optimizer.update(grads, opt, params)
             params = optax.apply_updates(params, upd)
             updates = shared.updates + 1
-            target = periodic_target(params, shared.target_params, updates, c.target_period)
+            target = periodic_target(params, shared.target_params, updates, c.dqn.target_period)
             return (params, opt, shared.replace(target_params=target, updates=updates)), metrics
 
         (net_params, opt_state, shared), metrics = jax.lax.scan(
             one, (net_params, opt_state, learner.shared),
-            jax.random.split(key, c.updates_per_round))
+            jax.random.split(key, c.dqn.updates_per_round))
         metrics = jax.tree.map(jnp.mean, metrics)
         metrics["epsilon"] = shared.epsilon
-        shared = shared.replace(epsilon=decayed_epsilon(shared.epsilon, c.eps_decay, c.eps_min))
+        shared = shared.replace(
+            epsilon=decayed_epsilon(shared.epsilon, c.dqn.eps_decay, c.dqn.eps_min))
         return net_params, opt_state, LearnerState(shared=shared, sizes=tuple(sizes)), metrics
 
 

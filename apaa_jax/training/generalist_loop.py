@@ -87,7 +87,7 @@ def _lane(tree, s: int):
 
 class GeneralistProgram(Program):
     """The attention generalist (``network=attention``): PPO, DDQN or APAA after an optional
-    imitation warm start, on random scenarios of ``config.sizes``."""
+    imitation warm start, on random scenarios of ``config.generalist.sizes``."""
 
     trainer = "generalist"
     unit = "iteration"
@@ -106,12 +106,12 @@ class GeneralistProgram(Program):
         return make_generalist_train(self.config, self.env_params)
 
     def extras(self, train):
-        return {"batches": heldout_batches(train, self.config.eval_scenarios)}
+        return {"batches": heldout_batches(train, self.config.generalist.eval_scenarios)}
 
     def phases(self):
-        return [("imitation", self.config.imitation_iterations),
-                ("expert", self.config.expert_iterations),
-                (self.config.algo, self.config.ppo_iterations)]
+        return [("imitation", self.config.generalist.imitation_iterations),
+                ("expert", self.config.generalist.expert_iterations),
+                (self.config.algo, self.config.generalist.learn_iterations)]
 
     def chunk_length(self) -> int:
         return self.config.iters_per_call or 10
@@ -218,8 +218,8 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
     ``out_dir``; returns the :class:`~apaa_jax.training.result.RunResult` (``metrics``: the
     columns of ``curve.csv``).
 
-    ``env_params`` gives the model constants (and the size when ``config.sizes`` is empty).
-    Resume, Ctrl-C, ``max_wall_s`` and TensorBoard are the host loop's
+    ``env_params`` gives the model constants (and the size when ``config.generalist.sizes`` is
+    empty). Resume, Ctrl-C, ``max_wall_s`` and TensorBoard are the host loop's
     (:func:`apaa_jax.training.host.run`)."""
     program = GeneralistProgram(config, env_params,
                                 LocalPlacement() if placement is None else placement, meta)

@@ -77,7 +77,7 @@ class PaperProgram(Program):
         # An evaluation at the checkpoint itself stays only if an uninterrupted run (chunks
         # of K from the start) would have made it too, not just as a shorter run's final one.
         keep_last = done % K == 0 and _scheduled_eval((done - K) * E, episodes,
-                                                      self.config.eval_every)
+                                                      self.config.paper.eval_every)
         return lambda r: (int(r["episode"]) < episodes
                           or (int(r["episode"]) == episodes and keep_last))
 
@@ -85,7 +85,7 @@ class PaperProgram(Program):
         E = self.config.num_envs
         rows = {"metrics.csv": metrics_log.training_rows(outs["metrics"], outs["epsilon"],
                                                          start * E)}
-        if _scheduled_eval(start * E, end * E, self.config.eval_every):
+        if _scheduled_eval(start * E, end * E, self.config.paper.eval_every):
             rows["eval.csv"] = metrics_log.eval_rows(ctx.evaluate(state).metrics, end * E)
             self._last_eval = end * E
         return rows

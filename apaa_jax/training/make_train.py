@@ -60,7 +60,7 @@ class Train:
         num_envs = self.config.num_envs
         gamma = self.config.gamma
         episode = first_episode + 1 + jnp.arange(num_envs, dtype=jnp.int32)
-        if self.config.random_scenarios:
+        if self.config.paper.random_scenarios:
             k_reset, k_scen, k_steps = jax.random.split(key, 3)
             scenario_keys = jax.random.split(k_scen, num_envs)
             params = jax.vmap(self.scenario_params)(scenario_keys)

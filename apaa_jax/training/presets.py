@@ -5,7 +5,7 @@ from __future__ import annotations
 _GENERALIST_COMMON = (
     "network=attention", "interface=macro", "sizes=2x3,3x5,4x6,6x10", "num_envs=32",
     "rollout_steps=32", "attention_dim=32", "attention_heads=4", "lr=0.0003",
-    "imitation_iterations=80", "ppo_iterations=1000", "iters_per_call=20", "eval_scenarios=128",
+    "imitation_iterations=80", "learn_iterations=1000", "iters_per_call=20", "eval_scenarios=128",
     "reward_energy=0.1", "reward_move=0",
 )
 _GENERALIST_Q = (

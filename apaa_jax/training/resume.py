@@ -11,8 +11,8 @@ RESUMABLE = frozenset({"episodes", "keep_checkpoints", "log", "seed_threads"})
 """Fields of the paper-network trainer that a resume may change (``episodes`` extends or
 shortens the run; ``keep_checkpoints`` only prunes old checkpoints; ``log`` only adds or
 stops TensorBoard event files; ``seed_threads`` only decides how many blocks run at once)."""
-RESUMABLE_GENERALIST = frozenset({"ppo_iterations", "keep_checkpoints", "log", "seed_threads"})
-"""The same for the generalist trainer (its length is ``ppo_iterations``)."""
+RESUMABLE_GENERALIST = frozenset({"learn_iterations", "keep_checkpoints", "log", "seed_threads"})
+"""The same for the generalist trainer (its length is ``learn_iterations``)."""
 
 
 class ResumeConflict(ValueError):
@@ -50,19 +50,20 @@ def added_defaults() -> dict:
     """What a run stored before a field existed is read with: the field's behaviour before
     it existed (:data:`~apaa_jax.training.config.BEFORE_IT_EXISTED`), else its default, which
     then keeps that behaviour (docs/training.md); so an older run resumes unchanged."""
-    import dataclasses
-
     from apaa_jax.training.config import BEFORE_IT_EXISTED, TrainConfig
 
-    return {**{f.name: f.default for f in dataclasses.fields(TrainConfig)}, **BEFORE_IT_EXISTED}
+    return {**TrainConfig().flat(), **BEFORE_IT_EXISTED}
 
 
 def config_differences(stored: dict, requested: dict, allowed=RESUMABLE) -> list[str]:
     """One line per field outside ``allowed`` whose requested value differs from the stored
     one: ``"config field 'lr' is 0.002 but the run used 0.001"``; and PER's schedule
     (:func:`schedule_problems`). A field the stored config lacks (added since the run) is
-    read as its default (:func:`added_defaults`)."""
-    stored = {**added_defaults(), **stored}
+    read as its default (:func:`added_defaults`). Both are record dicts, sectioned or flat
+    (compared by short name)."""
+    from apaa_jax.training.config import flatten
+
+    stored, requested = {**added_defaults(), **flatten(stored)}, flatten(requested)
     out = []
     for name, value in requested.items():
         old = stored.get(name)
@@ -78,7 +79,8 @@ def reconcile(stored: dict, given: dict, allowed=RESUMABLE, where: str = "the ru
     gave it (``"--episodes 10"``, ``"--set lr=0.1"``) and ``changeable`` whether that source
     may change a field (a ``--set``). A field whose value differs from ``stored`` is
     accepted only if it is in ``allowed`` and ``changeable``; otherwise it is one of the
-    problems a :class:`ResumeConflict` lists, all of them at once.
+    problems a :class:`ResumeConflict` lists, all of them at once. ``stored`` and the
+    result are flat (:meth:`~apaa_jax.training.config.TrainConfig.flat`).
     """
     merged = dict(stored)
     problems = []

@@ -14,6 +14,7 @@ import shutil
 from pathlib import Path
 
 from apaa_jax.training.checkpoint import CheckpointError
+from apaa_jax.training.config import TrainConfig, flatten
 from apaa_jax.training.resume import config_differences
 
 TRAINERS = ("paper", "generalist")
@@ -80,9 +81,11 @@ def prepare(out: Path, record: dict, *, resume: bool, overwrite: bool, resumable
             raise CheckpointError(f"--resume: the run in '{out}' was made with other settings: "
                                   + "; ".join(problems)
                                   + "; resume with the same settings or start a new run")
+        merged, asked = flatten(stored["config"]), flatten(record["config"])
         for name in (*resumable, "per_beta_episodes"):  # the latter only when pinned
-            if name in record["config"]:
-                stored["config"][name] = record["config"][name]
+            if name in asked:
+                merged[name] = asked[name]
+        stored["config"] = TrainConfig.from_dict(merged).to_dict()
         stored["trainer"] = record["trainer"]
         return stored
     if out.exists() and any(out.iterdir()) and not overwrite:

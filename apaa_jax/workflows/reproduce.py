@@ -201,10 +201,10 @@ def reproduce(record: dict, seeds=None, algos=None, out_dir=None, *, progress: b
             if config.network == "attention":
                 from apaa_jax.training.generalist_loop import run_generalist as trainer
 
-                length = (f"{config.generalist_iterations} "
+                length = (f"{config.generalist.iterations} "
                           "generalist iterations")
             else:
-                trainer, length = run_training, f"{config.episodes} episodes"
+                trainer, length = run_training, f"{config.paper.episodes} episodes"
             log(f"[{algo} seed {s}] {n}/{len(chosen)}: training {length} alone")
             result = trainer(config, params, base / f"{algo}-seed{s}", overwrite=True,
                              progress=progress, log=log)
@@ -316,7 +316,7 @@ def _default_window(config) -> int:
     from apaa_jax.analysis.windows import final_window
 
     # A generalist's curve has one row per chunk: its final level is the last chunk's.
-    return 1 if config.network == "attention" else final_window(config.episodes)
+    return 1 if config.network == "attention" else final_window(config.paper.episodes)
 
 
 def format_table(rows: list[dict]) -> str:

@@ -273,7 +273,7 @@ def train_member(config, make_params, out: Path, scenario_label: str, *, coordin
                                quiet=not placement.is_writer, placement=placement).summary
     wall = time.perf_counter() - t0
     if placement.is_writer:
-        seeds, episodes = config.num_seeds, config.episodes
+        seeds, episodes = config.num_seeds, config.paper.episodes
         info = {"algo": config.algo, "seeds": seeds, "runtime": "distributed",
                 "processes": jax.process_count(), "devices": placement.num_devices,
                 "episodes": episodes, "wall_s": wall, "compile_s": summary["compile_s"],
