@@ -143,6 +143,18 @@ def test_leftover_rules_differ_on_an_uncoverable_target():
     assert plan(ASSIGN, p) == [0, 1, 2]
 
 
+@pytest.mark.parametrize("leftover", ["coalition", "nearest"])
+def test_coalition_falls_back_to_the_nearest_target_when_nothing_is_coverable(leftover):
+    # Two AUVs of power 1 (2 together) and targets of weight 5 and 6: no coalition covers
+    # either, so no round allocates anything, and under both leftover rules every AUV heads
+    # for the open target it reaches first: AUV 0 at (8, 8) is 1 from target 1 at (8, 7) and
+    # 7.3 from target 0 at (2, 4); AUV 1 at (3, 3) is 1.41 from target 0. Plan [1, 0]; were the
+    # fallback the "allocated target reached first" of the coalition rule with none
+    # allocated, both would go to target 0.
+    p = params_for([[8.0, 8.0], [3.0, 3.0]], [[2.0, 4.0], [8.0, 7.0]], weight=[5.0, 6.0])
+    assert plan(COALITION[leftover], p) == [1, 0]
+
+
 def test_assign_leftover_ignores_closed_targets():
     # Same as x = 5.5 but B already salvaged: the one open target A goes to AUV 0 (1 away),
     # and both others go to A, the only open target, though B is nearer to AUV 2 and 1.

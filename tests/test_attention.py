@@ -91,6 +91,42 @@ def test_features_hand_computed():
                                rtol=1e-6, atol=1e-7)
 
 
+def test_features_of_two_auvs_hand_computed():
+    """Offsets and the other AUV's row between two AUVs (with one AUV they are always zero),
+    and each target as the second AUV sees it, by hand: L = 10, speed scale 3, weight and
+    power scale 5, energy scale 600, emergency scale 10, horizon 100 s, no current."""
+    sc = make_scenario(auv_pos=[[2.0, 2.0], [6.0, 5.0]], auv_speed=[2.0, 1.5],
+                       auv_power=[3.0, 4.0], auv_energy=[600.0, 300.0],
+                       target_pos=[[5.0, 6.0], [1.0, 1.0]], target_weight=[4.0, 2.0],
+                       target_emergency=[8.0, 5.0], eddy_center=[[0.0, 0.0]],
+                       eddy_strength=[0.0])
+    params = EnvParams(scenario=sc)
+    _, state = reset(None, params)
+    # Energy spent since the start: the features read what is left, not the initial energy.
+    state = state.replace(auv_energy=jnp.array([450.0, 150.0]))
+    obs = entity_observation(state, params)
+    other = np.asarray(obs.other)
+    # AUV 1 seen from AUV 0: offset (4, 3) / 10, distance 5 / 10, power 4 / 5, energy
+    # 150 / 600, vmax 1.5 / 3, not itself; AUV 0 seen from AUV 1: the opposite offset.
+    np.testing.assert_allclose(other[0, 1], [0.4, 0.3, 0.5, 0.8, 0.25, 0.5, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(other[1, 0], [-0.4, -0.3, 0.5, 0.6, 0.75, 2 / 3, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(other[1, 1], [0.0, 0.0, 0.0, 0.8, 0.25, 0.5, 1.0], atol=1e-7)
+    np.testing.assert_allclose(np.asarray(obs.auv[1]),
+                               [0.2, 0.0, 0, 0, 0.5, 0.8, 0.25, 0, 0, 0.5], rtol=1e-6, atol=1e-7)
+    t = np.asarray(obs.target[1])
+    # From AUV 1 at (6, 5): target 0 at offset (-1, 1), distance sqrt 2, reached at the
+    # affordable 1.5 m/s (3.425 * 1.5^3 = 11.6 J <= 150) in sqrt(2) / 1.5 s; power 4 >= 4.
+    np.testing.assert_allclose(
+        t[0], [-0.1, 0.1, np.sqrt(2) / 10, 0.8, 0.8, 1, 1, 0, 0, np.sqrt(2) / 1.5 / 100, 1, 1],
+        rtol=1e-5, atol=1e-7)
+    # Target 1 at offset (-5, -4), distance sqrt 41; weight 2 / 5, emergency 5 / 10.
+    np.testing.assert_allclose(
+        t[1], [-0.5, -0.4, np.sqrt(41) / 10, 0.4, 0.5, 1, 1, 0, 0, np.sqrt(41) / 1.5 / 100, 1, 1],
+        rtol=1e-5, atol=1e-7)
+    # From AUV 0 (power 3), target 0 (weight 4) cannot be lifted alone, target 1 (2) can.
+    np.testing.assert_array_equal(np.asarray(obs.target[0, :, 10]), [0.0, 1.0])
+
+
 def test_masked_attention_hand_computed():
     q = jnp.array([[[1.0]]])  # one query, one head, d = 1
     k = jnp.array([[[[0.0]], [[jnp.log(3.0)]], [[5.0]]]])

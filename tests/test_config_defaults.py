@@ -268,3 +268,33 @@ def test_train_refuses_episodes_for_the_generalist_before_writing(capsys, tmp_pa
     assert main(["train", "--preset", "generalist", "--episodes", "100", "--out", str(out)]) == 2
     assert "config field 'episodes' does not apply to network=attention" in capsys.readouterr().err
     assert not out.exists()
+
+
+PAPER = {}
+# (field, base config, value at the edge of its range: accepted, value just past it: refused)
+EDGES = [
+    ("gamma", PAPER, 1.0, 1.0 + 1e-6), ("gamma", PAPER, 0.0, -1e-6),
+    ("eps0", PAPER, 1.0, 1.0 + 1e-6), ("eps_decay", PAPER, 1.0, 1.0 + 1e-6),
+    ("eps_decay", PAPER, 1e-9, 0.0), ("per_alpha", PAPER, 0.0, -1e-6),
+    ("per_beta1", PAPER, 1.0, 1.0 + 1e-6), ("per_eps", PAPER, 1e-12, 0.0),
+    ("ppo_lambda", PAPER, 1.0, 1.0 + 1e-6), ("ppo_clip", PAPER, 0.999, 1.0),
+    ("ppo_clip", PAPER, 1e-6, 0.0), ("ppo_ent_coef", PAPER, 0.0, -1e-6),
+    ("ppo_max_grad_norm", PAPER, 1e-6, 0.0), ("eta", PAPER, 0.999, 1.0), ("w2", PAPER, 1e-6, 0.0),
+    ("w3", PAPER, 0.999, 1.0), ("entropy_clip", PAPER, 1e-6, 0.0), ("lr", PAPER, 1e-9, 0.0),
+    ("l2", PAPER, 0.0, -1e-9), ("amend_after", PAPER, 0, -1), ("tsm_size", PAPER, 1, 0),
+    ("episodes", PAPER, 1, 0), ("updates_per_round", PAPER, 1, 0), ("seed_offset", PAPER, 0, -1),
+    ("eps_min", {"eps0": 0.3}, 0.3, 0.3 + 1e-6), ("eps_min", PAPER, 0.0, -1e-6),
+    ("imitation_mix", GENERALIST, 1.0, 1.0 + 1e-6), ("imitation_mix", GENERALIST, 0.0, -1e-6),
+    ("search_budget", GENERALIST, 1, 0), ("learn_iterations", GENERALIST, 0, -1),
+    ("reward_move", GENERALIST, 0.0, -1e-6), ("imitation_margin", GENERALIST, 0.0, -1e-6),
+    ("attention_heads", GENERALIST, 1, 0),
+]
+
+
+@pytest.mark.parametrize("name, base, edge, past", EDGES,
+                         ids=[f"{e[0]}={e[2]}" for e in EDGES])
+def test_a_value_at_the_edge_of_its_range_is_accepted_and_just_past_it_refused(
+        name, base, edge, past):
+    assert TrainConfig(**base, **{name: edge}).get(name) == edge
+    with pytest.raises(ValueError, match=f"config field '{name}' must be"):
+        TrainConfig(**base, **{name: past})

@@ -414,3 +414,36 @@ def _example_obs(train):
 
     _, s0 = reset(None, train.templates[0])
     return entity_observation(s0, train.templates[0])
+
+
+@pytest.mark.parametrize("mix", [0.0, 0.25, 1.0])
+def test_imitation_mix_decides_whose_action_each_auv_executes(mix):
+    """In a distillation phase each AUV executes the teacher's choice with probability
+    ``imitation_mix``, else its own sample. The own samples are rebuilt from the rollout's
+    logits and its key chain (the step key ``k``, split into ``k_act, k_mix, k_new``): at
+    0 every executed action is the learner's own, at 1 the teacher's, and at 0.25 about a
+    quarter of the AUV-steps where the two differ take the teacher's (a mix read as
+    ``1 - mix`` gives 0.75, invisible at the default 0.5)."""
+    config = TrainConfig(**TINY, imitation_iterations=1, learn_iterations=0, imitation_mix=mix)
+    train = make_generalist_train(config)
+    gs = jax.jit(train.init)(jax.random.PRNGKey(3))
+    key = jax.random.PRNGKey(4)
+    roll = jax.jit(lambda g, k: train._rollout(g.learner.shared, g.params, g.envs[0],  # noqa: SLF001
+                                               g.learner.sizes[0], train.templates[0], k,
+                                               "imitation"))
+    rec = roll(gs, key)[2]
+    keys = jax.random.split(key, config.generalist.rollout_steps)
+    own = jax.vmap(lambda k, lg: jax.random.categorical(jax.random.split(k, 3)[0], lg))(
+        keys, rec.aux["logits"])
+    action, teacher, own = (np.asarray(x) for x in (rec.action, rec.teacher, own))
+    differ = own != teacher
+    assert differ.sum() > 100  # enough AUV-steps where the choice matters
+    took_teacher = action[differ] == teacher[differ]
+    assert np.all((action == own) | (action == teacher))
+    if mix == 0.0:
+        np.testing.assert_array_equal(action, own)
+    elif mix == 1.0:
+        np.testing.assert_array_equal(action, teacher)
+    else:
+        n = differ.sum()
+        assert abs(took_teacher.mean() - mix) < 4 * np.sqrt(mix * (1 - mix) / n)

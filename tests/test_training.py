@@ -317,13 +317,17 @@ def test_overwrite_then_resume_equals_uninterrupted(fresh_run, copy_of):
     assert [int(r[1]) for r in read_rows(run / "eval.csv")[1:]] == [200] * 3
     assert json.loads((run / "config.json").read_text())["config"]["paper"]["episodes"] == 200
     assert (run / "stray.txt").read_text() == "not ours"  # only the run's own files go
+    # Stored flat, as records were before the config had sections: it resumes the same.
+    record = json.loads((run / "config.json").read_text())
+    record["config"] = half.flat()
+    (run / "config.json").write_text(json.dumps(record))
 
     run_training(CFG, PARAMS, run, resume=True, **QUIET)
     # The final eval at 200 of the shorter run is not one an uninterrupted run makes: dropped.
     assert (run / "metrics.csv").read_text() == (fresh / "metrics.csv").read_text()
     assert (run / "eval.csv").read_text() == (fresh / "eval.csv").read_text()
     assert checkpoint_steps(run) == [50, 75, 100]
-    assert json.loads((run / "config.json").read_text())["config"] == CFG.to_dict()
+    assert json.loads((run / "config.json").read_text())["config"] == CFG.to_dict()  # sectioned
 
 
 def test_a_rerun_in_the_process_reuses_its_programs(fresh_run, tmp_path):
