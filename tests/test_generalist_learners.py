@@ -11,15 +11,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from apaa_jax.amendment.keys import target_ranks
 from apaa_jax.amendment.macro import (
     amended_macro_distributions,
     episode_score,
     macro_amendment_factors,
     observe_finished,
 )
-from apaa_jax.amendment.sequences import TaskSequences
+from apaa_jax.amendment.sequences import TaskSequences, init_sequences, record_step
 from apaa_jax.amendment.state import AmendmentConfig, init_amendment, observe_episode
+from apaa_jax.env.entities import entity_observation
 from apaa_jax.env.environment import reset, step
+from apaa_jax.env.observation import agent_view
 from apaa_jax.learners.attention import NEG_INF
 from apaa_jax.learners.losses import large_margin_loss
 from apaa_jax.play.evaluation import evaluate_batch, evaluation_scenarios, per_scenario
@@ -205,3 +208,73 @@ def test_amended_policy_with_an_empty_apam_is_the_plain_network():
     ref = _fractions(plain, batch)
     assert amended["salvage_rate"] == ref["salvage_rate"]
     assert_trees_close(amended, ref)
+
+
+def _apaa_size(amend_after=4, momentum=True):
+    config = TrainConfig(**TINY_Q, algo="apaa", interface="macro", apaa_key="emergency",
+                         amend_after=amend_after, apaa_momentum=momentum)
+    train = make_generalist_train(config)
+    gs = jax.jit(train.init)(jax.random.PRNGKey(0))
+    return config, train, gs
+
+
+def test_amendment_starts_in_episode_m_plus_one_and_momentum_in_even_episodes():
+    """The size's ``episodes`` counts the episodes that ended; the next one is number
+    ``episodes + 1`` (1-based), amended once that exceeds ``amend_after`` (Algorithm 1 line
+    8), with ``APAM + d`` in even episodes and ``APAM`` in odd ones (Eq. 32)."""
+    config, train, gs = _apaa_size(amend_after=4)
+    n_u, n_m, E = 2, 3, config.num_envs
+    size = gs.learner.sizes[0]
+    apam = jnp.linspace(0.1, 0.6, n_u * n_m * n_m).reshape(n_u, n_m, n_m)  # keyed by rank
+    d = jnp.full((n_u, n_m, n_m), 0.3)
+    size = size.replace(amend=size.amend.replace(apam=apam, momentum=d))
+    envs = gs.envs[0]
+    obs = jax.vmap(entity_observation)(envs.state, envs.params)
+    view = jax.vmap(agent_view)(envs.state, obs)
+    q = jax.random.normal(jax.random.PRNGKey(5), (E, n_u, 1 + n_m))
+    ranks = jax.vmap(lambda p: target_ranks(p.scenario, "emergency"))(envs.params)
+
+    def direct(table, active):
+        return jax.vmap(lambda q1, v, r: amended_macro_distributions(
+            q1, table, r, v.salvages, v.target_open, active))(q, view, ranks)
+
+    amended = jax.jit(lambda s: train.learner.amended(s, q, view, envs.params))
+    at = {n: np.asarray(amended(size.replace(episodes=jnp.asarray(n - 1, jnp.int32))))
+          for n in (4, 5, 6)}  # episode numbers
+    np.testing.assert_allclose(at[4], direct(apam, False), rtol=1e-6)  # episode M: none
+    np.testing.assert_allclose(at[5], direct(apam, True), rtol=1e-6)  # M + 1, odd: APAM
+    np.testing.assert_allclose(at[6], direct(jnp.clip(apam + d, 0, 1), True), rtol=1e-6)
+    assert not np.allclose(at[4], at[5]) and not np.allclose(at[5], at[6])
+    # Without momentum an even episode uses the APAM alone.
+    _, train_nm, _ = _apaa_size(amend_after=4, momentum=False)
+    no_momentum = jax.jit(lambda s: train_nm.learner.amended(s, q, view, envs.params))
+    np.testing.assert_allclose(np.asarray(no_momentum(size.replace(
+        episodes=jnp.asarray(5, jnp.int32)))), direct(apam, True), rtol=1e-6)
+
+
+def test_only_the_episodes_that_end_restart_their_task_sequences():
+    """``observe`` extends every episode's task sequences by the step, then restarts those of
+    the episodes that ended, and only those; the size's episode count goes up by how many."""
+    config, train, gs = _apaa_size()
+    size, envs = gs.learner.sizes[0], gs.envs[0]
+    E = config.num_envs
+    # A step that salvages something in some episodes: give every AUV the coalition plan.
+    from apaa_jax.policies.coalition import coalition_policy
+
+    def advance(state, params):
+        return step(None, state, coalition_policy(None, state, params), params)
+
+    states = envs.state
+    for _ in range(12):
+        _, states, reward, _, info = jax.jit(jax.vmap(advance))(states, envs.params)
+    seqs = jax.vmap(record_step)(size.sequences, info["salvagers"], reward, info["valid"])
+    done = jnp.arange(E) % 3 == 0
+    new = jax.jit(lambda s, st, r, i, dn: train.learner.observe(s, st, r, i, envs.params, dn))(
+        size, states, reward, info, done)
+    fresh = init_sequences(2, 3)
+    for e in range(E):
+        got = jax.tree.map(lambda x, e=e: np.asarray(x[e]), new.sequences)
+        want = fresh if bool(done[e]) else jax.tree.map(lambda x, e=e: x[e], seqs)
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+            np.testing.assert_array_equal(a, np.asarray(b), err_msg=f"episode {e}")
+    assert int(new.episodes) == int(size.episodes) + int(jnp.sum(done)) == 3
