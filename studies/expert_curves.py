@@ -9,8 +9,9 @@ them all) and for the initial network (iteration 0, the seed's ``init``), the gr
 and the teacher of the expert phase (the network improved by its own rollouts,
 ``search_budget`` candidates per AUV, :func:`apaa_jax.training.generalist.search_policy`) play
 the run's own held-out scenarios of one size (``--size``, the learning curve's
-``eval_scenarios``). The teacher is evaluated every ``--teacher-every``-th checkpoint (it
-costs ``N_u x budget`` rollouts per decision). ``random``, ``random-macro``, ``greedy`` and
+``eval_scenarios``). The teacher is evaluated at the first checkpoint, every
+``--teacher-every``-th one after it and the last (it costs ``N_u x budget`` rollouts per
+decision; the initial network's would run every rollout to the step limit). ``random``, ``random-macro``, ``greedy`` and
 ``coalition`` on the same scenarios are the reference lines. Wall time per checkpoint comes
 from the run's ``timing.json`` (compile included, as the run spent it).
 """
@@ -100,7 +101,10 @@ def main() -> None:
         params = params_at(step)
         row = {"iteration": step, "wall_s": 0.0 if step == 0 else wall.get(step),
                "network": _fractions(net_eval(params, batch), batch)}
-        if step == 0 or i % args.teacher_every == 0 or step == steps[-1]:
+        # The initial network's episodes run to the step limit, and so do its rollouts: its
+        # teacher would cost ~70x a trained one's, so the teacher's curve starts at the first
+        # checkpoint.
+        if step > 0 and ((i - 1) % args.teacher_every == 0 or step == steps[-1]):
             row["teacher"] = _fractions(teacher_eval(params, batch), batch)
         rows.append(row)
         print(step, row.get("wall_s"), round(row["network"]["task_fraction"], 4),
@@ -116,6 +120,12 @@ def main() -> None:
         plot(out, args.figure)
 
 
+def replot(json_path, figure) -> None:
+    """Redraw the figure of a written JSON (``python -c "from studies.expert_curves import
+    replot; replot(JSON, PNG)"``)."""
+    plot(json.loads(Path(json_path).read_text()), figure)
+
+
 def plot(out: dict, path) -> None:
     import matplotlib
 
@@ -127,10 +137,20 @@ def plot(out: dict, path) -> None:
     it = [r["iteration"] for r in rows]
     net = [r["network"]["task_fraction"] for r in rows]
     t_rows = [r for r in rows if "teacher" in r]
-    styles = {"random": ":", "random-macro": "-.", "greedy": (0, (5, 2)), "coalition": "--"}
+    styles = {"random": ("grey", ":"), "random-macro": ("tab:purple", "-."),
+              "greedy": ("tab:green", (0, (5, 2))), "coalition": ("tab:red", "--")}
+    values = [r["network"]["task_fraction"] for r in rows] + [
+        r["teacher"]["task_fraction"] for r in t_rows]
+    low = min(min(values), *(ref["task_fraction"] for name, ref in out["references"].items()
+                             if name != "random")) - 0.03
     for ax in axes:
         for name, ref in out["references"].items():
-            ax.axhline(ref["task_fraction"], color="k", lw=0.9, ls=styles[name], label=name)
+            color, ls = styles[name]
+            off = ref["task_fraction"] < low
+            ax.axhline(max(ref["task_fraction"], low), color=color, lw=1.0, ls=ls,
+                       label=f"{name} {ref['task_fraction']:.3f}" + (" (below the axis)"
+                                                                     if off else ""))
+        ax.set_ylim(low, 1.0)
         ax.grid(alpha=0.3)
         ax.set_ylabel(f"held-out {out['size']} task reward / max")
     axes[0].plot(it, net, "o-", ms=3, color="tab:blue", label="network (greedy)")
@@ -153,7 +173,7 @@ def plot(out: dict, path) -> None:
                  ms=4, color="tab:orange", label=f"teacher (search, K = {out['budget']})")
     axes[1].set_xlabel(f"training wall time, minutes ({out['cpu']}, compile included)")
     axes[1].set_title("against wall time", fontsize=9)
-    axes[1].legend(fontsize=7, loc="lower right")
+    axes[1].legend(fontsize=7, loc="lower right", ncol=2)
     fig.suptitle(f"expert iteration: the network and its teacher on {out['scenarios']} held-out "
                  f"{out['size']} scenarios", fontsize=10)
     fig.tight_layout()

@@ -253,12 +253,17 @@ def test_the_generalist_trainer_reads_none_of_the_refused_fields():
 
 
 def test_stored_generalist_records_still_load():
+    # Both shipped weights' records and the committed runs', all written flat before the
+    # config had sections (ppo_iterations for learn_iterations).
     records = [PKG / "pretrained" / "generalist" / "config.json",
-               *sorted((PKG.parent / "docs").glob("**/generalist*/config.json"))]
-    assert len(records) >= 2
+               PKG / "pretrained" / "generalist_v1" / "config.json",
+               *sorted((PKG.parent / "docs").glob("**/runs/*/config.json"))]
+    assert "ppo_iterations" in json.loads(records[1].read_text())["config"]
+    assert len(records) >= 6
     for path in records:
         config = TrainConfig.from_dict(json.loads(path.read_text())["config"])
         assert config.network == "attention", path
+        assert TrainConfig.from_dict(config.to_dict()) == config  # and round-trip sectioned
 
 
 def test_train_refuses_episodes_for_the_generalist_before_writing(capsys, tmp_path):

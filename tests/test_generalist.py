@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+from pathlib import Path
 from types import SimpleNamespace
 
 import jax
@@ -21,6 +22,7 @@ from apaa_jax.play.evaluation import (
     evaluate_batch,
     evaluate_policy,
     evaluation_scenarios,
+    max_task_reward,
     summarize_evaluation,
 )
 from apaa_jax.play.rollout import rollout
@@ -320,14 +322,28 @@ def test_evaluate_writes_every_field_and_matches_generalize(tmp_path):
     assert not (tmp_path / "x.json").exists() and not (tmp_path / "y.json").exists()
 
 
-def test_pretrained_policy_loads_and_plays():
-    assert (PRETRAINED_DIR / "params.msgpack").exists() and (PRETRAINED_DIR / "config.json").exists()
+@pytest.mark.parametrize("name, record", [
+    ("learned", "methods_paper.json"),  # the weights shipped now
+    ("learned-v1", "evaluate_paper.json"),  # the first weights, still loadable
+])
+def test_pretrained_policy_loads_plays_and_reproduces_its_committed_numbers(name, record):
+    from apaa_jax.named_policies import PRETRAINED_DIRS
+
+    folder = PRETRAINED_DIRS[name]
+    assert (folder / "params.msgpack").exists() and (folder / "config.json").exists()
+    assert PRETRAINED_DIR == PRETRAINED_DIRS["learned"]
     params = paper_params()
-    final = jax.jit(lambda p: rollout(jax.random.PRNGKey(0), p, POLICIES["learned"])[1])(params)
+    final = jax.jit(lambda p: rollout(jax.random.PRNGKey(0), p, POLICIES[name])[1])(params)
     assert int(final.metrics.salvaged) == 5
-    assert float(final.metrics.task_reward) > 100.0
+    # The paper scenario's numbers in the committed evaluate record of these weights.
+    committed = json.loads((Path(__file__).parents[1] / "docs" / "generalization" / record)
+                           .read_text())["policies"][name.replace("-v1", "")
+                                                      if record == "evaluate_paper.json" else name]
+    assert float(final.metrics.task_reward) / float(max_task_reward(params)) == pytest.approx(
+        committed["task_fraction"], rel=1e-5)
+    assert float(final.metrics.energy_used) == pytest.approx(committed["energy"], rel=1e-4)
     batch = evaluation_scenarios(size_template(8, 12), 2, 0)
-    m = jax.jit(lambda b: evaluate_batch(POLICIES["learned"], b))(batch)
+    m = jax.jit(lambda b: evaluate_batch(POLICIES[name], b))(batch)
     assert np.asarray(m.salvaged).min() >= 10
 
 
@@ -348,6 +364,7 @@ def test_generalist_sweep_equals_one_process(tiny_runs, tmp_path):
     config, root, *_ = tiny_runs
     sets = sum((["--set", f"{k}={v}"] for k, v in TINY.items() if k not in ("algo",)), [])
     sets += ["--set", f"imitation_iterations={config.generalist.imitation_iterations}",
+             "--set", "expert_iterations=0",
              "--set", f"learn_iterations={config.generalist.learn_iterations}"]
     out = tmp_path / "sweep"
     assert main(["sweep", "--preset", "generalist", *sets, "--seeds", "2", "--workers", "2",

@@ -1,1 +1,1 @@
-"""Trained weights shipped with the package (``generalist/``: ``POLICIES["learned"]``)."""
+"""Trained weights shipped with the package (``generalist/``: ``POLICIES["learned"]``; ``generalist_v1/``: ``POLICIES["learned-v1"]``)."""
