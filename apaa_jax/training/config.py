@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import typing
 from pathlib import Path
 
@@ -440,22 +441,23 @@ def field_docs() -> dict[str, str]:
     """
     import sys
 
-    docs = {name: doc for name, doc in _class_docs(Path(__file__), "TrainConfig").items()
+    docs = {name: doc for name, doc in _class_docs(__file__, "TrainConfig").items()
             if name in _RUN_FIELDS}
     for name, (sec, field) in SHORT_NAMES.items():
         cls = SECTIONS[sec]
-        docs[name] = _class_docs(Path(sys.modules[cls.__module__].__file__), cls.__name__)[field]
+        docs[name] = _class_docs(sys.modules[cls.__module__].__file__, cls.__name__)[field]
     return docs
 
 
-def _class_docs(path: Path, class_name: str) -> dict[str, str]:
+@functools.cache
+def _class_docs(path: str, class_name: str) -> dict[str, str]:
     """``{field: docstring}`` of the class ``class_name`` at the top level of ``path``."""
     import io
     import tokenize
 
     docs: dict[str, str] = {}
     depth, in_class, field, line = 0, False, None, []
-    for tok in tokenize.generate_tokens(io.StringIO(path.read_text()).readline):
+    for tok in tokenize.generate_tokens(io.StringIO(Path(path).read_text()).readline):
         if tok.type == tokenize.INDENT:
             depth += 1
         elif tok.type == tokenize.DEDENT:
