@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
-import subprocess
 from pathlib import Path
 
 import jax
@@ -33,19 +31,12 @@ from apaa_jax.training.checkpoint import Checkpointer
 from apaa_jax.training.generalist import network_policy, search_policy
 from apaa_jax.training.generalist_loop import heldout_batches
 from apaa_jax.training.make_train import seed_keys
+from apaa_jax.training.provenance import provenance
 from apaa_jax.training.runs import program_of
 from apaa_jax.training.seed_blocks import SeedLayout
 
 REFERENCES = ("random", "random-macro", "greedy", "coalition")
 
-
-def _cpu() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        return next(x.split(":", 1)[1].strip() for x in out.splitlines()
-                    if x.startswith("Model name"))
-    except (OSError, StopIteration):
-        return platform.processor()
 
 
 def _fractions(metrics, batch) -> dict:
@@ -113,7 +104,8 @@ def main() -> None:
     phases = [(p, n) for p, n in program.phases() if n]
     out = {"run": str(run), "size": args.size, "scenarios": int(config.generalist.eval_scenarios),
            "budget": budget, "phases": phases, "references": refs, "rows": rows,
-           "cpu": _cpu(), "command": "python studies/expert_curves.py " + " ".join(
+           "cpu": provenance()["cpu_model"],
+           "command": "python studies/expert_curves.py " + " ".join(
                f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v is not None)}
     Path(args.out).write_text(json.dumps(out, indent=1))
     if args.figure:

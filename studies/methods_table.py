@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
-import subprocess
 import time
 from pathlib import Path
 
@@ -31,17 +29,10 @@ from apaa_jax.play.evaluation import evaluation_scenarios, max_task_reward
 from apaa_jax.play.rollout import rollout
 from apaa_jax.policies import CLASSICAL
 from apaa_jax.training.generalist import size_template
+from apaa_jax.training.provenance import provenance
 
 FIELDS = ("task_fraction", "salvage_rate", "energy", "collisions", "task_reward")
 
-
-def _cpu() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        return next(x.split(":", 1)[1].strip() for x in out.splitlines()
-                    if x.startswith("Model name"))
-    except (OSError, StopIteration):
-        return platform.processor()
 
 
 def _row(metrics, params, wall_s: float) -> dict:
@@ -86,7 +77,7 @@ def main() -> None:
     out = {"command": "python studies/methods_table.py " + " ".join(
                f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
                for k, v in vars(args).items()),
-           "cpu": _cpu(), "jax": jax.__version__, "scenarios": args.scenarios,
+           "cpu": provenance()["cpu_model"], "jax": jax.__version__, "scenarios": args.scenarios,
            "timed_scenarios": list(range(args.scenarios))[timed], "summary": summary,
            "best_of_coalition_and_widest_planner_task_reward": float(np.mean(best)),
            "per_scenario": per}

@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
-import subprocess
 import time
 from pathlib import Path
 
@@ -28,15 +26,7 @@ from apaa_jax.planning.gaps import best_plan
 from apaa_jax.play.evaluation import evaluation_scenarios
 from apaa_jax.play.rollout import rollout
 from apaa_jax.training.generalist import size_template
-
-
-def _cpu() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        return next(x.split(":", 1)[1].strip() for x in out.splitlines()
-                    if x.startswith("Model name"))
-    except (OSError, StopIteration):
-        return platform.processor()
+from apaa_jax.training.provenance import provenance
 
 
 def main() -> None:
@@ -71,7 +61,7 @@ def main() -> None:
     timed = rows[1:] if len(rows) > 1 else rows  # the first call of each compiles
     out = {"command": "python studies/search_vs_planner.py " + " ".join(
                f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()),
-           "cpu": _cpu(), "jax": jax.__version__, "rows": rows,
+           "cpu": provenance()["cpu_model"], "jax": jax.__version__, "rows": rows,
            "mean": {k: float(np.mean([r[k] for r in rows]))
                     for k in ("coalition", "learned", "learned-search", "planner",
                               "best_of_coalition_planner")},
