@@ -4,8 +4,9 @@ A *policy spec* is what the CLI's ``--policy`` takes: the name of a classical al
 (``random``, ``random-macro``, ``heading``, ``greedy``, ``assign``, ``coalition``),
 ``learned`` (the pretrained generalist shipped inside the package; ``learned-v1``, the first
 weights shipped), ``learned-search`` (``learned`` improved by rollouts of itself at every
-decision) or ``run:DIR`` (a run directory written by ``train``). The table sits above training because two of its entries are trained artifacts
-loaded with the trainer's checkpoint code; the allocators themselves
+decision) or ``run:DIR`` (a run directory written by ``train``). The table sits above
+training because some of its entries are trained artifacts loaded with the trainer's
+checkpoint code; the allocators themselves
 (:mod:`apaa_jax.policies`) know nothing of training.
 """
 

@@ -11,7 +11,8 @@ and the teacher of the expert phase (the network improved by its own rollouts,
 the run's own held-out scenarios of one size (``--size``, the learning curve's
 ``eval_scenarios``). The teacher is evaluated at the first checkpoint, every
 ``--teacher-every``-th one after it and the last (it costs ``N_u x budget`` rollouts per
-decision; the initial network's would run every rollout to the step limit). ``random``, ``random-macro``, ``greedy`` and
+decision; the initial network's would run every rollout to the step limit). ``random``,
+``random-macro``, ``greedy`` and
 ``coalition`` on the same scenarios are the reference lines. Wall time per checkpoint comes
 from the run's ``timing.json`` (compile included, as the run spent it).
 """

@@ -405,11 +405,7 @@ def flatten(data: dict) -> dict:
     out = {}
     for key, value in data.items():
         if key in SECTIONS and isinstance(value, dict):
-            short = {field: name for name, (sec, field) in SHORT_NAMES.items() if sec == key}
-            for field, item in value.items():
-                if field not in short:
-                    raise ValueError(f"unknown config field '{key}.{field}'")
-                out[short[field]] = item
+            out.update({short_name(f"{key}.{field}"): item for field, item in value.items()})
         else:
             out[RENAMED.get(key, key)] = value
     return out

@@ -2,10 +2,11 @@
 
 PureJaxRL-style, everything here is pure and jittable. ``GeneralistTrain.iteration`` is one
 XLA program: for every scenario size of ``config.generalist.sizes`` (a static Python loop, each
-size its own static shapes) ``num_envs`` episodes step ``rollout_steps`` times, every episode that ends
-auto-resets to a fresh random scenario (Sec. 6.1 ranges), and then the learner updates once on
-all sizes together. During the imitation warm start the coalition allocator's choices are
-mixed into the actions and the learner's loss imitates them (DAgger).
+size its own static shapes) ``num_envs`` episodes step ``rollout_steps`` times, every episode
+that ends auto-resets to a fresh random scenario (Sec. 6.1 ranges), and then the learner
+updates once on all sizes together. During a distillation phase the teacher's choices (the
+coalition allocator's, or the network's own improved by rollouts) are mixed into the actions
+and the learner's loss imitates them (DAgger).
 
 The loop is shared; the learner is a small set of pieces plugged into it
 (:mod:`apaa_jax.training.generalist_learners`): PPO-Clip, Double DQN, or DDQN with the
