@@ -127,6 +127,77 @@ def test_features_of_two_auvs_hand_computed():
     np.testing.assert_array_equal(np.asarray(obs.target[0, :, 10]), [0.0, 1.0])
 
 
+def test_affordable_speed_by_hand_at_each_boundary():
+    """Full speed while ``k vmax^3 dt`` fits the energy, then ``slow_fraction`` of it, then
+    0: k = 0.5, dt = 2, vmax = 2, slow 0.5 * 2 = 1, so full speed costs 8 J and slow 1 J."""
+    from types import SimpleNamespace
+
+    from apaa_jax.env.entities import _affordable_speed
+
+    params = SimpleNamespace(drag=0.5, dt=2.0, slow_fraction=0.5)
+    energy = jnp.array([8.0, 7.9, 1.0, 0.9, 100.0])
+    got = _affordable_speed(jnp.full((5,), 2.0), energy, params)
+    np.testing.assert_allclose(got, [2.0, 1.0, 1.0, 0.0, 2.0])
+
+
+def test_features_with_current_decay_and_spent_energy_by_hand():
+    """Mid-episode (step 10 of 50 at dt = 2 s: horizon 100 s, 80 s left), a decayed target,
+    energy for the slow speed only (20 J: 3.425 * 2^3 * 2 = 54.8 J > 20 >= 3.425 * 1.4^3 * 2
+    = 18.8 J, so 1.4 m/s is affordable), a velocity, and a current scale of 0.5. The current
+    is given: (0.3, 1.3) at the AUV, so the line to target 0 gains 1.22 m/s and the line to
+    target 1 loses 1.3, below the floor of a tenth of vmax (0.2 m/s)."""
+    sc = make_scenario(auv_pos=[[2.0, 2.0]], auv_speed=[2.0], auv_power=[3.0], auv_energy=[600.0],
+                       target_pos=[[5.0, 6.0], [2.0, 0.0]], target_weight=[4.0, 2.0],
+                       target_emergency=[6.0, 5.0], eddy_center=[[0.0, 0.0]],
+                       eddy_strength=[0.0])
+    params = EnvParams(scenario=sc, dt=2.0, max_steps=50, obs_current_scale=0.5)
+    _, state = reset(None, params)
+    state = state.replace(t=jnp.asarray(10, state.t.dtype), auv_energy=jnp.array([20.0]),
+                          target_weight=jnp.array([1.0, 2.0]),
+                          auv_vel=jnp.array([[0.6, -0.3]]))
+    current = jnp.array([[0.3, 1.3], [-0.2, 0.1], [0.4, -0.3]])
+    obs = entity_observation(state, params, current)
+    # AUV: position, velocity / 3, vmax / 3, power / 5, energy / 600, current / 0.5, and the
+    # affordable 1.4 m/s / 3.
+    np.testing.assert_allclose(
+        obs.auv[0], [-0.6, -0.6, 0.2, -0.1, 2 / 3, 0.6, 1 / 30, 0.6, 2.6, 1.4 / 3], rtol=1e-5)
+    # Target 0: 25 steps (50 s) until it dissolves (w / (alpha w0) = 1 / 0.04), emergency
+    # 6 * 1/4 = 1.5, eta 5 / (1.4 + 1.22) s. Target 1: 100 steps (200 s), eta 2 / 0.2 = 10 s.
+    t = np.asarray(obs.target[0])
+    np.testing.assert_allclose(
+        t[0], [0.3, 0.4, 0.5, 0.2, 0.15, 0.5, 0.8, -0.4, 0.2, 5 / 2.62 / 100, 1, 1], rtol=1e-5)
+    np.testing.assert_allclose(
+        t[1], [0.0, -0.2, 0.2, 0.4, 0.5, 2.0, 0.8, 0.8, -0.6, 0.1, 1, 1], rtol=1e-5, atol=1e-7)
+    # Without a current given, the features read the field at the AUV and the targets at
+    # the episode's time t * dt.
+    moving = params.replace(scenario=sc.replace(eddy_center=jnp.array([[4.0, 3.0]]),
+                                                eddy_strength=jnp.array([2.0])))
+    from apaa_jax.env.current import current_at
+
+    points = jnp.concatenate([state.auv_pos, state.target_pos], axis=0)
+    want = entity_observation(state, moving, current_at(points, moving, jnp.float32(20.0)))
+    got = entity_observation(state, moving)
+    assert np.abs(np.asarray(got.auv[0, 7:9])).max() > 0.01  # the eddy is felt
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+def test_pad_entities_refuses_to_shrink():
+    sc = make_scenario(auv_pos=[[2.0, 2.0]], auv_speed=[2.0], auv_power=[3.0], auv_energy=[600.0],
+                       target_pos=[[5.0, 6.0], [1.0, 1.0]], target_weight=[4.0, 2.0],
+                       target_emergency=[8.0, 5.0], eddy_center=[[0.0, 0.0]],
+                       eddy_strength=[0.0])
+    params = EnvParams(scenario=sc)
+    _, state = reset(None, params)
+    obs = entity_observation(state, params)
+    with pytest.raises(ValueError, match="cannot pad a 1x2 observation down to 1x1"):
+        pad_entities(obs, 1, 1)
+    padded = pad_entities(obs, 3, 4)
+    assert padded.auv.shape[0] == 3 and padded.target.shape[:2] == (3, 4)
+    np.testing.assert_array_equal(padded.auv_mask, [True, False, False])
+    np.testing.assert_array_equal(padded.target_mask, [True, True, False, False])
+
+
 def test_masked_attention_hand_computed():
     q = jnp.array([[[1.0]]])  # one query, one head, d = 1
     k = jnp.array([[[[0.0]], [[jnp.log(3.0)]], [[5.0]]]])

@@ -278,3 +278,119 @@ def test_only_the_episodes_that_end_restart_their_task_sequences():
         for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
             np.testing.assert_array_equal(a, np.asarray(b), err_msg=f"episode {e}")
     assert int(new.episodes) == int(size.episodes) + int(jnp.sum(done)) == 3
+
+
+# ------------------------------------------------- targets and losses on hand-computed arrays
+def _rec(**fields):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(**fields)
+
+
+def test_ppo_targets_cut_the_bootstrap_at_episode_ends_by_hand():
+    """GAE per (env, AUV) with gamma 0.5, lambda 0.8 (gamma * lambda = 0.4), T = 3, E = 2:
+    env 0 ends at step 1, so step 1 bootstraps nothing and step 2 (a new episode, cut off)
+    bootstraps the last value; AUV 1 has twice AUV 0's rewards and values, so its targets are
+    twice AUV 0's (the AUVs do not mix)."""
+    from apaa_jax.training.generalist_learners import PPOLearner
+
+    config = TrainConfig(algo="ppo", network="attention", gamma=0.5, ppo_lambda=0.8)
+    learner = PPOLearner(config=config, network=None, optimizer=None)
+    r = np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 1.0]])  # (T, E) of AUV 0
+    v = np.array([[0.5, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    last = np.array([4.0, 2.0])
+    done = np.array([[False, False], [True, False], [False, False]])
+    two = lambda x: jnp.stack([x, 2 * x], axis=-1)  # noqa: E731  (..., U = 2)
+    rec = _rec(reward=two(r), done=jnp.asarray(done), aux={"value": two(v)})
+    adv, ret = learner._targets(rec, two(last))
+    # env 0: A2 = 3 + 0.5*4 - 2 = 3; A1 = 2 + 0 - 1 = 1 (ended); A0 = (1 + 0.5*1 - 0.5)
+    # + 0.4*1 = 1.4. env 1: A2 = 1 + 0.5*2 = 2; A1 = 0 + 0.4*2 = 0.8; A0 = 0.4*0.8 = 0.32.
+    want = np.array([[1.4, 0.32], [1.0, 0.8], [3.0, 2.0]])
+    np.testing.assert_allclose(adv, two(want), rtol=1e-6)
+    np.testing.assert_allclose(ret, two(want + v), rtol=1e-6)
+
+
+def test_dqn_rows_store_a_zero_discount_after_a_step_that_ended_its_episode():
+    """``transitions`` flattens (T, E) step-major, keeps every field in its row, and stores
+    gamma, or 0 after a step whose episode ended."""
+    from apaa_jax.training.generalist_learners import DQNLearner
+
+    config = TrainConfig(algo="ddqn", network="attention", gamma=0.9)
+    learner = DQNLearner(config=config, network=None, optimizer=None)
+    T, E = 2, 3  # two AUVs per row
+    tag = (10 * np.arange(T)[:, None] + np.arange(E)[None, :]).astype(np.int32)  # (T, E)
+    per_auv = lambda x: np.stack([x, x + 100], axis=-1)  # noqa: E731
+    done = np.array([[False, True, False], [True, False, False]])
+    rec = _rec(obs={"x": jnp.asarray(tag, jnp.float32)}, action=jnp.asarray(per_auv(tag)),
+               reward=jnp.asarray(per_auv(tag) * 0.5), next_obs={"x": jnp.asarray(-tag, float)},
+               done=jnp.asarray(done), teacher=jnp.asarray(per_auv(tag) + 1))
+    rows = learner.transitions(rec)
+    order = [0, 1, 2, 10, 11, 12]
+    np.testing.assert_allclose(rows.discount, [0.9, 0.0, 0.9, 0.0, 0.9, 0.9], rtol=1e-6)
+    np.testing.assert_array_equal(rows.action, per_auv(np.array(order)))
+    np.testing.assert_allclose(rows.reward, per_auv(np.array(order)) * 0.5)
+    np.testing.assert_array_equal(rows.teacher, per_auv(np.array(order)) + 1)
+    np.testing.assert_array_equal(rows.obs["x"], order)
+    np.testing.assert_array_equal(rows.next_obs["x"], -np.array(order))
+
+
+def test_dqn_loss_by_hand_discounts_masks_and_margin():
+    """The generalist DDQN loss on two rows of two AUVs (a fake network reads the Q-values
+    from the observation, scaled by its parameter): TD target ``r + discount *
+    Q_target(s', argmax Q_online(s'))``, 0.5 TD^2 and the large-margin term averaged over the
+    real AUVs only (row 1's AUV 1 is padding)."""
+    from flax import struct
+
+    from apaa_jax.training.generalist_learners import DQNLearner, EntityTransition
+
+    @struct.dataclass
+    class Obs:
+        q: jnp.ndarray
+        auv_mask: jnp.ndarray
+
+    class Net:
+        @staticmethod
+        def apply(params, obs):
+            return obs.q * params, None
+
+    config = TrainConfig(algo="ddqn", network="attention", imitation_margin=0.8)
+    learner = DQNLearner(config=config, network=Net(), optimizer=None)
+    batch = EntityTransition(
+        obs=Obs(q=jnp.array([[[1.0, 2.0], [3.0, 4.0]], [[2.0, 0.0], [9.0, 9.0]]]),
+                auv_mask=jnp.array([[True, True], [True, False]])),
+        action=jnp.array([[0, 1], [1, 0]]), reward=jnp.array([[1.0, 1.0], [3.0, 7.0]]),
+        next_obs=Obs(q=jnp.array([[[0.0, 1.0], [5.0, 2.0]], [[3.0, 1.0], [1.0, 1.0]]]),
+                     auv_mask=jnp.ones((2, 2), bool)),
+        discount=jnp.array([0.5, 0.0]), teacher=jnp.array([[0, 0], [1, 0]]))
+    online, target = jnp.float32(1.0), jnp.float32(2.0)
+    # Row 0: AUV 0 td = 1 + 0.5 * 2*1 - 1 = 1; AUV 1 td = 1 + 0.5 * 2*5 - 4 = 2.
+    # Row 1 (terminal): AUV 0 td = 3 - 0 = 3. TD loss (0.5 + 2 + 4.5) / 3.
+    # Margins: max(1, 2.8) - 1 = 1.8; max(3, 4.8) - 3 = 1.8; max(2.8, 0) - 0 = 2.8.
+    total, parts = learner._loss(online, target, [batch], imitation=False)
+    assert float(parts["td_loss"]) == pytest.approx(7.0 / 3.0, rel=1e-6)
+    assert float(parts["imitation_loss"]) == pytest.approx(6.4 / 3.0, rel=1e-6)
+    assert float(total) == pytest.approx(7.0 / 3.0, rel=1e-6)
+    total_bc, _ = learner._loss(online, target, [batch], imitation=True)
+    assert float(total_bc) == pytest.approx(13.4 / 3.0, rel=1e-6)
+    # Two sizes' minibatches: one mean over all their real AUVs, not a mean of means.
+    _, both = learner._loss(online, target, [batch, jax.tree.map(lambda x: x[:1], batch)],
+                            imitation=False)
+    assert float(both["td_loss"]) == pytest.approx(9.5 / 5.0, rel=1e-6)
+
+
+def test_env_steps_and_episodes_count_every_size():
+    """Two sizes in one run: every iteration adds ``rollout_steps * num_envs`` steps per
+    size, and the logged episodes are the episodes that ended in either size."""
+    config = TrainConfig(**dict(TINY_Q, sizes="2x3,3x4", num_envs=4, rollout_steps=30,
+                                batch_size=8, updates_per_round=1), algo="ddqn",
+                         interface="macro")
+    train = make_generalist_train(config)
+    assert train.sizes == ((2, 3), (3, 4))
+    gs = jax.jit(train.init)(jax.random.PRNGKey(0))
+    after, logs = jax.jit(lambda s: train.chunk(s, 2, "imitation"))(gs)
+    assert int(after.env_steps) == 2 * 30 * 4 * 2 and int(after.iteration) == 2
+    # Episodes of the paper's 2 s steps end within max_steps; count them from the states.
+    ended = np.asarray(logs["episodes"])
+    assert ended.shape == (2,) and ended.sum() > 0
+    for envs, (n_u, n_m) in zip(after.envs, train.sizes):
+        assert envs.state.auv_pos.shape == (4, n_u, 2) and envs.params.num_targets == n_m
