@@ -170,14 +170,20 @@ def test_features_with_current_decay_and_spent_energy_by_hand():
         t[1], [0.0, -0.2, 0.2, 0.4, 0.5, 2.0, 0.8, 0.8, -0.6, 0.1, 1, 1], rtol=1e-5, atol=1e-7)
     # Without a current given, the features read the field at the AUV and the targets at
     # the episode's time t * dt.
+    # The field changes with time (a drifting eddy), so the time read matters.
+    from apaa_jax.env.current import MovingEddies, current_at
+
     moving = params.replace(scenario=sc.replace(eddy_center=jnp.array([[4.0, 3.0]]),
-                                                eddy_strength=jnp.array([2.0])))
-    from apaa_jax.env.current import current_at
+                                                eddy_strength=jnp.array([2.0])),
+                            current_model="moving_eddies",
+                            current=MovingEddies(velocity=jnp.array([[0.1, -0.05]])))
 
     points = jnp.concatenate([state.auv_pos, state.target_pos], axis=0)
     want = entity_observation(state, moving, current_at(points, moving, jnp.float32(20.0)))
     got = entity_observation(state, moving)
     assert np.abs(np.asarray(got.auv[0, 7:9])).max() > 0.01  # the eddy is felt
+    at_start = entity_observation(state, moving, current_at(points, moving, jnp.float32(0.0)))
+    assert np.abs(np.asarray(got.auv - at_start.auv)).max() > 1e-3  # and it has moved
     for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
