@@ -12,7 +12,7 @@ import numpy as np
 from apaa_jax.training import provenance as prov
 from apaa_jax.training.provenance import provenance, provenance_differences
 
-KEYS = {"python", "numpy", "jax", "jaxlib", "xla_flags", "jax_config", "backend", "devices",
+KEYS = {"python", "numpy", "jax", "jaxlib", "numerics", "xla_flags", "jax_config", "backend", "devices",
         "device_kind", "machine", "cpu_model", "cpu_flags_sha256", "cpu_flags"}
 
 
@@ -23,6 +23,7 @@ def test_provenance_records_versions_flags_and_machine(monkeypatch):
     assert p["jax"] == jax.__version__ and p["jaxlib"] == jaxlib.__version__
     assert p["numpy"] == np.__version__
     assert p["xla_flags"] == "--xla_cpu_multi_thread_eigen=false"
+    assert p["numerics"] == "custom"  # one of the portable profile's flags, not all
     assert p["jax_config"]["jax_enable_x64"] is False
     assert "jax_default_matmul_precision" in p["jax_config"]
     # The optimisation tier changes a run's numbers: its actual value, both ways.

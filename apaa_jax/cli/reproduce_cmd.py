@@ -4,6 +4,7 @@ they come out bit-identical (:mod:`apaa_jax.workflows.reproduce`)."""
 from __future__ import annotations
 
 from apaa_jax.cli.common import UsageError
+from apaa_jax.training.numerics import apply_profile, default_profile
 from apaa_jax.workflows.reproduce import (
     RecordError,
     exit_status,
@@ -20,6 +21,7 @@ def run_reproduce(args) -> int:
     (:func:`~apaa_jax.workflows.reproduce.judge`)."""
     try:
         record = load_record(args.file)
+        _apply_numerics(record, args.numerics)
         rows = reproduce(record, seeds=args.seeds, algos=args.algos, out_dir=args.out,
                          progress=not args.no_progress)
     except RecordError as err:
@@ -32,3 +34,19 @@ def run_reproduce(args) -> int:
     print(f"{same} of {len(rows)} seed runs bit-identical to '{record['source']}'"
           + (f", {consistent} more statistically consistent with it" if consistent else ""))
     return exit_status(rows)
+
+
+def _apply_numerics(record: dict, chosen: str | None) -> None:
+    """Re-run under the record's numerics profile unless ``--numerics`` says otherwise (a
+    result is reproduced bit for bit only under the profile that made it)."""
+    recorded = {(run.get("provenance") or {}).get("numerics") for run in record["runs"].values()}
+    recorded.discard(None)
+    recorded.discard("custom")
+    if chosen is None and len(recorded) == 1:
+        chosen = recorded.pop()
+        if chosen != "native":
+            print(f"the record was computed under --numerics {chosen}: re-running under it")
+    try:
+        apply_profile(chosen or default_profile())
+    except ValueError as err:
+        raise UsageError(str(err)) from None

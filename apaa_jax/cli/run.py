@@ -80,6 +80,10 @@ def _add_training_size(p, seeds_default: int, episodes_help: str = "") -> None:
     p.add_argument("--seeds", type=int, default=seeds_default, metavar="S", help=SEEDS_HELP)
 
 
+COMPUTES = ("train", "compare", "generalize", "study", "plan", "sweep", "eval", "reproduce",
+            "evaluate", "rollout", "replay", "orderings")
+"""Commands that compute with JAX, which ``--numerics`` applies to."""
+
 SHOWS_PROGRESS = ("train", "compare", "generalize", "study", "plan", "sweep", "eval", "reproduce")
 """Commands with a progress bar or line, which ``--no-progress`` turns off."""
 
@@ -122,8 +126,21 @@ def build_parser() -> argparse.ArgumentParser:
     progress.add_argument("--no-progress", action="store_true",
                           help="no progress bar or line (the printed results stay)")
 
+    from apaa_jax.training.numerics import PROFILES
+
+    numerics = argparse.ArgumentParser(add_help=False)
+    numerics.add_argument(
+        "--numerics", choices=list(PROFILES), default=None,
+        help="the XLA flags to compute under: 'native' (XLA's choices for this CPU, the "
+        "fastest) or 'portable' (AVX2 at most, no YNNPACK/XNNPACK fusions, one thread: "
+        "compiled alike on every x86-64 CPU with AVX2; docs/reproducibility.md) (default: "
+        "the profile of the run or record being resumed or reproduced, else $APAA_NUMERICS, "
+        "else native)")
+
     def add(name, description="", **kw):
         parents = [progress] if name in SHOWS_PROGRESS else []
+        if name in COMPUTES:
+            parents.append(numerics)
         return sub.add_parser(name, formatter_class=HelpFormatter, parents=parents,
                               description=textwrap.fill(description, 88), **kw)
 
@@ -375,6 +392,15 @@ def main(argv: list[str] | None = None) -> int:
         print("main job: " + " ".join(MAIN_JOB))
     args._explicit = explicit_options(parser, argv)
     args._argv = argv
+    if args.command in COMPUTES and args.command != "reproduce":
+        # Before anything computes: XLA reads its flags when the backend starts.
+        from apaa_jax.training.numerics import apply_profile, default_profile
+
+        try:
+            apply_profile(args.numerics or _resumed_profile(args) or default_profile())
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     guard = interrupt.deferred() if args.command in LONG_COMMANDS else contextlib.nullcontext()
     try:
         with guard:
@@ -382,6 +408,29 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as err:  # Interrupted (at a checkpoint) or a second Ctrl-C
         print(interrupted_line(args, err), file=sys.stderr, flush=True)
         return 130
+
+
+def _resumed_profile(args) -> str | None:
+    """The numerics profile recorded in the output folder a command resumes (its
+    ``config.json`` or ``compare_results.json`` provenance), so that a resumed run goes on
+    computing as it started; ``None`` when there is none."""
+    import json
+    from pathlib import Path
+
+    out = getattr(args, "out", None)
+    if not out or getattr(args, "overwrite", False):
+        return None
+    for name in ("config.json", "compare_results.json", "results.json"):
+        path = Path(out) / name
+        try:
+            stored = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        profile = (stored.get("provenance") or {}).get("numerics") if isinstance(
+            stored, dict) else None
+        if profile not in (None, "custom"):
+            return profile
+    return None
 
 
 def _dispatch(args) -> int:

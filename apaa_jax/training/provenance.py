@@ -23,11 +23,12 @@ JAX_FLAGS = ("jax_enable_x64", "jax_default_matmul_precision", "jax_default_prng
 
 CPUINFO = Path("/proc/cpuinfo")
 
-_ORDER = ("python", "numpy", "jax", "jaxlib", "xla_flags", "jax_config", "backend", "devices",
-          "device_kind", "machine", "cpu_model", "cpu_flags_sha256", "cpu_flags")
+_ORDER = ("python", "numpy", "jax", "jaxlib", "numerics", "xla_flags", "jax_config", "backend",
+          "devices", "device_kind", "machine", "cpu_model", "cpu_flags_sha256", "cpu_flags")
 """The keys of :func:`provenance`, in the order differences are listed."""
-_LABELS = {"xla_flags": "XLA_FLAGS", "device_kind": "device kind", "cpu_model": "CPU model",
-           "cpu_flags_sha256": "CPU flags digest", "cpu_flags": "CPU flags"}
+_LABELS = {"numerics": "numerics profile", "xla_flags": "XLA_FLAGS", "device_kind": "device kind",
+           "cpu_model": "CPU model", "cpu_flags_sha256": "CPU flags digest",
+           "cpu_flags": "CPU flags"}
 
 
 def _cpu(cpuinfo: Path = CPUINFO) -> tuple[str, list[str]]:
@@ -70,7 +71,9 @@ def _flag(name: str):
 def provenance() -> dict:
     """What the numbers of a run computed now depend on, as JSON.
 
-    Keys: ``python``, ``numpy``, ``jax``, ``jaxlib`` (versions); ``xla_flags`` (the
+    Keys: ``python``, ``numpy``, ``jax``, ``jaxlib`` (versions); ``numerics`` (the
+    profile ``XLA_FLAGS`` runs under, :func:`~apaa_jax.training.numerics.current_profile`:
+    ``native``, ``portable`` or ``custom``); ``xla_flags`` (the
     ``XLA_FLAGS`` environment variable, ``None`` if unset); ``jax_config`` (``{flag: value}``
     of :data:`JAX_FLAGS`); ``backend`` (JAX's default backend, e.g. ``cpu``), ``devices``
     (how many), ``device_kind`` (of the first device); ``machine`` (``platform.machine()``);
@@ -84,6 +87,8 @@ def provenance() -> dict:
     import jaxlib
     import numpy as np
 
+    from apaa_jax.training.numerics import current_profile
+
     devices = jax.devices()
     model, flags = _cpu()
     return {
@@ -91,6 +96,7 @@ def provenance() -> dict:
         "numpy": np.__version__,
         "jax": jax.__version__,
         "jaxlib": getattr(jaxlib, "__version__", None) or jaxlib.version.__version__,
+        "numerics": current_profile(os.environ.get("XLA_FLAGS")),
         "xla_flags": os.environ.get("XLA_FLAGS"),
         "jax_config": jax_config(),
         "backend": jax.default_backend(),
