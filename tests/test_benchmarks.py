@@ -242,3 +242,40 @@ def test_random_joint_actions_are_uniform(num_auvs):
         assert stats.chisquare(counts).pvalue > 1e-4, (i, counts)
     pair = np.bincount(a[:, 0] * 17 + a[:, 1], minlength=289)
     assert stats.chisquare(pair).pvalue > 1e-4
+
+
+def test_reproducibility_first_difference_by_hand():
+    """The first episode, over every seed and both logs, where two runs' shared rows part;
+    rows only one run has are ignored."""
+    from benchmarks.bench_reproducibility import first_difference
+
+    def run(metrics, evals=None):
+        return {"metrics.csv": metrics, "eval.csv": evals or {}}
+
+    row = lambda ep, tcr: {"episode": str(ep), "tcr": tcr, "energy": "1"}  # noqa: E731
+    ref = run({(0, 1): row(1, "5"), (0, 2): row(2, "6"), (1, 1): row(1, "7"),
+               (1, 2): row(2, "8")}, {(0, 2): row(2, "9")})
+    same = run({(1, 1): row(1, "7"), (1, 2): row(2, "8"), (1, 3): row(3, "0")})
+    assert first_difference(ref, same) is None
+    later = run({(0, 1): row(1, "5"), (0, 2): row(2, "6"), (1, 1): row(1, "7"),
+                 (1, 2): row(2, "8.1")})
+    assert first_difference(ref, later) == (2, 1, "tcr", "metrics.csv")
+    in_eval = run(dict(ref["metrics.csv"]), {(0, 2): dict(row(2, "9"), energy="2")})
+    assert first_difference(ref, in_eval) == (2, 0, "energy", "eval.csv")
+    with pytest.raises(SystemExit, match="share no rows"):
+        first_difference(ref, run({(5, 1): row(1, "5")}))
+
+
+def test_bench_reproducibility_runs_a_cell(tmp_path, capsys):
+    """Two tiny runs through the command line: seed 1 alone is seed 1 of the two-seed
+    reference, and the JSON names the CPU and the cell's verdict."""
+    from benchmarks import bench_reproducibility
+
+    out = tmp_path / "repro.json"
+    assert bench_reproducibility.main(["--algo", "ddqn", "--episodes", "4", "--cells", "alone",
+                                       "--work", str(tmp_path / "work"),
+                                       "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert [c["cell"] for c in res["cells"]] == ["alone"]
+    assert res["cells"][0]["verdict"] == "identical" and res["cpu_model"]
+    assert "| alone | reference | identical |" in capsys.readouterr().out
