@@ -95,3 +95,27 @@ def test_portable_run_records_its_profile_and_reproduce_takes_it(tmp_path):
     bad = _cli("train", "--numerics", "fast", "--out", str(tmp_path / "bad"), env=env)
     assert bad.returncode == 2 and "invalid choice: 'fast'" in bad.stderr
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_resumed_output_folder_names_its_profile(tmp_path):
+    from types import SimpleNamespace
+
+    from apaa_jax.cli.run import _resumed_profile
+
+    def args(out, overwrite=False):
+        return SimpleNamespace(out=str(out), overwrite=overwrite)
+
+    assert _resumed_profile(args(tmp_path / "none")) is None
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"provenance": {"numerics": "portable"}}))
+    assert _resumed_profile(args(run)) == "portable"
+    assert _resumed_profile(args(run, overwrite=True)) is None  # replaced, not resumed
+    cmp_dir = tmp_path / "cmp"
+    cmp_dir.mkdir()
+    (cmp_dir / "compare_results.json").write_text(json.dumps({"provenance": {"numerics":
+                                                                             "custom"}}))
+    assert _resumed_profile(args(cmp_dir)) is None  # flags no profile names: the user's own
+    (cmp_dir / "compare_results.json").write_text("{not json")
+    assert _resumed_profile(args(cmp_dir)) is None
+    assert _resumed_profile(SimpleNamespace()) is None  # a command without --out
