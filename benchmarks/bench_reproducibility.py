@@ -2,6 +2,8 @@
 
     python benchmarks/bench_reproducibility.py                       # APAA, 500 episodes
     python benchmarks/bench_reproducibility.py --algo ddqn --episodes 1000 --cells alone resumed
+    python benchmarks/bench_reproducibility.py --against benchmarks/results/reproducibility.json \
+        --out /tmp/here.json                      # this CPU against the committed one
     python benchmarks/bench_reproducibility.py --list
 
 Every cell trains the same two seeds on the paper scenario one other way, each in a fresh
@@ -10,13 +12,16 @@ process through the command line (XLA reads its flags once per process), and com
 one ``train`` process, default flags). A cell reads ``identical``, or ``differs from episode
 N`` with the seed and column where the runs first part. The table is printed and written as
 JSON with this machine's provenance (its CPU named), so that a user can see what holds on
-their machine, and compare machines.
+their machine; ``--against OTHER.json`` (this benchmark's JSON from another machine) also
+compares this machine's reference and ``portable`` runs with that machine's, row by row:
+whether the bits travel between the two CPUs.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import os
 import subprocess
@@ -126,6 +131,22 @@ def logs(run: Path, shift: int) -> dict:
     return {log: read_rows(run, log, shift) for log in ("metrics.csv", "eval.csv")}
 
 
+def row_digests(runlogs: dict) -> dict:
+    """``{log: [[seed, episode, digest], ...]}``: 12 hex digits of each row's SHA-256, so that
+    another machine's run can be compared row by row without the rows."""
+    out = {}
+    for log, rows in runlogs.items():
+        out[log] = [[seed, ep, hashlib.sha256(json.dumps(r, sort_keys=True).encode())
+                     .hexdigest()[:12]] for (seed, ep), r in sorted(rows.items())]
+    return out
+
+
+def digest_rows(digests: dict) -> dict:
+    """The inverse view of :func:`row_digests`, for :func:`first_difference`."""
+    return {log: {(seed, ep): {"row": d} for seed, ep, d in rows}
+            for log, rows in digests.items()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -135,6 +156,9 @@ def main(argv=None) -> int:
     ap.add_argument("--work", default="/tmp/apaa-bench-reproducibility",
                     help="where the runs go (replaced)")
     ap.add_argument("--out", default="benchmarks/results/reproducibility.json")
+    ap.add_argument("--against", default=None, metavar="JSON",
+                    help="a result of this benchmark from another machine: also compare this "
+                    "machine's reference and portable runs with that one's, row by row")
     ap.add_argument("--list", action="store_true", help="list the cells and exit")
     args = ap.parse_args(argv)
     if args.list:
@@ -169,6 +193,23 @@ def main(argv=None) -> int:
                      "wall_s": round(walls[name], 1)})
         print(f"{name:20s} {verdict:28s} {what}", flush=True)
 
+    digests = {name: row_digests(runlogs) for name, runlogs in refs.items()}
+    if args.against:
+        other = json.loads(Path(args.against).read_text())
+        if (other.get("algo"), other.get("episodes")) != (args.algo, args.episodes):
+            raise SystemExit(f"{args.against} ran {other.get('algo')} for "
+                             f"{other.get('episodes')} episodes: run this one alike")
+        for name, theirs in (other.get("row_digests") or {}).items():
+            if name not in digests:
+                continue
+            diff = first_difference(digest_rows(theirs), digest_rows(digests[name]))
+            verdict = "identical" if diff is None else f"differs from episode {diff[0]}"
+            what = f"{name} here vs on {other.get('cpu_model')}"
+            rows.append({"cell": f"{name}-across-machines", "what": what,
+                         "against": args.against, "verdict": verdict,
+                         "first_difference": None if diff is None else
+                         {"episode": diff[0], "seed": diff[1], "log": diff[3]}})
+            print(f"{name + '-across-machines':20s} {verdict:28s} {what}", flush=True)
     p = provenance()
     result = {"command": "python benchmarks/bench_reproducibility.py " + " ".join(
                   sys.argv[1:] if argv is None else argv),
@@ -176,7 +217,7 @@ def main(argv=None) -> int:
               "scenario": "paper", "cpu_model": p["cpu_model"],
               "avx512": any(f.startswith("avx512") for f in p["cpu_flags"]),
               "reference_wall_s": round(walls["reference"], 1), "cells": rows,
-              "provenance": p}
+              "row_digests": digests, "provenance": p}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1) + "\n")

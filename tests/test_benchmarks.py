@@ -264,6 +264,13 @@ def test_reproducibility_first_difference_by_hand():
     assert first_difference(ref, in_eval) == (2, 0, "energy", "eval.csv")
     with pytest.raises(SystemExit, match="share no rows"):
         first_difference(ref, run({(5, 1): row(1, "5")}))
+    # Across machines the rows travel as digests, and part where the rows do.
+    from benchmarks.bench_reproducibility import digest_rows, row_digests
+
+    there = digest_rows(json.loads(json.dumps(row_digests(ref))))
+    assert first_difference(there, digest_rows(row_digests(ref))) is None
+    assert first_difference(there, digest_rows(row_digests(later))) == (2, 1, "row",
+                                                                        "metrics.csv")
 
 
 def test_bench_reproducibility_runs_a_cell(tmp_path, capsys):
@@ -279,3 +286,4 @@ def test_bench_reproducibility_runs_a_cell(tmp_path, capsys):
     assert [c["cell"] for c in res["cells"]] == ["alone"]
     assert res["cells"][0]["verdict"] == "identical" and res["cpu_model"]
     assert "| alone | reference | identical |" in capsys.readouterr().out
+    assert {r[0] for r in res["row_digests"]["reference"]["metrics.csv"]} == {0, 1}
