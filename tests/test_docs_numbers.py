@@ -49,6 +49,9 @@ def test_paths_walk_keys_indices_and_rows_chosen_by_their_fields(root):
     assert value("rows[*].E", root) == [64, 1024, 1024]
     assert value("rows[?E=1024].algo", root) == ["ddqn", "apaa"]
     assert value("ci", root) == [745.3, 877.6]
+    assert value('baselines["learned-search","APAA, plain"]', root) == [0.9276, -0.05]
+    assert value("rows[0][E,algo]", root) == [64, "ddqn"]
+    assert value("[rows]", root) == DATA["rows"]
     assert value("{r/b.json}x", root) == 4.0                    # another file
 
 
@@ -65,6 +68,8 @@ def test_expressions_combine_paths_numbers_and_functions(root):
     assert value("abs(baselines[\"APAA, plain\"])", root) == 0.05
     assert value("max(ci[0],{r/b.json}x)", root) == 745.3
     assert value("wall_s/{r/b.json}x", root) == pytest.approx(321.515)
+    assert value("rows[*].E/64", root) == [1, 16, 16]             # a list and a number
+    assert value("max(100-ci)", root) == pytest.approx(-645.3)
 
 
 @pytest.mark.parametrize("v, fmt, text", [
@@ -80,6 +85,9 @@ def test_expressions_combine_paths_numbers_and_functions(root):
     (0.1234, ".1%", "12.3%"),
     ([0.94, 0.872, 0.911], "range:.2f", "0.87-0.94"),
     ([745.3, 877.6], "ci:.0f", "[745, 878]"),
+    ({"mean": 811.4, "sd": 93.0, "lo": 744.85, "hi": 877.95}, "ci:.0f", "[745, 878]"),
+    ({"mean": 811.4, "sd": 93.0, "lo": 744.85, "hi": 877.95}, "pm:.1f", "811.4 ± 93.0"),
+    ({"mean": 47.66, "sd": 21.2, "lo": 46.34, "hi": 48.97}, "mci:.1f", "47.7 [46.3, 49.0]"),
 ])
 def test_formats(v, fmt, text):
     assert dn.render(v, fmt) == text
@@ -98,6 +106,8 @@ def test_formats(v, fmt, text):
     ("rows", ".1f", "a list (3 elements)"),
     ("wall_s/0", ".1f", "division by zero"),
     ("name/2", ".1f", "'fc-v1607' is not a number"),
+    ("rows[*].E/ci", ".1f", "two lists in one operation"),
+    ("ci", "pm:.1f", "is not a dict with mean, sd"),
     ("rows[", "", "expected more but found the end"),
     ("{r/none.json}x", "", "r/none.json: no such file"),
 ])

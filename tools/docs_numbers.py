@@ -23,7 +23,8 @@ Expressions
     ``[3]`` or ``[-1]`` for a list index (on a dict, the key ``"3"``), ``[field=value]``
     (several: ``[a=1,b=x]``) for the one element of a list of dicts whose fields equal the
     values (a number compares as a number, ``"..."`` quotes a string), ``[?field=value]`` for
-    all such elements and ``[*]`` for every element (a list; what follows applies to each).
+    all such elements, ``[*]`` for every element and ``[a,b]`` for several keys (a list;
+    what follows applies to each).
     ``{other/file.json}path`` reads another file. Paths, numbers, ``+ - * /``, parentheses
     and ``min max mean sum len abs`` (of a list or of several arguments) combine; an
     expression has no spaces.
@@ -32,8 +33,10 @@ Formats
     A Python format spec (``,.0f``, ``.2f``, ``d``, ``.1%``), or a helper ``NAME:SPEC``:
     ``M`` millions (``1.41 M``), ``k`` thousands (``4.1 k``), ``x`` a ratio (``1.43x``),
     ``pct`` a percentage (``90 %``), ``range`` the least and largest of a list (``0.87-0.94``),
-    ``ci`` a two-element list (``[745, 878]``). Without a format an int or a string is
-    written as it is; a float needs one.
+    ``ci`` an interval (``[745, 878]``: a two-element list, or a dict's ``lo`` and ``hi``),
+    and for the statistics dicts ``{"mean", "sd", "lo", "hi", ...}`` of the reports ``pm``
+    (``103.6 ± 9.9``) and ``mci`` (``47.7 [46.3, 49.0]``). Without a format an int or a
+    string is written as it is; a float needs one.
 """
 
 from __future__ import annotations
@@ -138,6 +141,8 @@ def _step(value, sel, trail: str):
         if not -len(value) <= arg < len(value):
             raise PathError(f"index {arg} out of range{_where(trail)} ({len(value)} elements)")
         return value[arg]
+    if kind == "keys":
+        return _Many(_step(value, ("key", k), trail) for k in arg)
     if kind == "all":
         if isinstance(value, dict):
             return _Many(value.values())
@@ -290,9 +295,15 @@ class _Parser:
         if tok[0] == "num" and self.peek("]"):
             self.take("]")
             return ("index", int(tok[1])), f"[{tok[1]}]"
-        if tok[0] == "str" and self.peek("]"):
-            self.take("]")
-            return ("key", tok[1][1:-1]), f"[{tok[1]}]"
+        if tok[0] in ("str", "name") and (self.peek("]") or self.peek(",")):
+            keys = [tok]
+            while self.take()[1] == ",":
+                keys.append(self.take())
+                if keys[-1][0] not in ("str", "name"):
+                    raise PathError(f"expected a key, found {keys[-1][1]!r} in {self.expr!r}")
+            names = [k[1][1:-1] if k[0] == "str" else k[1] for k in keys]
+            label = "[" + ",".join(k[1] for k in keys) + "]"
+            return (("key", names[0]) if len(keys) == 1 else ("keys", names)), label
         some = tok[1] == "?"
         if some:
             tok = self.take()
@@ -328,6 +339,11 @@ def _number(v, expr):
 
 
 def _arith(a, b, op, expr):
+    if isinstance(a, list) or isinstance(b, list):     # a list and a number: each element
+        if isinstance(a, list) and isinstance(b, list):
+            raise PathError(f"two lists in one operation in {expr!r}")
+        return ([_arith(x, b, op, expr) for x in a] if isinstance(a, list)
+                else [_arith(a, x, op, expr) for x in b])
     a, b = _number(a, expr), _number(b, expr)
     if op == "+":
         return a + b
@@ -364,6 +380,17 @@ def _spec(value, spec: str) -> str:
         raise PathError(f"format {spec!r} of {value!r}: {e}") from None
 
 
+def _stat(value, *keys):
+    if not isinstance(value, dict) or any(k not in value for k in keys):
+        raise PathError(f"{str(value)[:60]} is not a dict with {', '.join(keys)}")
+    return [value[k] for k in keys]
+
+
+def _interval(value, s):
+    lo, hi = _stat(value, "lo", "hi") if isinstance(value, dict) else _pair(value, 2)
+    return f"[{_spec(lo, s)}, {_spec(hi, s)}]"
+
+
 def _pair(value, n=None):
     if not isinstance(value, list) or not value or (n and len(value) != n):
         want = f"a list of {n}" if n else "a non-empty list"
@@ -377,7 +404,9 @@ HELPERS = {
     "x": lambda v, s: _spec(v, s) + "x",
     "pct": lambda v, s: _spec(_number(v, "") * 100, s) + " %",
     "range": lambda v, s: f"{_spec(min(_pair(v)), s)}-{_spec(max(_pair(v)), s)}",
-    "ci": lambda v, s: "[{}, {}]".format(*(_spec(x, s) for x in _pair(v, 2))),
+    "ci": _interval,
+    "pm": lambda v, s: " ± ".join(_spec(x, s) for x in _stat(v, "mean", "sd")),
+    "mci": lambda v, s: f"{_spec(_stat(v, 'mean')[0], s)} {_interval(v, s)}",
 }
 
 
