@@ -70,6 +70,7 @@ def test_expressions_combine_paths_numbers_and_functions(root):
     assert value("wall_s/{r/b.json}x", root) == pytest.approx(321.515)
     assert value("rows[*].E/64", root) == [1, 16, 16]             # a list and a number
     assert value("max(100-ci)", root) == pytest.approx(-645.3)
+    assert value("list(ci,wall_s,rows[?E=64].E)", root) == [745.3, 877.6, 1286.06, 64]
 
 
 @pytest.mark.parametrize("v, fmt, text", [

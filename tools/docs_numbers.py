@@ -26,8 +26,9 @@ Expressions
     all such elements, ``[*]`` for every element and ``[a,b]`` for several keys (a list;
     what follows applies to each).
     ``{other/file.json}path`` reads another file. Paths, numbers, ``+ - * /``, parentheses
-    and ``min max mean sum len abs`` (of a list or of several arguments) combine; an
-    expression has no spaces.
+    and ``min max mean sum len abs`` (of a list or of several arguments) combine, ``list``
+    joins its arguments into one list, and an operation of a list and a number applies to
+    each element; an expression has no spaces.
 
 Formats
     A Python format spec (``,.0f``, ``.2f``, ``d``, ``.1%``), or a helper ``NAME:SPEC``:
@@ -84,7 +85,7 @@ _TOKEN = re.compile(r"""\s*(?:
   | (?P<op>[-+*/()\[\].,=?])
 )""", re.X)
 
-FUNCS = {"min": min, "max": max, "sum": sum, "len": len, "abs": abs,
+FUNCS = {"min": min, "max": max, "sum": sum, "len": len, "abs": abs, "list": list,
          "mean": lambda xs: sum(xs) / len(xs)}
 
 
@@ -239,6 +240,8 @@ class _Parser:
                 self.take()
                 args.append(self.sum())
             self.take(")")
+            if text == "list":
+                return [x for a in args for x in (a if isinstance(a, list) else [a])]
             seq = list(args[0]) if len(args) == 1 and isinstance(args[0], list) else args
             if text == "abs":
                 if len(seq) != 1:
