@@ -71,6 +71,8 @@ def test_expressions_combine_paths_numbers_and_functions(root):
     assert value("rows[*].E/64", root) == [1, 16, 16]             # a list and a number
     assert value("max(100-ci)", root) == pytest.approx(-645.3)
     assert value("list(ci,wall_s,rows[?E=64].E)", root) == [745.3, 877.6, 1286.06, 64]
+    assert value("median(rows[*].E)", root) == 1024
+    assert value("count(rows[*].E,1024)", root) == 2
 
 
 @pytest.mark.parametrize("v, fmt, text", [
@@ -109,6 +111,7 @@ def test_formats(v, fmt, text):
     ("name/2", ".1f", "'fc-v1607' is not a number"),
     ("rows[*].E/ci", ".1f", "two lists in one operation"),
     ("ci", "pm:.1f", "is not a dict with mean, sd"),
+    ("count(ci)", "", "count takes a list and a value"),
     ("rows[", "", "expected more but found the end"),
     ("{r/none.json}x", "", "r/none.json: no such file"),
 ])

@@ -26,9 +26,10 @@ Expressions
     all such elements, ``[*]`` for every element and ``[a,b]`` for several keys (a list;
     what follows applies to each).
     ``{other/file.json}path`` reads another file. Paths, numbers, ``+ - * /``, parentheses
-    and ``min max mean sum len abs`` (of a list or of several arguments) combine, ``list``
-    joins its arguments into one list, and an operation of a list and a number applies to
-    each element; an expression has no spaces.
+    and ``min max mean median sum len abs`` (of a list or of several arguments) combine,
+    ``count(list,value)`` counts the elements equal to a value, ``list`` joins its arguments
+    into one list, and an operation of a list and a number applies to each element; an
+    expression has no spaces.
 
 Formats
     A Python format spec (``,.0f``, ``.2f``, ``d``, ``.1%``), or a helper ``NAME:SPEC``:
@@ -47,6 +48,7 @@ import importlib.util
 import json
 import math
 import re
+import statistics
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -86,7 +88,7 @@ _TOKEN = re.compile(r"""\s*(?:
 )""", re.X)
 
 FUNCS = {"min": min, "max": max, "sum": sum, "len": len, "abs": abs, "list": list,
-         "mean": lambda xs: sum(xs) / len(xs)}
+         "mean": lambda xs: sum(xs) / len(xs), "median": statistics.median, "count": None}
 
 
 def _tokens(expr: str) -> list[tuple[str, str]]:
@@ -240,6 +242,10 @@ class _Parser:
                 self.take()
                 args.append(self.sum())
             self.take(")")
+            if text == "count":
+                if len(args) != 2 or not isinstance(args[0], list):
+                    raise PathError(f"count takes a list and a value in {self.expr!r}")
+                return sum(_equal(x, args[1]) for x in args[0])
             if text == "list":
                 return [x for a in args for x in (a if isinstance(a, list) else [a])]
             seq = list(args[0]) if len(args) == 1 and isinstance(args[0], list) else args
