@@ -72,6 +72,8 @@ def test_expressions_combine_paths_numbers_and_functions(root):
     assert value("max(100-ci)", root) == pytest.approx(-645.3)
     assert value("list(ci,wall_s,rows[?E=64].E)", root) == [745.3, 877.6, 1286.06, 64]
     assert value("median(rows[*].E)", root) == 1024
+    assert value("rows[?ratio].E", root) == [64, 1024, 1024]
+    assert value("[rows,ci][?E].algo", root) == ["ddqn", "ddqn", "apaa"]
     assert value("count(rows[*].E,1024)", root) == 2
 
 

@@ -23,8 +23,8 @@ Expressions
     ``[3]`` or ``[-1]`` for a list index (on a dict, the key ``"3"``), ``[field=value]``
     (several: ``[a=1,b=x]``) for the one element of a list of dicts whose fields equal the
     values (a number compares as a number, ``"..."`` quotes a string), ``[?field=value]`` for
-    all such elements, ``[*]`` for every element and ``[a,b]`` for several keys (a list;
-    what follows applies to each).
+    all such elements, ``[?field]`` for the elements that have the field, ``[*]`` for every
+    element and ``[a,b]`` for several keys (a list; what follows applies to each).
     ``{other/file.json}path`` reads another file. Paths, numbers, ``+ - * /``, parentheses
     and ``min max mean median sum len abs`` (of a list or of several arguments) combine,
     ``count(list,value)`` counts the elements equal to a value, ``list`` joins its arguments
@@ -152,9 +152,11 @@ def _step(value, sel, trail: str):
         if not isinstance(value, list):
             raise PathError(f"{trail or 'the root'} is a {type(value).__name__}, not a list")
         return _Many(value)
-    # a filter: ("one" | "some", [(field, want), ...])
+    # a filter: ("one" | "some", [(field, want), ...]) or ("has", field)
     if not isinstance(value, list):
         raise PathError(f"{trail or 'the root'} is a {type(value).__name__}, not a list")
+    if kind == "has":
+        return _Many(v for v in value if isinstance(v, dict) and arg in v)
     hits = [v for v in value if isinstance(v, dict)
             and all(f in v and _equal(v[f], w) for f, w in arg)]
     if kind == "some":
@@ -316,6 +318,10 @@ class _Parser:
         some = tok[1] == "?"
         if some:
             tok = self.take()
+            if tok[0] in ("name", "str") and self.peek("]"):        # [?field]: has the field
+                self.take("]")
+                field = tok[1] if tok[0] == "name" else tok[1][1:-1]
+                return ("has", field), f"[?{tok[1]}]"
         conds = []
         while True:
             if tok[0] not in ("name", "str"):
