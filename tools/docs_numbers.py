@@ -161,7 +161,7 @@ def _step(value, sel, trail: str):
             and all(f in v and _equal(v[f], w) for f, w in arg)]
     if kind == "some":
         return _Many(hits)
-    cond = ",".join(f"{f}={w}" for f, w in arg)
+    cond = ",".join(f"{f}={_value_text(w)}" for f, w in arg)
     if len(hits) != 1:
         raise PathError(f"[{cond}] matches {len(hits)} elements{_where(trail)}, not one")
     return hits[0]
@@ -343,7 +343,7 @@ class _Parser:
             if end[1] != ",":
                 raise PathError(f"expected ',' or ']', found {end[1]!r} in {self.expr!r}")
             tok = self.take()
-        label = "[" + ("?" if some else "") + ",".join(f"{f}={w}" for f, w in conds) + "]"
+        label = "[" + ("?" if some else "") + ",".join(f"{f}={_value_text(w)}" for f, w in conds) + "]"
         return ("some" if some else "one", conds), label
 
 
