@@ -194,6 +194,7 @@ def test_find_names_the_path_and_format_of_a_quoted_figure(root, capsys):
 def test_every_marked_figure_of_the_readme_and_docs_is_its_json():
     bad, errors, count = dn.check()
     assert errors == []
-    assert bad == [], "\n".join(["run python tools/docs_numbers.py --write (docs/numbers.md):"]
-                                + bad)
-    assert count >= 0
+    assert bad == [], "\n".join(["figures that differ from their JSON; if the JSON is the new "
+                                 "measurement, python tools/docs_numbers.py --write re-renders "
+                                 "them (docs/numbers.md):"] + bad)
+    assert count >= 1500, f"only {count} marked figures: did the marker syntax change?"
