@@ -146,18 +146,18 @@ def test_features_with_current_decay_and_spent_energy_by_hand():
     = 18.8 J, so 1.4 m/s is affordable), a velocity, and a current scale of 0.5. The current
     is given: (0.3, 1.3) at the AUV, so the line to target 0 gains 1.22 m/s and the line to
     target 1 loses 1.3, below the floor of a tenth of vmax (0.2 m/s); target 2 lies closer
-    than a metre."""
+    than a metre, target 3 under the AUV itself."""
     sc = make_scenario(auv_pos=[[2.0, 2.0]], auv_speed=[2.0], auv_power=[3.0], auv_energy=[600.0],
-                       target_pos=[[5.0, 6.0], [2.0, 0.0], [2.3, 2.4]],
-                       target_weight=[4.0, 2.0, 3.0], target_emergency=[6.0, 5.0, 4.0],
+                       target_pos=[[5.0, 6.0], [2.0, 0.0], [2.3, 2.4], [2.0, 2.0]],
+                       target_weight=[4.0, 2.0, 3.0, 1.0], target_emergency=[6.0, 5.0, 4.0, 2.0],
                        eddy_center=[[0.0, 0.0]],
                        eddy_strength=[0.0])
     params = EnvParams(scenario=sc, dt=2.0, max_steps=50, obs_current_scale=0.5)
     _, state = reset(None, params)
     state = state.replace(t=jnp.asarray(10, state.t.dtype), auv_energy=jnp.array([20.0]),
-                          target_weight=jnp.array([1.0, 2.0, 3.0]),
+                          target_weight=jnp.array([1.0, 2.0, 3.0, 1.0]),
                           auv_vel=jnp.array([[0.6, -0.3]]))
-    current = jnp.array([[0.3, 1.3], [-0.2, 0.1], [0.4, -0.3], [0.0, 0.0]])
+    current = jnp.array([[0.3, 1.3], [-0.2, 0.1], [0.4, -0.3], [0.0, 0.0], [0.0, 0.0]])
     obs = entity_observation(state, params, current)
     # AUV: position, velocity / 3, vmax / 3, power / 5, energy / 600, current / 0.5, and the
     # affordable 1.4 m/s / 3.
@@ -175,6 +175,10 @@ def test_features_with_current_decay_and_spent_energy_by_hand():
     np.testing.assert_allclose(
         t[2], [0.03, 0.04, 0.05, 0.6, 0.4, 2.0, 0.8, 0, 0, 0.5 / 2.62 / 100, 1, 1], rtol=1e-5,
         atol=1e-7)
+    # Target 3 lies under the AUV: no line, so no current along it, and no time to reach it
+    # (and no 0 / 0 anywhere).
+    np.testing.assert_allclose(t[3], [0, 0, 0, 0.2, 0.2, 2.0, 0.8, 0, 0, 0, 1, 1], atol=1e-7)
+    assert obs.auv_mask.dtype == bool and obs.target_mask.dtype == bool
     # Without a current given, the features read the field at the AUV and the targets at
     # the episode's time t * dt.
     # The field changes with time (a drifting eddy), so the time read matters.
@@ -205,6 +209,11 @@ def test_pad_entities_refuses_to_shrink():
     obs = entity_observation(state, params)
     with pytest.raises(ValueError, match="cannot pad a 1x2 observation down to 1x1"):
         pad_entities(obs, 1, 1)
+    # Padding to the same size, or in one of the two counts only, is allowed.
+    for same in (pad_entities(obs, 1, 2), pad_entities(obs, 1, 3), pad_entities(obs, 2, 2)):
+        assert same.auv_mask[0] and same.target_mask[:2].all()
+    for a, b in zip(jax.tree.leaves(pad_entities(obs, 1, 2)), jax.tree.leaves(obs)):
+        np.testing.assert_array_equal(a, b)
     padded = pad_entities(obs, 3, 4)
     assert padded.auv.shape[0] == 3 and padded.target.shape[:2] == (3, 4)
     np.testing.assert_array_equal(padded.auv_mask, [True, False, False])
