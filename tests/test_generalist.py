@@ -265,6 +265,9 @@ def test_tiny_motion_ppo_improves_its_training_reward(compile_cache):
     _, logs = jax.jit(lambda s: train.chunk(s, 12))(gs)
     reward = np.asarray(logs["reward"])
     assert reward[-3:].mean() > reward[:3].mean(), reward
+    # Every field the learner names is logged, beside the shared ones.
+    assert set(train.log_fields) | {"episodes", "salvage_rate", "task_fraction", "reward"} \
+        == set(logs)
 
 
 def test_run_policy_plays_any_size_and_cli(tiny_runs, tmp_path):

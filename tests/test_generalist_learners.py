@@ -392,5 +392,10 @@ def test_env_steps_and_episodes_count_every_size():
     # Episodes of the paper's 2 s steps end within max_steps; count them from the states.
     ended = np.asarray(logs["episodes"])
     assert ended.shape == (2,) and ended.sum() > 0
+    # The finished episodes' fractions are fractions: of the targets, and of the largest
+    # task reward (N_u times the summed emergencies).
+    for name in ("salvage_rate", "task_fraction"):
+        v = np.asarray(logs[name])[ended > 0]
+        assert ((v >= 0) & (v <= 1)).all() and v.max() > 0, (name, v)
     for envs, (n_u, n_m) in zip(after.envs, train.sizes):
         assert envs.state.auv_pos.shape == (4, n_u, 2) and envs.params.num_targets == n_m
