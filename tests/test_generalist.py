@@ -123,6 +123,9 @@ def test_seed_one_alone_is_seed_one_of_two(tiny_runs):
             if column != "seed":
                 np.testing.assert_array_equal(two[column][sel], one[column], err_msg=column)
     _, _, p1 = load_generalist(root / "two", seed=1)
+    for bad in (2, -1):  # seeds 0..1 only
+        with pytest.raises(ValueError, match=f"seed must be in 0..1 for .*, got {bad}"):
+            load_generalist(root / "two", seed=bad)
     _, _, alone = load_generalist(root / "seed1")
     for a, b in zip(jax.tree.leaves(p1), jax.tree.leaves(alone)):
         np.testing.assert_array_equal(a, b)
