@@ -45,7 +45,7 @@ from apaa_jax.analysis.windows import (
     smoothing_window,
 )
 from apaa_jax.cli.run import build_parser, main
-from apaa_jax.progress import train_fields
+from apaa_jax.progress import Bar, train_fields
 from apaa_jax.training import interrupt
 from apaa_jax.training.resume import ResumeConflict, config_differences, reconcile
 from tests.tiny import tiny_scenario
@@ -204,6 +204,33 @@ def test_sigint_is_deferred_to_a_safe_point():
 def test_progress_fields_are_named():
     assert list(train_fields(1.0, 20.0, 0.5)) == ["TCR", "epsilon", "ep/s"]
     assert list(train_fields(1.0, 20.0, None)) == ["TCR", "ep/s"]  # PPO: no epsilon
+
+
+def test_the_time_left_is_the_average_rate_without_compile_time(capsys):
+    """A run of 1000 episodes whose first update comes 30 s after the bar starts, 20 s of
+    them compiling (a program the first chunk needed), then 100 episodes every 10 s: the
+    time left is the rate of the work (10 ep/s) from the first update on, not one skewed by
+    the compile (tqdm's smoothed rate said 270 s, then 146 s, then 101 s)."""
+    now = [0.0]
+    bar = Bar(1000, clock=lambda: now[0])
+    assert bar.remaining_s() is None  # nothing done yet: "?"
+    now[0] = 20.0
+    bar.exclude(20.0)
+    left = []
+    for t in (30.0, 40.0, 50.0):
+        now[0] = t
+        bar.advance(100)
+        left.append(bar.remaining_s())
+    assert left == pytest.approx([90.0, 80.0, 70.0])
+    assert "<01:10" in capsys.readouterr().err  # what the line shows
+    bar.close()
+    # A resumed run's bar starts at its episode: only this segment's episodes count.
+    now[0] = 0.0
+    bar = Bar(1000, initial=500, clock=lambda: now[0])
+    now[0] = 10.0
+    bar.advance(100)
+    assert bar.remaining_s() == pytest.approx(40.0)
+    bar.close()
 
 
 # ---------------------------------------------------------------------- help, backend

@@ -68,6 +68,23 @@ def test_paper_chunks_by_hand(tiny_params):
     assert PaperProgram(TrainConfig(num_envs=4), tiny_params).chunk_length() == 62
 
 
+def test_calls_per_chunk_by_hand():
+    """With the progress bar on, a chunk of ``k`` iterations runs as ``k / d`` calls of one
+    ``d``-iteration program: about 10 calls, never calls of 1 iteration, one call where ``k``
+    has no divisor; a shorter last chunk keeps the usual call length where it divides it."""
+    from apaa_jax.training.host import call_length
+
+    assert call_length(250) == 25  # the main job: 10 calls of 25 episodes (E = 1)
+    assert call_length(62) == 2  # E = 4: 31 calls of 2 (nearer 10 by ratio than 2 of 31)
+    assert call_length(25) == 5 and call_length(4) == 2 and call_length(100) == 10
+    assert call_length(7) == 7 and call_length(2) == 2 and call_length(1) == 1
+    assert call_length(100, usual=250) == 25 and call_length(25, usual=250) == 25
+    assert call_length(30, usual=250) == 3  # 25 does not divide 30: its own program
+    for k in range(1, 300):
+        d = call_length(k)
+        assert k % d == 0 and (d >= 2 or k == 1)
+
+
 def test_paper_resume_keeps_the_rows_an_uninterrupted_run_has(tiny_params):
     # Checkpoint at iteration 4 (episode 16) of E = 4, K = 2, eval_every 8: the evaluation at
     # episode 16 is one an uninterrupted run makes too (16 // 8 > 8 // 8), so it stays.

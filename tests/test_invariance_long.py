@@ -1,4 +1,5 @@
-"""Seed-level invariance at real run lengths, on the paper scenario, bit for bit.
+"""Seed-level invariance at real run lengths, on the paper scenario, bit for bit; and the main
+job with its progress bar on and off.
 
 One long test per learner (DDQN and APAA 1000 episodes, PER and PPO 500): three runs of one
 learner, compared on every ``metrics.csv`` and ``eval.csv`` number of the seeds they share:
@@ -23,6 +24,7 @@ import csv
 import os
 
 import jax
+import numpy as np
 import pytest
 
 from apaa_jax.env import paper_params
@@ -89,3 +91,23 @@ def test_seed_is_the_same_run_alone_in_sweeps_and_extended(tmp_path, algo):
     _assert_shared_rows_equal(train["sweep"], train["ext"], 2 * n)
     _assert_shared_rows_equal(evals["sweep"], evals["alone"], n // 500)
     _assert_shared_rows_equal(evals["sweep"], evals["ext"], 2 * (n // 250))
+
+
+@pytest.mark.full_optimization
+def test_the_main_jobs_progress_bar_changes_no_number(tmp_path):
+    """The main job's learner as users run it (APAA, paper scenario, E = 1, K = 250): with
+    the progress bar on, each chunk runs as 10 calls of a 25-iteration program; every log
+    row, every evaluation and the final state are bit for bit those of one call per chunk
+    (the bar off). 500 episodes: two chunks, each with its evaluation and checkpoint."""
+    from apaa_jax.training.loop import programs
+
+    assert not jax.config.read("jax_disable_most_optimizations")
+    cfg = TrainConfig(algo="apaa", episodes=500)
+    quiet = {"log": lambda *a: None}
+    off = run_training(cfg, paper_params(), tmp_path / "off", progress=False, **quiet)
+    on = run_training(cfg, paper_params(), tmp_path / "on", progress=True, **quiet)
+    assert {k for _, k in programs(cfg, paper_params())["chunks"]} == {250, 25}
+    for name in ("metrics.csv", "eval.csv"):
+        assert (tmp_path / "on" / name).read_bytes() == (tmp_path / "off" / name).read_bytes()
+    for a, b in zip(jax.tree.leaves(on.state), jax.tree.leaves(off.state)):
+        assert np.array_equal(np.asarray(a), np.asarray(b))

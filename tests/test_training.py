@@ -359,6 +359,33 @@ def test_a_rerun_in_the_process_reuses_its_programs(fresh_run, tmp_path):
         jax.config.update("jax_disable_most_optimizations", flag)
 
 
+def test_the_progress_bar_moves_within_a_chunk_and_changes_no_number(fresh_run, tmp_path,
+                                                                     capsys):
+    """With the bar on, each K = 25 chunk runs as 5 calls of a 5-iteration program (the bar
+    moves every 20 episodes, not every 100), with no host callback inside it; logs,
+    evaluations and the final state are bit for bit the ones of one call per chunk (the
+    fixture's run, ``--no-progress``): the checkpoints, evaluations and logs still come at
+    the chunk ends."""
+    from apaa_jax.training import loop
+    from apaa_jax.training.runs import load_run
+
+    shown = run_training(CFG, PARAMS, tmp_path / "bar", progress=True, log=lambda *a: None)
+    chunks = loop.programs(CFG, PARAMS)["chunks"]
+    assert ("learn", 5) in chunks
+    assert "callback" not in jax.jit(jax.vmap(lambda r: shown.train.chunk(r, 5))).lower(
+        jax.tree.map(lambda x: x[:1], jax.vmap(shown.train.init)(seed_keys(CFG)))).as_text()
+    err = capsys.readouterr().err
+    assert "20/400 ep" in err and "40/400 ep" in err  # inside the first chunk (100 episodes)
+    for name in ("metrics.csv", "eval.csv"):
+        assert (tmp_path / "bar" / name).read_bytes() == (fresh_run[0] / name).read_bytes()
+    assert checkpoint_steps(tmp_path / "bar") == checkpoint_steps(fresh_run[0])
+    plain = load_run(fresh_run[0])
+    for a, b in zip(jax.tree.leaves(shown.state), jax.tree.leaves(plain.state)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    timeline = json.loads((tmp_path / "bar" / "summary.json").read_text())["timeline"]
+    assert timeline["episode"] == [100, 200, 300, 400]  # one row per chunk, as before
+
+
 def test_a_time_limit_stops_after_a_chunk_and_resume_finishes_it_exactly(fresh_run, tmp_path):
     """``max_wall_s`` (``--max-minutes``) stops the paper trainer after the first chunk that
     ends past it, as it stops the generalist: checkpoint and logs of that chunk stand, no

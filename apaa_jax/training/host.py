@@ -16,15 +16,23 @@ of what it logs. :func:`run` owns everything else, once for all trainers:
 Position is counted in iterations; a program says how many of its ``unit`` (episodes for the
 paper trainer, iterations for the generalist) one iteration is, for progress and messages.
 Each chunk is one call per seed block of a compiled program, so no host round-trip happens
-inside an iteration.
+inside an iteration. With the progress bar on, a program whose outputs allow it
+(:attr:`Program.split_calls`) runs each chunk as several shorter calls of one compiled program
+(:func:`call_length`), so the bar moves within a chunk; the host's work (logs, evaluation,
+checkpoint) still happens only at chunk ends, and the numbers are the same bit for bit
+(``tests/test_training.py``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
+
+import jax
+import numpy as np
 
 from apaa_jax.progress import Bar
 from apaa_jax.training import interrupt, metrics_log, rundir
@@ -37,6 +45,35 @@ from apaa_jax.training.result import RunResult
 from apaa_jax.training.seed_blocks import SeedLayout
 
 _PROGRAMS = ProgramCache(PROGRAM_CACHE_SIZE)
+
+PROGRESS_CALLS = 10
+"""About how many compiled calls a chunk runs as while the progress bar is shown."""
+
+
+def call_length(k: int, usual: int | None = None, calls: int = PROGRESS_CALLS) -> int:
+    """Iterations per compiled call when a ``k``-iteration chunk runs as several calls, one
+    program for all of them: the divisor ``d`` of ``k`` (``2 <= d < k``) whose ``k / d``
+    calls come nearest ``calls`` by ratio (a tie: more calls), or ``k`` (one call) if ``k``
+    has none. (Never 1: XLA removes a loop of one trip, a program of another shape.)
+
+    ``usual``, the run's chunk length, keeps its call length for a shorter chunk it divides,
+    e.g. a last chunk: no other program to compile. A 250-iteration chunk runs as 10 calls of
+    25, one of 62 as 31 calls of 2, one of 7 as one call."""
+    if usual is not None and usual != k:
+        d = call_length(usual, None, calls)
+        if d < usual and k % d == 0:
+            return d
+    divisors = [d for d in range(2, k) if k % d == 0]
+    if not divisors:
+        return k
+    return min(divisors, key=lambda d: (abs(math.log(k / d / calls)), d))
+
+
+def _concat_calls(parts: list):
+    """The outputs of a chunk's calls as one chunk's: iterations stack on axis 1."""
+    if len(parts) == 1:
+        return parts[0]
+    return jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *parts)
 
 
 class Program:
@@ -54,12 +91,17 @@ class Program:
     """Files a fresh run replaces (beside ``checkpoints/`` and ``tensorboard/``)."""
     resumable = frozenset()
     """Config fields a resume may change."""
+    split_calls = False
+    """Whether a chunk may run as several shorter calls while the progress bar is shown:
+    every leaf of the chunk's outputs stacks its iterations on axis 1 (after the seeds), so
+    the calls' outputs concatenate to the chunk's."""
 
     def __init__(self, config, env_params, placement=None, meta: dict | None = None):
         self.config, self.env_params = config, env_params
         self.placement = LocalPlacement() if placement is None else placement
         self.layout = SeedLayout.of(config, groups=self.placement.groups)
         self.meta = dict(meta or {})
+        self._own_programs = None  # a distributed placement's programs, built once per run
 
     # ------------------------------------------------------------------ trainer
     def make(self):
@@ -135,7 +177,7 @@ class Program:
     def programs(self) -> dict:
         """The bundle and its block programs (``init``, ``eval``, compiled ``chunks`` by
         ``(phase, k)``), built once per process for a config, scenario and placement kind
-        (a distributed placement builds its own each time: its programs hold it)."""
+        (a distributed placement builds its own for each run: its programs hold it)."""
         c, pl = self.config, self.placement
 
         def build():
@@ -147,7 +189,9 @@ class Program:
             return progs
 
         if getattr(pl, "distributed", False):
-            return build()
+            if self._own_programs is None:
+                self._own_programs = build()
+            return self._own_programs
         # Which seeds, how many, and what is kept or logged on the host do not enter a block's
         # program: a sweep's runs, and a seed re-run alone, share one entry.
         same = dataclasses.replace(c, num_seeds=1, seed_offset=0, keep_checkpoints=1, log="none")
@@ -165,6 +209,15 @@ class Program:
                                                       self.config.seed_threads
                                                       ).lower(state).compile()
         return fns[(phase, k)]
+
+    def compiled_eval(self, state):
+        """The compiled evaluation of the (seed-batched) ``state``'s :meth:`eval_input`
+        (compiled on first use, then kept with the programs): the host loop compiles it with
+        the first chunk, so the first evaluation does not stall the run unannounced."""
+        progs = self.programs()
+        if "eval_compiled" not in progs:
+            progs["eval_compiled"] = progs["eval"].lower(self.eval_input(state)).compile()
+        return progs["eval_compiled"]
 
     def initial_state(self):
         """Every computed seed's initial state (whole blocks, on the placement)."""
@@ -202,7 +255,7 @@ class Context:
         """The compiled evaluation of the (seed-batched) ``state``, host-side, cut to the
         asked-for seeds."""
         p = self.program
-        ev = p.programs()["eval"](p.eval_input(state))
+        ev = p.compiled_eval(state)(p.eval_input(state))
         return p.layout.select(p.placement.to_host(ev))
 
 
@@ -324,22 +377,43 @@ def _run(p: Program, out: Path, resume, overwrite, progress, log, max_wall_s) ->
     compile_s = 0.0
     seeds = config.num_seeds
 
-    def compile_chunk(phase: str, k: int) -> None:
-        """Compile a chunk, saying so before and how long it took after (it can take a while,
-        with nothing else on screen); only host time is measured."""
+    # With the bar on, a chunk runs as several calls of one shorter program (the same numbers,
+    # bit for bit), so the bar moves within it; off, as one call (nothing to show between).
+    split = progress and p.split_calls and not pl.distributed
+    usual = p.chunk_length()
+
+    def calls_of(k: int) -> int:
+        """Iterations per compiled call of a ``k``-iteration chunk."""
+        return call_length(k, usual) if split else k
+
+    bar = None
+
+    def compile_chunk(phase: str, d: int, k: int) -> None:
+        """Compile the ``d``-iteration program of a ``k``-iteration chunk (and, the first
+        time, the evaluation, which would otherwise compile inside the first chunk's
+        evaluation), saying so before and how long it took after (it can take a while, with
+        nothing else on screen); only host time is measured, and it is left out of the
+        bar's time left."""
         nonlocal compile_s
-        log(f"compiling {p.describe(phase)} ({k}-iteration chunks, "
+        calls = "" if d == k else f" in calls of {d}"
+        log(f"compiling {p.describe(phase)} ({k}-iteration chunks{calls}, "
             f"{seeds} seed{'' if seeds == 1 else 's'}) ...")
         t_c = time.perf_counter()
-        p.compiled_chunk(phase, k, state)
+        p.compiled_chunk(phase, d, state)
+        p.compiled_eval(state)
         took = time.perf_counter() - t_c
         compile_s += took
+        if bar is not None:
+            bar.exclude(took)
         log(f"compiled {p.describe(phase)} in {took:.1f} s")
+
+    def needs_compile(phase: str, d: int) -> bool:
+        return (phase, d) not in progs["chunks"] or "eval_compiled" not in progs
 
     todo = p.schedule(done)
     # The first chunk compiles before the bar is drawn, so its lines come first.
-    if todo and tuple(todo[0]) not in progs["chunks"]:
-        compile_chunk(*todo[0])
+    if todo and needs_compile(todo[0][0], calls_of(todo[0][1])):
+        compile_chunk(todo[0][0], calls_of(todo[0][1]), todo[0][1])
     bar = Bar(total * scale, initial=done * scale, unit={"episode": "ep"}.get(unit, "it"),
               enabled=progress, desc=f"{p.bar_desc()} x{seeds} seed{'' if seeds == 1 else 's'}")
     timing_path = out / "timing.json"
@@ -350,12 +424,25 @@ def _run(p: Program, out: Path, resume, overwrite, progress, log, max_wall_s) ->
     timeline = [row for row in earlier.get("timeline", []) if row[0] <= done * scale]
     stopped = None
     for index, (phase, k) in enumerate(todo):
-        t0 = time.perf_counter()
-        if (phase, k) not in progs["chunks"]:  # the next phase, or a shorter last chunk
-            compile_chunk(phase, k)
-            t0 = time.perf_counter()
-        state, outs = p.compiled_chunk(phase, k, state)(state)
-        outs = layout.select(pl.to_host(outs))
+        d = calls_of(k)
+        if needs_compile(phase, d):  # the next phase, or a shorter last chunk
+            compile_chunk(phase, d, k)
+        fn = p.compiled_chunk(phase, d, state)
+        t0 = t_call = time.perf_counter()
+        n_calls, parts = k // d, []
+        pending = fn(state)
+        for i in range(n_calls):
+            state, piece = pending
+            if i + 1 < n_calls:
+                # The next call is queued (JAX dispatches asynchronously) before this one's
+                # outputs are waited for: no idle gap between the calls.
+                pending = fn(state)
+            parts.append(layout.select(pl.to_host(piece)))
+            if i + 1 < n_calls:  # the last call's step waits for the chunk's rows
+                now = time.perf_counter()
+                bar.advance(d * scale, p.bar_fields(parts[-1], {}, d, now - t_call))
+                t_call = now
+        outs = _concat_calls(parts)
         dt = time.perf_counter() - t0
         rows = p.chunk_rows(ctx, state, outs, done, done + k, phase)
         write(rows)
@@ -369,7 +456,7 @@ def _run(p: Program, out: Path, resume, overwrite, progress, log, max_wall_s) ->
             timing_path.write_text(json.dumps({
                 "wall_s": timeline[-1][1], "compile_s": timeline[-1][2], f"{unit}s": done * scale,
                 "timeline": timeline}))
-        bar.advance(k * scale, p.bar_fields(outs, rows, k, dt))
+        bar.advance(d * scale, p.bar_fields(outs, rows, k, dt))
         interrupt.note(done * scale, total * scale, unit)
         last = index + 1 == len(todo)
         if (max_wall_s is not None and not last

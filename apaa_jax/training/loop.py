@@ -37,6 +37,7 @@ class PaperProgram(Program):
     logs = {"metrics.csv": metrics_log.TRAIN_COLUMNS, "eval.csv": metrics_log.EVAL_COLUMNS}
     own_files = ("config.json", "metrics.csv", "eval.csv", "summary.json")
     resumable = RESUMABLE
+    split_calls = True  # a chunk is one lax.scan: every output stacks (seeds, K, E)
 
     def __init__(self, config, env_params, placement=None, meta=None):
         super().__init__(config, env_params, placement, meta)
