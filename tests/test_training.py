@@ -360,30 +360,45 @@ def test_a_rerun_in_the_process_reuses_its_programs(fresh_run, tmp_path):
 
 
 def test_the_progress_bar_moves_within_a_chunk_and_changes_no_number(fresh_run, tmp_path,
-                                                                     capsys):
-    """With the bar on, each K = 25 chunk runs as 5 calls of a 5-iteration program (the bar
-    moves every 20 episodes, not every 100), with no host callback inside it; logs,
-    evaluations and the final state are bit for bit the ones of one call per chunk (the
-    fixture's run, ``--no-progress``): the checkpoints, evaluations and logs still come at
-    the chunk ends."""
-    from apaa_jax.training import loop
+                                                                     monkeypatch):
+    """With the bar on, each K = 25 chunk of a one-block run (seed 0 alone) runs as 5 calls
+    of a 5-iteration program (the bar moves every 20 episodes, not every 100), with no host
+    callback inside it; its logs, evaluations and final state are bit for bit seed 0's of
+    the fixture's run, one call per chunk (``--no-progress``): checkpoints, evaluations and
+    logs still come at the chunk ends. (A run of several seed blocks keeps one call per
+    chunk.)"""
+    from apaa_jax.progress import Bar
+    from apaa_jax.training import host, loop
     from apaa_jax.training.runs import load_run
 
-    shown = run_training(CFG, PARAMS, tmp_path / "bar", progress=True, log=lambda *a: None)
-    chunks = loop.programs(CFG, PARAMS)["chunks"]
-    assert ("learn", 5) in chunks
+    moves = []
+
+    class Counted(Bar):
+        def advance(self, n, fields=None):
+            moves.append(n)
+            super().advance(n, fields)
+
+    monkeypatch.setattr(host, "Bar", Counted)
+    alone = dataclasses.replace(CFG, num_seeds=1)
+    shown = run_training(alone, PARAMS, tmp_path / "bar", progress=True, log=lambda *a: None)
+    assert ("learn", 5) in loop.programs(alone, PARAMS)["chunks"]
     assert "callback" not in jax.jit(jax.vmap(lambda r: shown.train.chunk(r, 5))).lower(
-        jax.tree.map(lambda x: x[:1], jax.vmap(shown.train.init)(seed_keys(CFG)))).as_text()
-    err = capsys.readouterr().err
-    assert "20/400 ep" in err and "40/400 ep" in err  # inside the first chunk (100 episodes)
+        jax.tree.map(lambda x: x[:1], jax.vmap(shown.train.init)(seed_keys(alone)))).as_text()
+    assert moves == [20] * 20  # every 5 iterations of E = 4, not every chunk of 100 episodes
     for name in ("metrics.csv", "eval.csv"):
-        assert (tmp_path / "bar" / name).read_bytes() == (fresh_run[0] / name).read_bytes()
+        want = [r for r in read_rows(fresh_run[0] / name) if r[0] in ("seed", "0")]
+        assert read_rows(tmp_path / "bar" / name) == want, name
     assert checkpoint_steps(tmp_path / "bar") == checkpoint_steps(fresh_run[0])
     plain = load_run(fresh_run[0])
     for a, b in zip(jax.tree.leaves(shown.state), jax.tree.leaves(plain.state)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_array_equal(np.asarray(a)[0], np.asarray(b)[0])
     timeline = json.loads((tmp_path / "bar" / "summary.json").read_text())["timeline"]
     assert timeline["episode"] == [100, 200, 300, 400]  # one row per chunk, as before
+    # Three seeds are three blocks: one call per chunk, the bar on or not.
+    moves.clear()
+    many = run_training(CFG, PARAMS, tmp_path / "many", progress=True, log=lambda *a: None)
+    assert many.summary["compile_s"] == 0.0  # the K = 25 program of the fixture, no other
+    assert moves == [100] * 4
 
 
 def test_a_time_limit_stops_after_a_chunk_and_resume_finishes_it_exactly(fresh_run, tmp_path):

@@ -205,8 +205,11 @@ class Program:
         fns = progs["chunks"]
         if (phase, k) not in fns:
             fn = self.step_fn(progs["train"], phase, k)
+            # The state is donated: the loop, and a replay of a run (workflows.snapshot),
+            # only pass on the state a call returns, so the program updates it in place
+            # instead of copying it (34 MB for the main job) into new buffers at every call.
             fns[(phase, k)] = self.placement.vmap_jit(fn, self.config.seed_block,
-                                                      self.config.seed_threads
+                                                      self.config.seed_threads, donate=True
                                                       ).lower(state).compile()
         return fns[(phase, k)]
 
@@ -379,7 +382,9 @@ def _run(p: Program, out: Path, resume, overwrite, progress, log, max_wall_s) ->
 
     # With the bar on, a chunk runs as several calls of one shorter program (the same numbers,
     # bit for bit), so the bar moves within it; off, as one call (nothing to show between).
-    split = progress and p.split_calls and not pl.distributed
+    # Only a run of one seed block (the main job, a seed alone): several blocks are cut apart
+    # and joined again at every call, a copy of every seed's state each time.
+    split = progress and p.split_calls and not pl.distributed and layout.blocks == 1
     usual = p.chunk_length()
 
     def calls_of(k: int) -> int:

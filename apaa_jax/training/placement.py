@@ -34,10 +34,11 @@ class LocalPlacement:
     def put_keys(self, keys):
         return keys
 
-    def vmap_jit(self, fn, block: int = 1, threads: int = 0):
+    def vmap_jit(self, fn, block: int = 1, threads: int = 0, donate: bool = False):
         """``fn`` over the leading seed axis of every argument and result, one compiled
-        ``jit(vmap(fn))`` of width ``block`` per seed block, ``threads`` blocks at a time."""
-        return blocked(fn, block, threads)
+        ``jit(vmap(fn))`` of width ``block`` per seed block, ``threads`` blocks at a time;
+        ``donate``: the first argument's buffers go to the program (see ``blocked``)."""
+        return blocked(fn, block, threads, donate)
 
     def to_host(self, tree):
         """``tree`` as NumPy arrays holding every seed."""
@@ -95,10 +96,12 @@ class SeedSharded:
     def groups(self) -> int:
         return self.num_devices
 
-    def vmap_jit(self, fn, block: int = 1, threads: int = 0):
+    def vmap_jit(self, fn, block: int = 1, threads: int = 0, donate: bool = False):
         """The block program on this process's seeds, from and to global seed-sharded arrays;
         one block at a time unless ``threads`` asks for more (a process per core already
-        fills the machine)."""
+        fills the machine). ``donate`` is ignored: the local shard it would give away is a
+        buffer of the global array."""
+        del donate
         return _LocalProgram(self, blocked(fn, block, threads or 1))
 
     def to_host(self, tree):

@@ -144,6 +144,9 @@ class BlockedProgram:
         return _Lowered()
 
 
-def blocked(fn, block: int, threads: int = 0) -> BlockedProgram:
-    """``fn`` (one seed) as a :class:`BlockedProgram` of width ``block``."""
-    return BlockedProgram(jax.jit(jax.vmap(fn)), block, threads)
+def blocked(fn, block: int, threads: int = 0, donate: bool = False) -> BlockedProgram:
+    """``fn`` (one seed) as a :class:`BlockedProgram` of width ``block``; ``donate`` gives the
+    first argument's buffers to the program (the caller must not use that argument again):
+    a state the program updates in place, not copied at every call. It changes no number."""
+    return BlockedProgram(jax.jit(jax.vmap(fn), donate_argnums=(0,) if donate else ()), block,
+                          threads)
