@@ -190,6 +190,107 @@ def test_salvage_events_name_the_auvs():
                       {"target": 1, "step": 2, "auvs": [1], "pos": [9.0, 9.0]}]
 
 
+def _assert_placed(spots, anchors, sizes, xlim, ylim, marker):
+    """Every box inside the limits, of its label's size, clear of every salvage marker and of
+    every other box; no two labels at one point."""
+    from apaa_jax.reports.labels import boxes_overlap
+
+    boxes = [sp["box"] for sp in spots]
+    for (x0, y0, x1, y1), (w, h) in zip(boxes, sizes):
+        assert xlim[0] - 1e-9 <= x0 and x1 <= xlim[1] + 1e-9, (x0, x1)
+        assert ylim[0] - 1e-9 <= y0 and y1 <= ylim[1] + 1e-9, (y0, y1)
+        assert (x1 - x0, y1 - y0) == pytest.approx((w, h))
+        for px, py in anchors:
+            assert not boxes_overlap((x0, y0, x1, y1),
+                                     (px - marker, py - marker, px + marker, py + marker))
+    for i in range(len(boxes)):
+        for j in range(i):
+            assert not boxes_overlap(boxes[i], boxes[j]), (i, j, boxes[i], boxes[j])
+    assert len({sp["center"] for sp in spots}) == len(spots)
+
+
+def test_salvage_labels_at_one_spot_on_the_edge_neither_overlap_nor_leave_the_axes():
+    """Three salvages by U1 where the targets drifted together onto the south edge (plan.png
+    drew them as one clipped 'U1U1U1'), and 'U1+U3' beside a 'U1' (rollout.png drew one on
+    the other)."""
+    from apaa_jax.reports.labels import place_labels
+
+    xlim = ylim = (-0.2, 10.2)
+    anchors = [(5.0, 0.0), (5.05, 0.02), (4.98, 0.01), (7.0, 7.0), (7.1, 7.0)]
+    sizes = [(0.45, 0.3)] * 3 + [(1.0, 0.3), (0.45, 0.3)]
+    spots = place_labels(anchors, sizes, xlim, ylim, gap=0.3, marker=0.25)
+    _assert_placed(spots, anchors, sizes, xlim, ylim, 0.25)
+    # The first label goes where labels went before (below right of its salvage), here
+    # lifted inside the axes; every label stays near its own salvage.
+    assert spots[0]["center"][0] > 5.0 and not spots[0]["moved"]
+    for sp, (x, y) in zip(spots, anchors):
+        assert np.hypot(sp["center"][0] - x, sp["center"][1] - y) < 1.5
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.0, 10.0), st.floats(0.0, 10.0)), min_size=1, max_size=6),
+       st.data())
+def test_salvage_labels_never_overlap_and_stay_inside(anchors, data):
+    from apaa_jax.reports.labels import place_labels
+
+    sizes = [(data.draw(st.floats(0.2, 1.2)), data.draw(st.floats(0.15, 0.4))) for _ in anchors]
+    spots = place_labels(anchors, sizes, (-0.2, 10.2), (-0.2, 10.2), gap=0.3, marker=0.25)
+    _assert_placed(spots, anchors, sizes, (-0.2, 10.2), (-0.2, 10.2), 0.25)
+
+
+def _crowded_trajectory():
+    """Three targets salvaged by U1 in turn where they drifted together on the south edge,
+    then one by U1 and U3 together beside one by U1 alone."""
+    auv = [[5.0, 0.3], [1.0, 9.0], [9.0, 9.0]]
+    tgt = [[5.0, 0.0], [5.05, 0.02], [4.98, 0.01], [7.0, 7.0], [7.2, 7.0]]
+    states, done = [], [False] * 5
+    for j, joint in [(0, False), (1, False), (2, False), (3, True), (4, False)]:
+        done = [d or k == j for k, d in enumerate(done)]
+        a = [list(p) for p in auv]
+        a[0] = [tgt[j][0], tgt[j][1] + 0.2]
+        if joint:  # U3 beside U1 at target 4
+            a[2] = [tgt[j][0] + 0.2, tgt[j][1]]
+        states.append({"auv_pos": a, "target_pos": tgt, "completed": list(done),
+                       "target_weight": [1.0] * 5})
+    initial = {"auv_pos": auv, "target_pos": tgt, "completed": [False] * 5,
+               "target_weight": [1.0] * 5}
+    return {"initial": initial, "steps": states,
+            "metrics": {"salvaged": 5, "task_reward": 1.0, "tcr": 1.0, "time": 5.0}}
+
+
+def test_drawn_salvage_labels_neither_overlap_nor_leave_the_axes(tmp_path):
+    """The labels as drawn, after the figure's layout, measured in pixels: one per salvage,
+    none overlapping another or outside the axes; the legend says what 'U1+U3' means."""
+    import matplotlib.pyplot as plt
+
+    from apaa_jax.env import paper_params
+    from apaa_jax.reports.plots import draw_trajectory
+
+    params = paper_params()
+    traj = _crowded_trajectory()
+    events = salvage_events(traj, float(params.salvage_radius))
+    assert [e["auvs"] for e in events] == [[0], [0], [0], [0, 2], [0]]
+    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    relabel = draw_trajectory(ax, params, traj)
+    fig.tight_layout()
+    relabel()
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    labels = [t for t in ax.texts if t.get_text() in ("U1", "U1+U3")]
+    assert sorted(t.get_text() for t in labels) == ["U1"] * 4 + ["U1+U3"]
+    inside = ax.get_window_extent(renderer)
+    boxes = [t.get_window_extent(renderer) for t in labels]
+    for b in boxes:
+        assert (inside.x0 <= b.x0 and b.x1 <= inside.x1 and inside.y0 <= b.y0
+                and b.y1 <= inside.y1), (b, inside)
+    for i in range(len(boxes)):
+        for j in range(i):
+            assert not boxes[i].overlaps(boxes[j]), (labels[i].get_text(), labels[j].get_text())
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(x.startswith("label U1+U3: AUVs 1 and 3") for x in legend), legend
+    plt.close(fig)
+
+
 def test_sigint_is_deferred_to_a_safe_point():
     with interrupt.deferred():
         signal.raise_signal(signal.SIGINT)  # the first: a flag, no exception

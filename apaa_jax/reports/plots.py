@@ -7,6 +7,7 @@ No backend is chosen here (a notebook keeps its inline plots); the CLI entry poi
 
 from __future__ import annotations
 
+import math
 import textwrap
 
 import jax
@@ -19,6 +20,7 @@ from apaa_jax.analysis.intervals import band as interval_band
 from apaa_jax.analysis.intervals import describe
 from apaa_jax.analysis.salvages import salvage_events
 from apaa_jax.env.current import current_at, is_time_varying
+from apaa_jax.reports.labels import place_labels
 
 _AUV_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
                "tab:pink", "tab:olive")
@@ -46,15 +48,108 @@ def _nice(x: float) -> float:
     return float(10**k)
 
 
+SALVAGE_FONT = 7
+"""Font size [pt] of the salvage labels."""
+SALVAGE_MARKER_PT = 7.0
+"""Radius [pt] around each salvage star that no label covers."""
+SALVAGE_GAP_PT = 8.0
+"""Distance [pt] from a salvage to its label's box."""
+
+
+def legend_handles(num_auvs: int, time_varying: bool = False,
+                   current_time: float = 0.0) -> list:
+    """The legend of a trajectory figure, as proxy artists: each AUV's colour, the markers,
+    and what a salvage label says (``U1+U3``: AUVs 1 and 3 salvaged it together)."""
+    from matplotlib.lines import Line2D
+
+    out = [Line2D([], [], color=_auv_color(i), lw=1.6, label=f"U{i + 1}")
+           for i in range(num_auvs)]
+    out += [Line2D([], [], ls="", marker="o", color="0.5", mec="k", label="AUV start"),
+            Line2D([], [], ls="", marker="s", color="0.5", mec="k", label="AUV end"),
+            Line2D([], [], ls="", marker="^", color="0.35", label="target start"),
+            Line2D([], [], ls="", marker="*", color="0.8", mec="k", ms=12,
+                   label="salvaged (colour: by which AUV)"),
+            Line2D([], [], ls="", marker="x", color="k", label="dissolved")]
+    if num_auvs > 1:
+        out.append(Line2D([], [], ls="", marker="o", ms=12, mfc="none", mec="0.5", mew=2,
+                          label="label U1+U3: AUVs 1 and 3\nsalvaged it together (a ring\n"
+                                "per further AUV)"))
+    if time_varying:
+        out.append(Line2D([], [], ls="", label=f"current at t = {current_time:g} s"))
+    return out
+
+
+def _label_salvages(ax, events: list):
+    """The salvage labels of ``events`` on ``ax``, one per salvage (its AUVs joined by
+    ``+``), placed by :func:`~apaa_jax.reports.labels.place_labels` so that none overlaps
+    another or a salvage star and all stay inside the axes; a label moved away from its
+    salvage gets a thin leader line. Returns a function that places them again for the axes'
+    current size (after the figure's layout changed it): the placement is in data units,
+    measured from the drawn text."""
+    texts: list = []
+
+    def place() -> None:
+        for t in texts:
+            t.remove()
+        texts.clear()
+        if not events:
+            return
+        fig = ax.figure
+        ax.apply_aspect()  # the equal-aspect box the axes will be drawn in
+        x0, x1 = ax.get_xlim()
+        y0, y1 = ax.get_ylim()
+        try:
+            renderer = fig.canvas.get_renderer()
+        except AttributeError:  # a backend without one: sizes estimated from the font
+            renderer = None
+        box = ax.get_window_extent(renderer)
+        per_px = max((x1 - x0) / box.width, (y1 - y0) / box.height)  # data units per pixel
+        pt = fig.dpi / 72.0  # pixels per point
+        labels = ["+".join(f"U{i + 1}" for i in (ev["auvs"] or [0])) for ev in events]
+        # Other text in the axes (the target names) is kept clear too.
+        to_data = ax.transData.inverted()
+        avoid = []
+        if renderer is not None:
+            for other in ax.texts:
+                (bx0, by0), (bx1, by1) = to_data.transform(
+                    other.get_window_extent(renderer).get_points())
+                avoid.append((bx0, by0, bx1, by1))
+        sizes = []
+        for text in labels:
+            if renderer is None:
+                w, h = 0.65 * SALVAGE_FONT * len(text) * pt, 1.2 * SALVAGE_FONT * pt
+            else:
+                probe = ax.text(0, 0, text, fontsize=SALVAGE_FONT)
+                ext = probe.get_window_extent(renderer)
+                probe.remove()
+                w, h = ext.width, ext.height
+            sizes.append(((w + 2 * pt) * per_px, (h + 1 * pt) * per_px))
+        spots = place_labels([ev["pos"] for ev in events], sizes, (x0, x1), (y0, y1),
+                             gap=SALVAGE_GAP_PT * pt * per_px,
+                             marker=SALVAGE_MARKER_PT * pt * per_px, avoid=avoid)
+        for ev, text, spot in zip(events, labels, spots):
+            line = (dict(arrowstyle="-", color="0.3", lw=0.6, shrinkA=0,
+                         shrinkB=SALVAGE_MARKER_PT) if spot["moved"] else None)
+            texts.append(ax.annotate(text, tuple(ev["pos"]), xytext=spot["center"],
+                                     textcoords="data", ha="center", va="center",
+                                     fontsize=SALVAGE_FONT, arrowprops=line, zorder=6))
+
+    place()
+    return place
+
+
 def draw_trajectory(ax, params, traj: dict, title: str | None = None, grid: int = 21,
-                    current_time: float = 0.0, legend: bool = True) -> None:
+                    current_time: float = 0.0, legend: bool = True):
     """Draw one trajectory on ``ax``: the current as arrows with a scale (quiver key), AUV
     paths with start/end markers, target drift, each salvage as a star in the colour of the
-    AUV that made it (rings for further AUVs of a joint salvage), dissolved targets as x.
+    AUV that made it (rings for further AUVs of a joint salvage) with one label naming its
+    AUVs (``U1+U3``), dissolved targets as x.
 
     ``traj`` is the trajectory JSON dict (:mod:`apaa_jax.env.trajectory`). A time-varying
     current is drawn at episode time ``current_time`` [s] (default: the start), as the legend
-    says.
+    says. Returns a function that places the salvage labels again for the axes' size: call
+    it after a layout change (``fig.tight_layout()``), so that they keep clear of each other
+    and of the axes' edges at the size the figure is saved at.
     """
     L = float(params.region)
     xs = np.linspace(0.0, L, grid)
@@ -86,23 +181,16 @@ def draw_trajectory(ax, params, traj: dict, title: str | None = None, grid: int 
         if not done[j] and weight[j] <= 0:
             ax.plot(*tgt[-1, j], "x", color="k", ms=9)
         ax.annotate(f"T{j + 1}", tgt[0, j], textcoords="offset points", xytext=(4, 4), fontsize=8)
-    for ev in salvage_events(traj, float(params.salvage_radius)):
+    events = salvage_events(traj, float(params.salvage_radius))
+    for ev in events:
         x, y = ev["pos"]
         who = ev["auvs"] or [0]
         for r, i in enumerate(who[1:], start=1):  # further AUVs of a joint salvage: rings
             ax.plot(x, y, "o", ms=15 + 5 * r, mfc="none", mec=_auv_color(i), mew=2, zorder=4)
         ax.plot(x, y, "*", color=_auv_color(who[0]), ms=15, mec="k", zorder=5)
-        ax.annotate("+".join(f"U{i + 1}" for i in who), (x, y), textcoords="offset points",
-                    xytext=(6, -10), fontsize=7)
     if legend:
-        ax.plot([], [], "o", color="0.5", mec="k", label="AUV start")
-        ax.plot([], [], "s", color="0.5", mec="k", label="AUV end")
-        ax.plot([], [], "^", color="0.35", label="target start")
-        ax.plot([], [], "*", color="0.8", mec="k", ms=12, label="salvaged (colour: by which AUV)")
-        ax.plot([], [], "x", color="k", label="dissolved")
-        if is_time_varying(params):
-            ax.plot([], [], " ", label=f"current at t = {current_time:g} s")
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+        ax.legend(handles=legend_handles(auv.shape[1], is_time_varying(params), current_time),
+                  loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     ax.set_xlim(-0.2, L + 0.2)
     ax.set_ylim(-0.2, L + 0.2)
     ax.set_aspect("equal")
@@ -112,29 +200,57 @@ def draw_trajectory(ax, params, traj: dict, title: str | None = None, grid: int 
     title = title or (f"salvaged {m['salvaged']}/{tgt.shape[1]}, task reward "
                       f"{m['task_reward']:.1f}, TCR {m['tcr']:.1f}, t = {m['time']:.0f} s")
     ax.set_title("\n".join(textwrap.fill(line, 72) for line in title.split("\n")), fontsize=8)
+    return _label_salvages(ax, events)
 
 
 def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: int = 21,
                     current_time: float = 0.0) -> None:
     """One trajectory (:func:`draw_trajectory`) as an image file."""
     fig, ax = plt.subplots(figsize=(6.4, 6.0))
-    draw_trajectory(ax, params, traj, title, grid, current_time)
+    relabel = draw_trajectory(ax, params, traj, title, grid, current_time)
     fig.tight_layout()
+    relabel()  # for the axes' size after the layout
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def plot_trajectories(panels, path, title: str = "", grid: int = 21) -> None:
-    """Several trajectories side by side, one panel each (the paper's Fig. 10 per method).
+def grid_shape(n: int) -> tuple[int, int]:
+    """``(rows, columns)`` of ``n`` panels: one row up to 3, else at most 3 columns in
+    rows as even as they go (4: 2 x 2, 5-6: 2 x 3, 7-9: 3 x 3), so that a figure of many
+    panels stays readable at page width (six side by side were a 3080 x 539 strip)."""
+    if n <= 3:
+        return 1, max(n, 1)
+    rows = math.ceil(n / 3)
+    return rows, math.ceil(n / rows)
 
-    ``panels``: ``[(params, traj, panel title), ...]``; the legend sits beside the last."""
+
+def plot_trajectories(panels, path, title: str = "", grid: int = 21) -> None:
+    """Several trajectories in a grid (:func:`grid_shape`), one panel each (the paper's
+    Fig. 10 per method), with one legend below them all.
+
+    ``panels``: ``[(params, traj, panel title), ...]``, all on scenarios of the same number
+    of AUVs (the legend's colours)."""
     n = len(panels)
-    fig, axes = plt.subplots(1, n, figsize=(4.3 * n + 2.2, 4.9), squeeze=False)
-    for k, (ax, (params, traj, sub)) in enumerate(zip(axes[0], panels)):
-        draw_trajectory(ax, params, traj, sub, grid, legend=k == n - 1)
+    rows, cols = grid_shape(n)
+    legend_in = 1.0  # inches below the panels for the legend
+    height = 4.9 * rows + legend_in + (0.5 if title else 0.0)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, height), squeeze=False)
+    relabels = []
+    for k, ax in enumerate(axes.ravel()):
+        if k >= n:
+            ax.set_axis_off()  # an empty cell of the last row
+            continue
+        params, traj, sub = panels[k]
+        relabels.append(draw_trajectory(ax, params, traj, sub, grid, legend=False))
+    params = panels[0][0]
+    handles = legend_handles(int(params.num_auvs), is_time_varying(params))
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=8,
+               frameon=False)
     if title:
-        fig.suptitle(textwrap.fill(title, 40 * n + 20), fontsize=10)
-    fig.tight_layout()
+        fig.suptitle(textwrap.fill(title, 40 * cols + 20), fontsize=10)
+    fig.tight_layout(rect=(0.0, legend_in / height, 1.0, 1.0))
+    for relabel in relabels:
+        relabel()  # for the panels' size after the layout
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
