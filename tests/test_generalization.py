@@ -108,6 +108,19 @@ TINY = ["--episodes", "8", "--envs", "4", "--seeds", "2", "--heldout", "12", "--
         "--set", "batch_size=16", "--set", "eval_every=8", "--set", "hidden=16"]
 
 
+def test_the_sd_over_one_seed_is_null_not_zero():
+    """``summarise``'s ``seed_sd`` of one seed (an allocator, a one-seed learner) is
+    undefined: ``None`` (JSON ``null``), as :func:`summarize` gives for one sample; two seeds
+    give a number."""
+    from apaa_jax.reports.generalize import summarise
+
+    one = summarise([{"tcr": np.array([1.0, 3.0])}])["tcr"]
+    assert one["seed_sd"] is None and '"seed_sd": null' in json.dumps(one)
+    assert one["n"] == 2 and one["sd"] == pytest.approx(np.sqrt(2.0))  # over the 2 scenarios
+    two = summarise([{"tcr": np.array([1.0, 3.0])}, {"tcr": np.array([3.0, 5.0])}])["tcr"]
+    assert two["seed_sd"] == pytest.approx(1.0)
+
+
 def test_generalize_writes_every_file_and_resumes(tmp_path, capsys, compile_cache):
     out = tmp_path / "g"
     assert main(["generalize", "--out", str(out), "--algos", "apaa", "--sizes", "3x5",

@@ -53,8 +53,10 @@ def summarise(per_seed: list[dict], first: int = 0, bounds: dict | None = None) 
     """Per metric: the mean over scenarios of the seed-averaged value of each scenario, with
     an interval over scenarios (over seeds where there is one scenario) inside what is
     possible (:func:`apaa_jax.analysis.intervals.summarize`: ``mean``, ``sd``, ``n``, ``lo``,
-    ``hi``, ``method``); ``seed_sd``: the sd over seeds of each seed's mean; ``first_k``: TCR
-    and task reward averaged over the first ``first`` scenarios (those the planner solved)."""
+    ``hi``, ``method``); ``seed_sd``: the sd over seeds of each seed's mean (``None``, JSON
+    ``null``, for one seed, e.g. a deterministic allocator: the sd of one sample is undefined,
+    not 0); ``first_k``: TCR and task reward averaged over the first ``first`` scenarios
+    (those the planner solved)."""
     out = {}
     bounds = bounds or {}
     if first:
@@ -68,7 +70,7 @@ def summarise(per_seed: list[dict], first: int = 0, bounds: dict | None = None) 
         stat = summarize(samples, *bounds.get(k, (-np.inf, np.inf)))
         stat["mean"] = float(by_scenario.mean())
         out[k] = {**stat, "over": over,
-                  "seed_sd": float(x.mean(axis=1).std()) if x.shape[0] > 1 else 0.0}
+                  "seed_sd": float(x.mean(axis=1).std()) if x.shape[0] > 1 else None}
     return out
 
 
