@@ -546,6 +546,41 @@ def test_fig10_has_a_panel_per_method(runs):
     assert (runs["compare"] / "fig10_trajectories.png").stat().st_size > 0
 
 
+@pytest.mark.parametrize("argv", [
+    ["rollout", "--scenario", "paper"],
+    ["evaluate", "--scenarios", "2"],
+    ["compare", "--scenario", "paper", "--algos", "ddqn", "--episodes", "10", "--seeds", "1",
+     "--plan-width", "0"],
+    ["generalize", "--algos", "ddqn", "--sizes", "3x5", "--episodes", "10", "--seeds", "1",
+     "--plan-width", "0", "--heldout", "2"],
+])
+def test_a_run_of_another_size_is_refused_before_anything_is_created(runs, tmp_path, capsys,
+                                                                       argv):
+    """A paper-network run plays its own size only: ``--policy run:DIR`` of the 2x2 tiny run
+    on 3x5 scenarios is refused before ``--out`` exists (rollout and evaluate made it, then
+    failed while playing; compare and generalize trained every learner first)."""
+    out = tmp_path / "x" / ("e.json" if argv[0] == "evaluate" else "run")
+    spec = f"run:{runs['train']}"
+    quiet = [] if argv[0] == "rollout" else ["--no-progress"]  # rollout shows no progress
+    assert main([*argv, "--policy", spec, "--out", str(out), *quiet]) == 2
+    err = capsys.readouterr().err
+    assert f"--policy {spec}: " in err and "on 2x2 scenarios and cannot play 3x5" in err, err
+    assert not (tmp_path / "x").exists()
+
+
+def test_evaluate_takes_no_progress(tmp_path, capsys):
+    """``evaluate`` shows a progress line per policy on stderr, which ``--no-progress`` turns
+    off as on every command with one; the results are the same."""
+    argv = ["evaluate", "--policy", "greedy", "--scenarios", "2", "--auvs", "2", "--targets",
+            "2"]
+    assert main([*argv, "--out", str(tmp_path / "a.json")]) == 0
+    assert "greedy: 2/2 scenarios" in capsys.readouterr().err
+    assert main([*argv, "--no-progress", "--out", str(tmp_path / "b.json")]) == 0
+    assert "scenarios," not in capsys.readouterr().err
+    a, b = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
+    assert a["policies"] == b["policies"] and a["ci95"] == b["ci95"]
+
+
 def test_resume_from_out_alone_and_its_refusals(runs, tmp_path, capsys):
     run = tmp_path / "run"
     shutil.copytree(runs["train"], run)

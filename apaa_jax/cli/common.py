@@ -38,12 +38,17 @@ def prepare_out_dir(path, overwrite: bool) -> Path:
     return path
 
 
-def check_new_file(path, overwrite: bool) -> Path:
-    """Refuse to replace an existing file unless ``overwrite``; create its parent directory."""
+def check_new_file(path, overwrite: bool, create: bool = True) -> Path:
+    """Refuse to replace an existing file unless ``overwrite``; create its parent directory
+    (``create=False``: only check, for a command whose inputs can still fail after this;
+    it creates the folder when it writes)."""
     path = Path(path)
     if path.exists() and not overwrite:
         raise UsageError(f"'{path}' exists; pass --overwrite to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.exists() and path.is_dir():
+        raise UsageError(f"'{path}' is a directory; name a file")
+    if create:
+        path.parent.mkdir(parents=True, exist_ok=True)
     return path
 
 
@@ -58,18 +63,24 @@ def read_json(path, what: str):
         raise UsageError(f"{what} file '{path}' is not valid JSON: {err}") from None
 
 
-def policies_from_specs(specs, search_budget: int | None = None) -> dict:
+def policies_from_specs(specs, search_budget: int | None = None, sizes=()) -> dict:
     """Each ``--policy`` spec resolved to its policy (spec -> policy), before the command
-    creates or replaces anything: a name outside the table, or a ``run:DIR`` that cannot be
-    read, is a usage error that names the allowed values and leaves ``--out`` untouched."""
+    creates or replaces anything: a name outside the table, a ``run:DIR`` that cannot be
+    read, or one trained on another size than one of ``sizes`` (``[(AUVs, targets), ...]``,
+    the scenarios the command will play) is a usage error that names the allowed values and
+    leaves ``--out`` untouched."""
     from apaa_jax.named_policies import policy_from_spec
+    from apaa_jax.training.runs import check_policy_size
 
     policies = {}
     for spec in specs or []:
         try:
             policies[spec] = policy_from_spec(spec, search_budget=search_budget)
+            for n_u, n_m in sizes:
+                check_policy_size(policies[spec], n_u, n_m)
         except (ValueError, RuntimeError) as err:
-            raise UsageError(str(err)) from None
+            raise UsageError(f"--policy {spec}: {err}" if spec.startswith("run:")
+                             else str(err)) from None
     return policies
 
 

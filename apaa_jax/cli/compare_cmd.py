@@ -68,7 +68,9 @@ def run_compare(args) -> dict:
     for a in algos:  # every conflict is refused before anything is written
         config_for(a, args, OWNED)
     params = scenario_from_args(args)
-    policies_from_specs(getattr(args, "policy", None))  # a bad --policy too, not after training
+    # A bad --policy too (a run of another size included), not after training.
+    policies_from_specs(getattr(args, "policy", None),
+                        sizes=[(params.num_auvs, params.num_targets)])
     out = Path(args.out)
     prepare(out, _settings(args), args.overwrite)
     results = train_all(algos, args, params, out, args.scenario, OWNED)

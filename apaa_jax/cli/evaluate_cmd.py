@@ -44,9 +44,12 @@ def run_evaluate(args) -> dict:
     specs = args.policy or ["learned", "coalition", "greedy", "random-macro", "random"]
     if len(set(specs)) != len(specs):
         raise UsageError(f"--policy names a policy twice: {specs}")
-    policies = policies_from_specs(specs, args.search_budget)
     batch, label = scenarios_from_args(args)
-    out = check_new_file(args.out, args.overwrite)  # after every check: it creates the folder
+    size = (batch.scenario.auv_pos.shape[-2], batch.scenario.target_pos.shape[-2])
+    policies = policies_from_specs(specs, args.search_budget, [size])
+    # Checked now, created only when it is written: a policy can still be refused while it
+    # plays (a run of another size), and a refused command leaves no folder behind.
+    out = check_new_file(args.out, args.overwrite, create=False)
     result = {"policies": {}, "ci95": {}, "settings": {
         "scenarios": label, "policies": specs, "scenario_seed": args.scenario_seed,
         "auvs": args.auvs, "targets": args.targets, "scenario": args.scenario,
@@ -59,15 +62,18 @@ def run_evaluate(args) -> dict:
             print(f"\r  {spec}: {done}/{total} scenarios, {time.perf_counter() - t0:.0f} s",
                   end="", file=sys.stderr, flush=True)
 
+        shown = not args.no_progress  # the per-policy progress line on stderr
         try:
-            per = evaluate_policy(policy, batch, progress=progress)
+            per = evaluate_policy(policy, batch, progress=progress if shown else None)
         except ValueError as err:
             raise UsageError(f"--policy {spec}: {err}") from None
-        print(file=sys.stderr)
+        if shown:
+            print(file=sys.stderr)
         # Compile included: what a user waits for, per policy.
         result["wall_s"][spec] = time.perf_counter() - t0
         means, cis = summarize_evaluation(per, batch)
         result["policies"][spec], result["ci95"][spec] = means, cis
+    out.parent.mkdir(parents=True, exist_ok=True)
     write_json(out, result)
     print(render_table(result))
     print(f"wrote {out}")

@@ -151,7 +151,8 @@ def run_generalize(args) -> dict:
     sizes = [parse_size(s) for s in args.sizes]
     for a in algos:  # a bad or conflicting option fails here, before anything is written
         config_for(a, args, OWNED, random_scenarios=True)
-    policies_from_specs(getattr(args, "policy", None))  # a bad --policy too, not after training
+    # A bad --policy too (a run that cannot play every size included), not after training.
+    policies_from_specs(getattr(args, "policy", None), sizes=sizes)
     out = Path(args.out)
     prepare(out, _settings(args), args.overwrite)
     per_size = [_size_results(args, n_u, n_m, out / f"{n_u}x{n_m}") for n_u, n_m in sizes]

@@ -29,7 +29,9 @@ def _print_metrics(m: dict) -> None:
 
 def run_rollout(args) -> dict:
     params = scenario_from_args(args)
-    policy = policies_from_specs([args.policy], args.search_budget)[args.policy]  # before --out
+    size = (params.num_auvs, params.num_targets)
+    policy = policies_from_specs([args.policy], args.search_budget, [size])[args.policy]
+    # (checked before --out exists: a refused policy leaves nothing behind)
     out = prepare_out_dir(args.out or default_run_dir("rollout"), args.overwrite)
     # params traced, not baked in as constants (`play`): XLA would fold them differently from
     # `replay`'s program and the replayed steps could differ by an ulp.

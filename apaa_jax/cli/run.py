@@ -84,7 +84,8 @@ COMPUTES = ("train", "compare", "generalize", "study", "plan", "sweep", "eval", 
             "evaluate", "rollout", "replay", "orderings")
 """Commands that compute with JAX, which ``--numerics`` applies to."""
 
-SHOWS_PROGRESS = ("train", "compare", "generalize", "study", "plan", "sweep", "eval", "reproduce")
+SHOWS_PROGRESS = ("train", "compare", "generalize", "study", "plan", "sweep", "eval", "reproduce",
+                  "evaluate")
 """Commands with a progress bar or line, which ``--no-progress`` turns off."""
 
 

@@ -103,17 +103,31 @@ def load_run(run_dir) -> RunResult:
 
 
 def _sized(policy, num_auvs: int, num_targets: int, where: str):
-    """``policy`` that refuses scenarios of another size than the one it was trained on."""
+    """``policy`` that refuses scenarios of another size than the one it was trained on (as
+    it is traced); :func:`check_policy_size` asks it the same before anything runs."""
 
-    def checked(key, state, params):
-        n_u, n_m = state.auv_pos.shape[0], state.target_pos.shape[0]
+    def refuse(n_u: int, n_m: int) -> None:
         if (n_u, n_m) != (num_auvs, num_targets):
             raise ValueError(f"{where} was trained with network=mlp on {num_auvs}x{num_targets} "
                              f"scenarios and cannot play {n_u}x{n_m}; evaluate it at its size or "
                              "train a network=attention generalist")
+
+    def checked(key, state, params):
+        refuse(state.auv_pos.shape[0], state.target_pos.shape[0])
         return policy(key, state, params)
 
+    checked.refuse_size = refuse
     return checked
+
+
+def check_policy_size(policy, num_auvs: int, num_targets: int) -> None:
+    """Raise the ``ValueError`` that ``policy`` would raise on a ``num_auvs x num_targets``
+    scenario (a paper-network run plays its own size only), without playing it: a command
+    checks its ``--policy`` before it writes or trains anything. Any other policy plays every
+    size: nothing to check."""
+    refuse = getattr(policy, "refuse_size", None)
+    if refuse is not None:
+        refuse(num_auvs, num_targets)
 
 
 def result_policy(result: RunResult, seed: int = 0, amended: bool = True):
