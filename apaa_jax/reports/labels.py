@@ -42,8 +42,8 @@ def place_labels(anchors, sizes, xlim, ylim, *, gap: float, marker: float = 0.0,
     rings, the inside spot with the least overlap is taken.
 
     Returns ``[{"center": (x, y), "box": (x0, y0, x1, y1), "moved": bool}, ...]``, one per
-    label, in order; ``moved``: the box is past the first ring, so a leader line should join
-    it to its anchor.
+    label, in order; ``moved``: the box is past the first ring (or was shifted inside the
+    limits by more than its height), so a leader line should join it to its anchor.
     """
     anchors = np.asarray(anchors, float).reshape(-1, 2)
     sizes = np.asarray(sizes, float).reshape(-1, 2)
@@ -57,17 +57,18 @@ def place_labels(anchors, sizes, xlim, ylim, *, gap: float, marker: float = 0.0,
         for r in range(RINGS):
             dist = gap + r * ring
             for dx, dy in DIRECTIONS:
-                cx = ax_ + dx * (dist + w / 2)
-                cy = ay + dy * (dist + h / 2)
+                free_x = ax_ + dx * (dist + w / 2)
+                free_y = ay + dy * (dist + h / 2)
                 # Kept inside the axes by a shift along the edge it would cross.
-                cx = float(np.clip(cx, xlim[0] + w / 2, xlim[1] - w / 2))
-                cy = float(np.clip(cy, ylim[0] + h / 2, ylim[1] - h / 2))
+                cx = float(np.clip(free_x, xlim[0] + w / 2, xlim[1] - w / 2))
+                cy = float(np.clip(free_y, ylim[0] + h / 2, ylim[1] - h / 2))
+                shifted = np.hypot(cx - free_x, cy - free_y) > h
                 box = (cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2)
                 cost = sum(_overlap(box, b) for b in placed)
                 cost += sum(_overlap(box, (px - marker, py - marker, px + marker, py + marker))
                             for px, py in anchors)
                 if cost < best_cost:
-                    best, best_cost = (box, (cx, cy), r > 0), cost
+                    best, best_cost = (box, (cx, cy), r > 0 or bool(shifted)), cost
                 if cost == 0.0:
                     break
             if best_cost == 0.0:

@@ -54,6 +54,8 @@ SALVAGE_MARKER_PT = 7.0
 """Radius [pt] around each salvage star that no label covers."""
 SALVAGE_GAP_PT = 8.0
 """Distance [pt] from a salvage to its label's box."""
+MARKER_PT = 4.5
+"""Radius [pt] around each start, end and target marker that no salvage label covers."""
 
 
 def legend_handles(num_auvs: int, time_varying: bool = False,
@@ -79,11 +81,12 @@ def legend_handles(num_auvs: int, time_varying: bool = False,
     return out
 
 
-def _label_salvages(ax, events: list):
+def _label_salvages(ax, events: list, markers=()):
     """The salvage labels of ``events`` on ``ax``, one per salvage (its AUVs joined by
     ``+``), placed by :func:`~apaa_jax.reports.labels.place_labels` so that none overlaps
-    another or a salvage star and all stay inside the axes; a label moved away from its
-    salvage gets a thin leader line. Returns a function that places them again for the axes'
+    another, a salvage star, a marker of ``markers`` (``[(x, y), ...]``: starts, ends,
+    targets) or other text, and all stay inside the axes; a label moved away from its
+    salvage gets a thin leader line, and each sits on a pale box over the paths. Returns a function that places them again for the axes'
     current size (after the figure's layout changed it): the placement is in data units,
     measured from the drawn text."""
     texts: list = []
@@ -106,9 +109,10 @@ def _label_salvages(ax, events: list):
         per_px = max((x1 - x0) / box.width, (y1 - y0) / box.height)  # data units per pixel
         pt = fig.dpi / 72.0  # pixels per point
         labels = ["+".join(f"U{i + 1}" for i in (ev["auvs"] or [0])) for ev in events]
-        # Other text in the axes (the target names) is kept clear too.
+        # Other text in the axes (the target names) and the markers are kept clear too.
         to_data = ax.transData.inverted()
-        avoid = []
+        r = MARKER_PT * pt * per_px
+        avoid = [(x - r, y - r, x + r, y + r) for x, y in markers]
         if renderer is not None:
             for other in ax.texts:
                 (bx0, by0), (bx1, by1) = to_data.transform(
@@ -132,7 +136,9 @@ def _label_salvages(ax, events: list):
                          shrinkB=SALVAGE_MARKER_PT) if spot["moved"] else None)
             texts.append(ax.annotate(text, tuple(ev["pos"]), xytext=spot["center"],
                                      textcoords="data", ha="center", va="center",
-                                     fontsize=SALVAGE_FONT, arrowprops=line, zorder=6))
+                                     fontsize=SALVAGE_FONT, arrowprops=line, zorder=6,
+                                     bbox=dict(boxstyle="square,pad=0.05", fc="white",
+                                               ec="none", alpha=0.75)))
 
     place()
     return place
@@ -200,7 +206,8 @@ def draw_trajectory(ax, params, traj: dict, title: str | None = None, grid: int 
     title = title or (f"salvaged {m['salvaged']}/{tgt.shape[1]}, task reward "
                       f"{m['task_reward']:.1f}, TCR {m['tcr']:.1f}, t = {m['time']:.0f} s")
     ax.set_title("\n".join(textwrap.fill(line, 72) for line in title.split("\n")), fontsize=8)
-    return _label_salvages(ax, events)
+    markers = [*auv[0], *auv[-1], *tgt[0]]
+    return _label_salvages(ax, events, [(float(x), float(y)) for x, y in markers])
 
 
 def plot_trajectory(params, traj: dict, path, title: str | None = None, grid: int = 21,
