@@ -221,8 +221,11 @@ def test_salvage_labels_at_one_spot_on_the_edge_neither_overlap_nor_leave_the_ax
     spots = place_labels(anchors, sizes, xlim, ylim, gap=0.3, marker=0.25)
     _assert_placed(spots, anchors, sizes, xlim, ylim, 0.25)
     # The first label goes where labels went before (below right of its salvage), here
-    # lifted inside the axes; every label stays near its own salvage.
-    assert spots[0]["center"][0] > 5.0 and not spots[0]["moved"]
+    # lifted inside the axes, which earns it a leader line; every label stays near its own
+    # salvage, and the one beside 'U1+U3' needs no line.
+    assert spots[0]["center"][0] > 5.0 and spots[0]["moved"]
+    assert spots[0]["box"][1] == pytest.approx(-0.2)
+    assert not spots[3]["moved"]
     for sp, (x, y) in zip(spots, anchors):
         assert np.hypot(sp["center"][0] - x, sp["center"][1] - y) < 1.5
 
