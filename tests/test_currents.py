@@ -566,6 +566,91 @@ def test_every_bad_current_is_a_scenario_error(files, bad_files, case):
     assert message in str(err.value), str(err.value)
 
 
+# The whole message of each bad current: the field it names and the rule, word for word (a
+# fragment would let a message naming the wrong field, or saying less, pass).
+BAD_MESSAGES = {
+    'missing variable':
+        "scenario field 'current.u' names variable 'uo', which the file does not hold (variables: u, v)",
+    'no default names':
+        "scenario field 'current.u' is not given and the file holds none of the pairs uo/vo, water_u/water_v, u/v (variables: east, north); name them with 'u' and 'v'",
+    'u without v':
+        "scenario field 'current.v' is missing: give both 'u' and 'v' or neither",
+    'non-monotonic':
+        "scenario field 'current.path' names a file whose coordinate 'x' is not monotonic (it must strictly increase or strictly decrease)",
+    'not covering':
+        "scenario field 'current.path' names a grid that does not cover the region: 'x' spans x in [-0.5, 5.5] m, the region is [0, 10] m",
+    'mismatched shapes':
+        "scenario field 'current.v' has dimensions ('time', 'y', 'x') and shape (1, 7, 7), but u ('u') has ('y', 'x') and (7, 7): they must match",
+    'unknown dimension':
+        "scenario field 'current.u' variable 'u' has dimension 'band', which is none of x/y (metres), lon/lat (degrees), time or depth (recognised names: x, y, lon, longitude, lat, latitude, time, t, depth, lev, level, z, deptht)",
+    'metres and degrees':
+        "scenario field 'current.u' variable 'u' must have dimensions x and y (metres) or lon and lat (degrees), got ('lat', 'x')",
+    'units':
+        "scenario field 'current.u' variable 'u' has units 'knots'; understood: m/s, m s-1, m.s-1, m s^-1, m s**-1, m/sec, meter/second, meters/second, meter second-1, meters second-1, m sec-1, cm/s, cm s-1, cm.s-1",
+    'time not increasing':
+        "scenario field 'current.path' names a file whose time axis 'time' does not strictly increase",
+    'start outside time':
+        "scenario field 'current.path' puts the episode start outside the file's time axis: time 0 is -100 s after its first frame and the axis spans 100 s",
+    'dates without start':
+        'scenario field \'current.start\' is missing: the file\'s time axis holds dates, so give the date and time of the episode start, e.g. "2024-01-01T00:00:00"',
+    'bad start':
+        'scenario field \'current.start\' must be an ISO date-time string such as "2024-01-01T00:00:00", got \'yesterday\'',
+    'start for seconds':
+        "scenario field 'current.start' is only for a time axis of dates; this file's time axis is in seconds from the episode start",
+    'start without time':
+        "scenario field 'current.start' is given but the file has no time axis",
+    'depth index range':
+        "scenario field 'current.depth_index' must be in 0..1 (the file has 2 depth levels), got 2",
+    'depth index type':
+        "scenario field 'current.depth_index' must be an integer >= 0, got True",
+    'depth without axis':
+        "scenario field 'current.depth_index' is given but variable 'u' has no depth dimension",
+    'lonlat without origin':
+        "scenario field 'current.origin' is missing: the grid is in lon/lat degrees, so give the [lon0, lat0] of the region's corner (0, 0)",
+    'origin for metres':
+        "scenario field 'current.origin' is only for lon/lat grids; this file's grid is in metres (x, y)",
+    'origin at pole':
+        "scenario field 'current.origin' latitude must be in (-90, 90), got 95",
+    'origin shape':
+        "scenario field 'current.origin' must be a list of 2 numbers [lon0, lat0] in degrees, got [10]",
+    'grid path type':
+        "scenario field 'current.path' must be the path of a NetCDF file, got 3",
+    'grid unknown key':
+        "scenario field 'current.scale' is not a parameter of the 'grid' model (allowed: depth_index, model, origin, path, start, u, v)",
+    'bad model':
+        "scenario field 'current.model' must be one of ['vortex', 'paper', 'double_gyre', 'moving_eddies', 'grid'], got 'hurricane'",
+    'no model':
+        "scenario field 'current.model' must be one of ['vortex', 'paper', 'double_gyre', 'moving_eddies', 'grid'], got None",
+    'not an object':
+        "scenario field 'current' must be an object, got 'grid'",
+    'gyre scale':
+        "scenario field 'current.scale' must be > 0, got -1.0",
+    'gyre epsilon':
+        "scenario field 'current.epsilon' must be >= 0, got -0.1",
+    'gyre A type':
+        "scenario field 'current.A' must be a finite number, got 'big'",
+    'gyre A nan':
+        "scenario field 'current.A' must be a finite number, got nan",
+    'gyre unknown key':
+        "scenario field 'current.B' is not a parameter of the 'double_gyre' model (allowed: A, epsilon, model, omega, scale)",
+    'eddies no velocity':
+        "scenario field 'current.velocity' is missing (give [vx, vy] for every eddy, or one per eddy)",
+    'eddies count':
+        "scenario field 'current.velocity' must list one [vx, vy] per eddy (4), got 1",
+    'eddies element':
+        "scenario field 'current.velocity[1]' must be a finite number, got 'x'",
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_MESSAGES))
+def test_every_bad_current_names_its_field_and_rule_in_full(files, bad_files, case):
+    current, _ = _bad(files, bad_files)[case]
+    with pytest.raises(ScenarioError) as err:
+        params_from_dict(paper_dict(**current) if isinstance(current, dict)
+                         else dict(paper_dict(), current=current))
+    assert str(err.value) == BAD_MESSAGES[case]
+
+
 def test_current_model_conflict_and_unsteady_current_model_name():
     d = dict(paper_dict(model="double_gyre"), current_model="paper")
     with pytest.raises(ScenarioError, match="'current_model' is 'paper' but 'current.model'"):
@@ -650,3 +735,33 @@ def test_apaa_trains_a_few_iterations_on_a_gridded_scenario(files):
                          rs0.agent.dqn.params, rs.agent.dqn.params)
     assert any(jax.tree.leaves(moved)) and int(rs.agent.dqn.updates) > 0  # the Q-net learned
     assert int(rs.agent.amend.changes) > 0  # episodes entered the task sequence matrix
+
+
+def test_every_double_gyre_parameter_is_read_from_its_key():
+    from apaa_jax.env.current_io import parse_current
+
+    model, gyre = parse_current({"model": "double_gyre", "A": 0.2, "epsilon": 0.3,
+                                 "omega": 0.05, "scale": 4.0}, region=10.0, num_eddies=4)
+    assert model == "double_gyre"
+    np.testing.assert_allclose([gyre.amplitude, gyre.epsilon, gyre.omega, gyre.scale],
+                               [0.2, 0.3, 0.05, 4.0], rtol=1e-6)
+
+
+def test_origin_latitude_is_open_at_the_poles_and_finite(files, bad_files):
+    g = {"model": "grid", "path": bad_files["lonlat"]}
+    for origin in ([10.0, 90.5], [10.0, 90.0], [10.0, -90.0]):
+        with pytest.raises(ScenarioError, match=r"'current.origin' latitude must be in \(-90, "
+                                                r"90\)"):
+            params_from_dict(paper_dict(**g, origin=origin))
+    with pytest.raises(ScenarioError, match="'current.origin' must be a list of 2 numbers"):
+        params_from_dict(paper_dict(**g, origin=[10.0, float("nan")]))
+
+
+def test_a_start_between_later_frames_is_inside_the_time_axis(files, bad_files, tmp_path):
+    """Three frames at 0, 50 and 100 s; a start 70 s in puts time 0 between the second and
+    the last frame: inside the axis (t = -70, -20, 30 s)."""
+    path = make_file(tmp_path, "three.nc", "--field", "eddies", "--resolution", "2.0",
+                     "--frames", "--frame-dt", "50", "--duration", "100",
+                     "--start", "2024-03-01T12:00:00")
+    p = params_from_dict(paper_dict(model="grid", path=path, start="2024-03-01T12:01:10"))
+    np.testing.assert_allclose(np.asarray(p.current.t), [-70.0, -20.0, 30.0])
