@@ -273,11 +273,23 @@ def test_reproducibility_first_difference_by_hand():
                                                                         "metrics.csv")
 
 
-def test_bench_reproducibility_runs_a_cell(tmp_path, capsys):
+def test_bench_reproducibility_runs_a_cell(tmp_path, capsys, monkeypatch):
     """Two tiny runs through the command line: seed 1 alone is seed 1 of the two-seed
-    reference, and the JSON names the CPU and the cell's verdict."""
+    reference, and the JSON names the CPU and the cell's verdict. The runs go through the
+    CLI in this process (the cell sets no XLA flag, and the suite's compiled programs are
+    shared); ``test_numerics.py`` runs the CLI in a fresh process."""
+    import time
+
+    from apaa_jax.cli.run import main
     from benchmarks import bench_reproducibility
 
+    def in_process(args, out, flags, base):
+        assert flags == ""
+        start = time.perf_counter()
+        assert main([*args, *base, "--out", str(out), "--no-progress"]) == 0
+        return time.perf_counter() - start
+
+    monkeypatch.setattr(bench_reproducibility, "_cli", in_process)
     out = tmp_path / "repro.json"
     assert bench_reproducibility.main(["--algo", "ddqn", "--episodes", "4", "--cells", "alone",
                                        "--work", str(tmp_path / "work"),
@@ -287,3 +299,12 @@ def test_bench_reproducibility_runs_a_cell(tmp_path, capsys):
     assert res["cells"][0]["verdict"] == "identical" and res["cpu_model"]
     assert "| alone | reference | identical |" in capsys.readouterr().out
     assert {r[0] for r in res["row_digests"]["reference"]["metrics.csv"]} == {0, 1}
+
+
+def test_bench_reproducibility_cli_says_which_run_failed(tmp_path):
+    """A cell's process that fails stops the benchmark with its command and exit status."""
+    from benchmarks.bench_reproducibility import _cli
+
+    with pytest.raises(SystemExit, match=r"--numerics fast .* failed \(2\)"):
+        _cli(["train", "--numerics", "fast"], tmp_path / "x", "--xla_cpu_max_isa=AVX2", [])
+    assert not (tmp_path / "x").exists()
