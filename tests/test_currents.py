@@ -765,3 +765,22 @@ def test_a_start_between_later_frames_is_inside_the_time_axis(files, bad_files, 
                      "--start", "2024-03-01T12:00:00")
     p = params_from_dict(paper_dict(model="grid", path=path, start="2024-03-01T12:01:10"))
     np.testing.assert_allclose(np.asarray(p.current.t), [-70.0, -20.0, 30.0])
+
+
+def test_a_time_axis_of_durations_is_read_in_seconds(tmp_path):
+    """A time coordinate of durations (timedelta64, e.g. units "minutes" with no date) is
+    seconds from the episode start; a ``start`` given with it (only a time axis of dates
+    takes one) is refused with the field and the rule."""
+    x = np.linspace(-1.0, 11.0, 7)
+    one = np.ones((7, 7))
+    path = write(tmp_path / "durations.nc",
+                 {"u": (("time", "y", "x"), np.stack([one] * 3)),
+                  "v": (("time", "y", "x"), np.stack([one] * 3))},
+                 {"time": np.array([0, 90, 180], "timedelta64[s]"), "y": x, "x": x})
+    p = params_from_dict(paper_dict(model="grid", path=path))
+    np.testing.assert_allclose(np.asarray(p.current.t), [0.0, 90.0, 180.0])
+    with pytest.raises(ScenarioError) as err:
+        params_from_dict(paper_dict(model="grid", path=path, start=5))
+    assert str(err.value) == ("scenario field 'current.start' is only for a time axis of "
+                              "dates; this file's time axis is in seconds from the episode "
+                              "start")
