@@ -32,10 +32,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+from apaa_jax.workflows.sweep import SINGLE_THREAD  # noqa: E402  (sweep workers' flags)
 
-# name: (what it changes, how to run it: "train" or "sweep" arguments, extra XLA_FLAGS,
-# the run it is compared with). {n} is the episode count, {h} half of it.
+# name: (what it changes, how to run it: "train" or "sweep" arguments, or "resume", extra
+# XLA_FLAGS, the run it is compared with).
 CELLS = {
     "alone": ("seed 1 trained alone, not beside seed 0",
               ["train", "--seeds", "1", "--set", "seed_offset=1"], "", "reference"),

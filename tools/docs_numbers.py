@@ -202,21 +202,19 @@ class _Parser:
             raise PathError(f"unexpected {self.peek()[1]!r} in {self.expr!r}")
         return v
 
-    def sum(self):
-        v = self.product()
-        while self.peek("+") or self.peek("-"):
+    def _left_assoc(self, operand, ops: str):
+        """``operand (op operand)*`` for the operators in ``ops``, left to right."""
+        v = operand()
+        while any(self.peek(op) for op in ops):
             op = self.take()[1]
-            w = self.product()
-            v = _arith(v, w, op, self.expr)
+            v = _arith(v, operand(), op, self.expr)
         return v
 
+    def sum(self):
+        return self._left_assoc(self.product, "+-")
+
     def product(self):
-        v = self.unary()
-        while self.peek("*") or self.peek("/"):
-            op = self.take()[1]
-            w = self.unary()
-            v = _arith(v, w, op, self.expr)
-        return v
+        return self._left_assoc(self.unary, "*/")
 
     def unary(self):
         if self.peek("-"):

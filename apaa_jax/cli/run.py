@@ -412,16 +412,16 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _resumed_profile(args) -> str | None:
-    """The numerics profile recorded in the output folder a command resumes (its
-    ``config.json`` or ``compare_results.json`` provenance), so that a resumed run goes on
-    computing as it started; ``None`` when there is none."""
+    """The numerics profile recorded in the output folder a command resumes (a ``train`` or
+    ``sweep`` run's ``config.json``, a finished comparison's ``compare_results.json``), so
+    that a resumed run goes on computing as it started; ``None`` when there is none."""
     import json
     from pathlib import Path
 
     out = getattr(args, "out", None)
     if not out or getattr(args, "overwrite", False):
         return None
-    for name in ("config.json", "compare_results.json", "results.json"):
+    for name in ("config.json", "compare_results.json"):
         path = Path(out) / name
         try:
             stored = json.loads(path.read_text())

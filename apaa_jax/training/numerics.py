@@ -14,8 +14,9 @@ A profile fixes those choices by name:
 
 - ``native`` (the default): XLA's own choices for this CPU, the fastest.
 - ``portable``: compile for AVX2 at most, keep fusions out of YNNPACK and XNNPACK, and run
-  XLA's kernels on one thread, so that every x86-64 CPU with AVX2 compiles the same
-  arithmetic. Its numbers differ from ``native`` ones in the last bits, so a result made
+  XLA's kernels on one thread, so that no choice left is one XLA makes by CPU (whether two
+  CPUs then give the same bits is what ``benchmarks/bench_reproducibility.py --against``
+  measures). Its numbers differ from ``native`` ones in the last bits, so a result made
   under one profile is reproduced bit for bit only under the same profile.
 
 XLA reads its flags once, when the first computation starts the backend: a profile must be
@@ -29,14 +30,16 @@ from __future__ import annotations
 import os
 import shlex
 
+SINGLE_THREAD_FLAGS = ("--xla_cpu_multi_thread_eigen=false", "intra_op_parallelism_threads=1")
+"""XLA's kernels on one thread (``sweep``'s workers run so, one per core)."""
+
 PROFILES = {
     "native": (),
     "portable": (
         "--xla_cpu_max_isa=AVX2",
         "--xla_cpu_experimental_ynn_fusion_type=",
         "--xla_cpu_use_xnnpack=false",
-        "--xla_cpu_multi_thread_eigen=false",
-        "intra_op_parallelism_threads=1",
+        *SINGLE_THREAD_FLAGS,
     ),
 }
 """The XLA flags of each profile (appended to ``XLA_FLAGS``)."""

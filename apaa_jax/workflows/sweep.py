@@ -20,8 +20,9 @@ from pathlib import Path
 
 from apaa_jax.progress import Bar
 from apaa_jax.training import interrupt
+from apaa_jax.training.numerics import SINGLE_THREAD_FLAGS
 
-SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+SINGLE_THREAD = " ".join(SINGLE_THREAD_FLAGS)
 
 
 def start_pinned(cmd, env, log, core):
