@@ -65,12 +65,21 @@ def test_commanded_velocity_every_action_by_hand():
 @given(st.lists(st.integers(0, 16), min_size=1, max_size=6),
        st.floats(0.05, 0.95), st.floats(0.1, 5.0))
 def test_commanded_velocity_is_the_table_row_times_the_speed(actions, slow, vmax):
+    # Bit for bit: the velocity is computed from the direction index, not read from the
+    # tables, and must be the same float32 numbers as the table row times the speed.
     a = np.asarray(actions, np.int32)
-    v = np.asarray(commanded_velocity(jnp.asarray(a), jnp.full(a.shape, vmax, jnp.float32),
-                                      jnp.float32(slow)))
+    vm = np.full(a.shape, vmax, np.float32)
+    v = np.asarray(commanded_velocity(jnp.asarray(a), jnp.asarray(vm), jnp.float32(slow)))
     table = np.asarray(act.action_directions())[a]
-    frac = np.where(a == 0, 0.0, np.where(a <= 8, 1.0, slow))
-    np.testing.assert_allclose(v, table * (frac * vmax)[:, None], rtol=2e-6, atol=1e-7)
+    frac = np.asarray(act.action_speed_fractions(np.float32(slow)))[a]
+    np.testing.assert_array_equal(v.view(np.int32), (table * (frac * vm)[:, None]).view(np.int32))
+
+
+def test_commanded_velocity_of_every_action_is_its_table_row_bit_for_bit():
+    a = jnp.arange(17, dtype=jnp.int32)
+    v = np.asarray(commanded_velocity(a, jnp.ones(17, jnp.float32), 0.5))
+    expected = np.asarray(act.action_directions()) * np.asarray(act.action_speed_fractions(0.5))[:, None]
+    np.testing.assert_array_equal(v.view(np.int32), expected.view(np.int32))  # +0.0, never -0.0
 
 
 def test_apply_energy_cost_and_refusal_by_hand():

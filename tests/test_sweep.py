@@ -83,6 +83,31 @@ def test_two_worker_sweep_equals_one_process(tmp_path, one_process, tiny):
     assert json.loads((sweep / "config.json").read_text())["config"]["paper"]["episodes"] == 12
     assert json.loads((sweep / "summary.json").read_text())["episodes"] == 12
     assert sorted({int(r["seed"]) for r in _rows(sweep / "eval.csv")}) == [0, 1, 2, 3]
+    _merged_in_memory_is_what_load_run_reads(sweep)
+
+
+def _merged_in_memory_is_what_load_run_reads(sweep):
+    """The merge hands its reports the result in memory (:func:`merged_result`): the same
+    state and columns that ``load_run`` reads back from the folder."""
+    import jax
+    import numpy as np
+
+    from apaa_jax.training.runs import load_run, program_of, restore_state
+    from apaa_jax.workflows.sweep import merged_result
+
+    stored = json.loads((sweep / "config.json").read_text())
+    program = program_of(stored)
+    logs = {name: _rows(sweep / name) for name in program.logs}
+    computed = restore_state(sweep, stored, computed=True)[1]
+    mine, ref = merged_result(program, stored, computed, logs, sweep), load_run(sweep)
+    assert jax.tree.structure(mine.state) == jax.tree.structure(ref.state)
+    for a, b in zip(jax.tree.leaves(mine.state), jax.tree.leaves(ref.state)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for got, want in ((mine.metrics, ref.metrics), (mine.evaluations, ref.evaluations)):
+        assert list(got) == list(want) and got
+        for c in want:
+            np.testing.assert_array_equal(got[c], want[c])
+    assert mine.config == ref.config and mine.meta == ref.meta and mine.trainer == ref.trainer
 
 
 def test_two_process_distributed_sweep_equals_one_process(tmp_path, one_process, tiny):

@@ -14,10 +14,12 @@ NUM_ACTIONS = 17
 
 STAY = 0
 
-_S = float(np.sqrt(0.5))
+DIAGONAL = float(np.float32(np.sqrt(0.5)))
+"""Each component of a diagonal unit direction, ``sqrt(1/2)`` in float32."""
 # Unit vectors d^1..d^8 of Fig. 2 (x east, y north), clockwise from north.
 DIRECTIONS = np.array(
-    [[0.0, 1.0], [_S, _S], [1.0, 0.0], [_S, -_S], [0.0, -1.0], [-_S, -_S], [-1.0, 0.0], [-_S, _S]],
+    [[0.0, 1.0], [DIAGONAL, DIAGONAL], [1.0, 0.0], [DIAGONAL, -DIAGONAL], [0.0, -1.0],
+     [-DIAGONAL, -DIAGONAL], [-1.0, 0.0], [-DIAGONAL, DIAGONAL]],
     dtype=np.float32,
 )
 DIRECTION_NAMES = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")

@@ -7,17 +7,30 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from apaa_jax.env.actions import action_directions, action_speed_fractions
+from apaa_jax.env.actions import DIAGONAL, STAY
 
 
 def commanded_velocity(actions, vmax, slow_fraction):
-    """Velocity ``v_i`` commanded by each AUV's action (Sec. 4.2): ``(N_u,)`` -> ``(N_u, 2)``."""
-    # A one-hot select instead of indexing the 17-row tables: XLA:CPU gathers are slow, and
-    # a sum of one entry and zeros is exact.
-    onehot = actions[:, None] == jnp.arange(action_directions().shape[0])[None, :]  # (N_u, 17)
-    dirs = jnp.sum(jnp.where(onehot[:, :, None], action_directions()[None], 0.0), axis=1)
-    frac = jnp.sum(jnp.where(onehot, action_speed_fractions(slow_fraction)[None], 0.0), axis=1)
-    return dirs * (frac * vmax)[:, None]
+    """Velocity ``v_i`` commanded by each AUV's action (Sec. 4.2): ``(N_u,)`` -> ``(N_u, 2)``.
+
+    The same numbers as ``action_directions()[a] * action_speed_fractions(slow)[a] * vmax``,
+    bit for bit, computed from the action's direction index instead of read from the tables:
+    XLA:CPU gathers are slow, and a one-hot sum over the 17 rows becomes a small-minor-axis
+    reduction that took a third of the step (docs/performance.md).
+    """
+    k = (actions - 1) % 8  # the direction of actions 1..16, clockwise from north
+    stay = actions == STAY
+    frac = jnp.where(stay, 0.0, jnp.where(actions <= 8, 1.0,
+                                          jnp.asarray(slow_fraction, jnp.float32)))
+    x = jnp.where(stay, 0.0, _east_component(k))
+    y = jnp.where(stay, 0.0, _east_component((k + 2) % 8))  # north is east turned back 90°
+    return jnp.stack([x, y], axis=-1) * (frac * vmax)[:, None]
+
+
+def _east_component(k):
+    """East component of the unit direction ``d^(k+1)`` of Fig. 2 (``DIRECTIONS[k, 0]``)."""
+    mag = jnp.where(k % 2 == 1, jnp.float32(DIAGONAL), jnp.where(k % 4 == 2, 1.0, 0.0))
+    return jnp.where(k > 4, -mag, mag)
 
 
 def apply_energy(velocity, energy, drag, dt):

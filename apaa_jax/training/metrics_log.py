@@ -113,6 +113,11 @@ def read_csv(path, keep=None) -> dict[str, np.ndarray]:
     selects rows as :func:`truncate` does."""
     with Path(path).open(newline="") as f:
         rows = [r for r in csv.DictReader(f) if keep is None or keep(r)]
+    return columns_of(rows)
+
+
+def columns_of(rows: list[dict]) -> dict[str, np.ndarray]:
+    """Columns of CSV rows (``{column: text}`` each) as :func:`read_csv` returns them."""
     if not rows:
         return {}
     return {c: _column(c, [r[c] for r in rows]) for c in rows[0]}

@@ -90,8 +90,9 @@ def split_seeds(num_seeds: int, workers: int, block: int = 1) -> list[tuple[int,
     return shares
 
 
-def merge_csv(parts: list[tuple[Path, int]], out: Path) -> int:
-    """Concatenate worker CSVs, shifting each ``seed`` column by the worker's offset."""
+def merge_csv(parts: list[tuple[Path, int]], out: Path) -> list[dict]:
+    """Concatenate worker CSVs, shifting each ``seed`` column by the worker's offset; returns
+    the merged rows (``{column: text}``, in the file's order)."""
     rows, header = [], None
     for path, offset in parts:
         if not path.exists():
@@ -103,14 +104,14 @@ def merge_csv(parts: list[tuple[Path, int]], out: Path) -> int:
                 r["seed"] = str(int(r["seed"]) + offset)
                 rows.append(r)
     if header is None:
-        return 0
+        return []
     step = "episode" if "episode" in header else "iteration"
     rows.sort(key=lambda r: (int(r["seed"]), int(r[step])))
     with out.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=header)
         w.writeheader()
         w.writerows(rows)
-    return len(rows)
+    return rows
 
 
 def free_port() -> int:
@@ -145,9 +146,10 @@ def launch(cmds, logs, labels) -> tuple[list, list]:
     return procs, files
 
 
-def merge_checkpoints(parts: list[Path], out: Path, program) -> None:
+def merge_checkpoints(parts: list[Path], out: Path, program):
     """One checkpoint in ``out/checkpoints`` holding every worker's final state, seeds in
-    order: the sweep directory then restores like one ``train`` run of all the seeds."""
+    order: the sweep directory then restores like one ``train`` run of all the seeds. Returns
+    that state (every computed seed, as host arrays)."""
     import jax
     import numpy as np
 
@@ -162,6 +164,7 @@ def merge_checkpoints(parts: list[Path], out: Path, program) -> None:
     ck = Checkpointer(out / "checkpoints", keep=program.config.keep_checkpoints)
     ck.save(program.total(), merged)
     ck.close()
+    return merged
 
 
 def check_resume(out: Path, config, params, workers: int, asked_workers: int) -> dict:
@@ -204,15 +207,17 @@ def merge_workers(out: Path, blocks, config, wall: float, scenario_label: str) -
 
     from apaa_jax.reports.files import write_json
     from apaa_jax.reports.training import write_generalist_reports, write_run_reports
-    from apaa_jax.training.runs import load_run, program_of
+    from apaa_jax.training.runs import program_of
 
-    program = program_of(json.loads((out / "config.json").read_text()))
+    stored = json.loads((out / "config.json").read_text())
+    program = program_of(stored)
     generalist = program.trainer == "generalist"
     seeds = sum(n for _, n in blocks)
     parts = [(out / f"worker-{w}", off) for w, (off, _) in enumerate(blocks)]
-    n = [merge_csv([(p / name, off) for p, off in parts], out / name)
-         for name in program.logs][0]  # rows of the main log
-    merge_checkpoints([p for p, _ in parts], out, program)
+    logs = {name: merge_csv([(p / name, off) for p, off in parts], out / name)
+            for name in program.logs}
+    n = len(next(iter(logs.values())))  # rows of the main log
+    computed = merge_checkpoints([p for p, _ in parts], out, program)
     details = [json.loads((p / "summary.json").read_text()) for p, _ in parts]
     length = program.total() * program.per_iteration()  # episodes, or iterations
     compile_s = max(d["compile_s"] for d in details)
@@ -220,7 +225,9 @@ def merge_workers(out: Path, blocks, config, wall: float, scenario_label: str) -
     summary = {unit: length, "iterations": program.total(), "seeds": seeds, "wall_s": wall,
                "compile_s": compile_s,
                f"{unit}_per_s": length * seeds / max(wall - compile_s, 1e-9)}
-    merged = load_run(out)  # the workers' results, as merged into the folder above
+    # The merged result in memory, as load_run would read it back from the files just written
+    # (at 64 seeds the checkpoint is gigabytes: reading it again was a third of the merge).
+    merged = merged_result(program, stored, computed, logs, out)
     if generalist:
         from apaa_jax.training.generalist_loop import write_params
 
@@ -234,6 +241,26 @@ def merge_workers(out: Path, blocks, config, wall: float, scenario_label: str) -
     return {"seeds": seeds, "workers": len(blocks), unit: length,
             "runtime": "processes", "wall_s": wall, "rows": n,
             f"seed_{unit}_per_s": seeds * length / wall, "workers_detail": details}
+
+
+def merged_result(program, stored: dict, computed, logs: dict, out: Path):
+    """The :class:`~apaa_jax.training.result.RunResult` of a merged sweep folder from its
+    merged state and log rows (what :func:`~apaa_jax.training.runs.load_run` reads back)."""
+    import jax
+    import jax.numpy as jnp
+
+    from apaa_jax.training import metrics_log
+    from apaa_jax.training.result import RunResult
+    from apaa_jax.training.seed_blocks import SeedLayout
+
+    layout = SeedLayout.from_dict(stored["layout"])
+    names = list(program.logs)
+    return RunResult(config=program.config, env_params=program.env_params,
+                     state=jax.tree.map(jnp.asarray, layout.select(computed)),
+                     metrics=metrics_log.columns_of(logs[names[0]]),
+                     evaluations=metrics_log.columns_of(logs[names[1]]) if len(names) > 1 else {},
+                     summary={}, train=program.programs()["train"], out_dir=out,
+                     meta=stored.get("meta", {}), trainer=program.trainer)
 
 
 def run_processes(cmds, logs, labels, runs, total: int, progress: bool, desc: str,
