@@ -14,8 +14,8 @@
 3. ``update_floor`` (after): the same program again, so a drift of the machine during the
    sweep shows.
 
-The floor of the sweep is ``S x N x G x`` the floor's time per seed-update (the mean of the two
-measurements, the faster), and ``ratio_to_floor`` is the sweep's wall time over it.
+The floor of the sweep is ``S x N x G x`` the floor's time per seed-update (the faster of
+the two measurements), and ``ratio_to_floor`` is the sweep's wall time over it.
 """
 
 from __future__ import annotations
@@ -35,6 +35,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+
+PHASES = {"launch": "launch and imports, to the workers' start",
+          "compile": "compile (the slower worker)",
+          "training": "training (the slower worker, compile excluded)",
+          "after_workers": "merge of logs and checkpoints, reports, exit"}
+"""The phases of ``phases_s`` in the JSON, and what each holds."""
 
 FLOOR_ROUNDS = 50
 """Rounds of ``G`` updates in one timed call of the update-only program."""
@@ -63,6 +69,25 @@ def floor(seeds: int) -> dict:
     from apaa_jax.training.config import TrainConfig
 
     return bench_update_floor(TrainConfig(num_seeds=seeds), FLOOR_ROUNDS)
+
+
+def pinned_floor(seeds: int) -> dict | None:
+    """:func:`floor` in a child process on one core with XLA on one thread, as each sweep
+    worker runs (``None`` where the core cannot be pinned)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    from apaa_jax.training.numerics import SINGLE_THREAD_FLAGS
+
+    core = min(os.sched_getaffinity(0))
+    env = dict(os.environ, XLA_FLAGS=" ".join([os.environ.get("XLA_FLAGS", ""),
+                                                *SINGLE_THREAD_FLAGS]).strip())
+    paths = [str(ROOT), str(ROOT / "benchmarks")]
+    code = (f"import json, os, sys; os.sched_setaffinity(0, {{{core}}}); sys.path[:0] = {paths!r}; "
+            f"from bench_sweep_floor import floor; print(json.dumps(floor({seeds})))")
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"the pinned floor failed:\n{proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def run_sweep(args, out: Path) -> dict:
@@ -118,6 +143,11 @@ def main(argv=None) -> dict:
     load0 = os.getloadavg()[0]
     before = floor(args.seeds)
     print(f"update floor (before): {before['ms_per_seed_update']:.3f} ms per seed-update", flush=True)
+    share = -(-args.seeds // args.workers)
+    pinned = pinned_floor(share)
+    if pinned is not None:
+        print(f"update floor of one worker's {share} seeds on one core, one thread: "
+              f"{pinned['ms_per_seed_update']:.3f} ms per seed-update", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         print(f"sweep: {args.seeds} seeds x {args.episodes} episodes, {args.workers} workers ...",
               flush=True)
@@ -128,11 +158,13 @@ def main(argv=None) -> dict:
     # The faster of the two: a floor, and the harder ratio to meet.
     ms = min(before["ms_per_seed_update"], after["ms_per_seed_update"])
     floor_s = args.seeds * args.episodes * g * ms / 1e3
+    # What the workers' updates alone take side by side: each runs its share of the seeds on
+    # one core, so the machine's floor for the sweep's layout is one share's updates.
+    parallel_floor_s = (share * args.episodes * g * pinned["ms_per_seed_update"] / 1e3
+                        if pinned is not None else None)
     train_s = max(w["wall_s"] - w["compile_s"] for w in sweep["workers"])
-    phases = {"launch and imports, to the workers' start": sweep["before_workers_s"],
-              "compile (the slower worker)": sweep["compile_s_max_worker"],
-              "training (the slower worker, compile excluded)": train_s,
-              "merge of logs and checkpoints, reports, exit": sweep["after_workers_s"]}
+    phases = {"launch": sweep["before_workers_s"], "compile": sweep["compile_s_max_worker"],
+              "training": train_s, "after_workers": sweep["after_workers_s"]}
     result = {
         "benchmark": "bench_sweep_floor", "code": _commit(), **info,
         "machine": platform.platform(), "load_average_1min_before": load0,
@@ -140,7 +172,10 @@ def main(argv=None) -> dict:
         "seeds": args.seeds, "episodes_per_seed": args.episodes, "workers": args.workers,
         "algo": args.algo, "updates_per_seed_episode": g,
         "update_floor": {"before": before, "after": after, "ms_per_seed_update": ms},
-        "floor_s": floor_s, "sweep": sweep, "phases_s": phases,
+        "floor_s": floor_s, "sweep": sweep, "pinned_floor": pinned,
+        "parallel_floor_s": parallel_floor_s,
+        "ratio_to_parallel_floor": (sweep["wall_s"] / parallel_floor_s
+                                    if parallel_floor_s else None), "phases_s": phases,
         "wall_min": sweep["wall_s"] / 60, "ratio_to_floor": sweep["wall_s"] / floor_s,
         "train_ratio_to_floor": train_s / floor_s,
         "seed_episodes_per_s": args.seeds * args.episodes / sweep["wall_s"],
@@ -150,9 +185,14 @@ def main(argv=None) -> dict:
     }
     print(f"\n{'phase':<64} {'s':>8} {'x floor':>8}")
     for name, s in phases.items():
-        print(f"{name:<64} {s:>8.1f} {s / floor_s:>8.2f}")
+        print(f"{PHASES[name]:<64} {s:>8.1f} {s / floor_s:>8.2f}")
     print(f"{'end to end':<64} {sweep['wall_s']:>8.1f} {result['ratio_to_floor']:>8.2f}")
     print(f"{'floor: S x N x G x ' + f'{ms:.3f} ms':<64} {floor_s:>8.1f} {1.0:>8.2f}")
+    if parallel_floor_s:
+        label = (f"the same, one worker's share on one core: {share} x N x G x "
+                 f"{pinned['ms_per_seed_update']:.3f} ms")
+        print(f"{label:<64} {parallel_floor_s:>8.1f} {parallel_floor_s / floor_s:>8.2f}")
+        print(f"{'end to end over that':<64} {'':>8} {result['ratio_to_parallel_floor']:>8.2f}")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1))
     print(f"wrote {args.out}")
