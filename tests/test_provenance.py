@@ -25,6 +25,11 @@ def test_provenance_records_versions_flags_and_machine(monkeypatch):
     assert p["xla_flags"] == "--xla_cpu_multi_thread_eigen=false"
     assert p["numerics"] == "custom"  # one of the portable profile's flags, not all
     assert p["jax_config"]["jax_enable_x64"] is False
+    # Flags with a context manager, which jax.config.read refuses (they once read None).
+    assert p["jax_config"]["jax_default_prng_impl"] == "threefry2x32"
+    assert p["jax_config"]["jax_disable_jit"] is False
+    assert p["jax_config"]["jax_threefry_partitionable"] is True
+    assert p["jax_config"]["jax_numpy_dtype_promotion"] == "standard"
     assert "jax_default_matmul_precision" in p["jax_config"]
     # The optimisation tier changes a run's numbers: its actual value, both ways.
     tier = jax.config.read("jax_disable_most_optimizations")

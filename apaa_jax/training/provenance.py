@@ -57,11 +57,17 @@ def jax_config() -> dict:
 
 
 def _flag(name: str):
-    """A ``jax.config`` flag's value, ``None`` if this JAX has no such flag. Read with
-    ``jax.config.read``: attribute access misses flags defined outside ``jax.config``'s own
-    module (``jax_disable_most_optimizations`` is defined by the compiler's)."""
+    """A ``jax.config`` flag's value, ``None`` if this JAX has no such flag. Attribute access
+    first: ``jax.config.read`` refuses the flags that have a context manager
+    (``jax_default_prng_impl``, ``jax_disable_jit``, ...). Then ``read``: attribute access
+    misses flags defined outside ``jax.config``'s own module
+    (``jax_disable_most_optimizations`` is defined by the compiler's)."""
     import jax
 
+    try:
+        return getattr(jax.config, name)
+    except AttributeError:
+        pass
     try:
         return jax.config.read(name)
     except (AttributeError, LookupError):
