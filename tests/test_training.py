@@ -18,6 +18,7 @@ from apaa_jax.cli.run import main
 from apaa_jax.env import EnvParams, make_scenario, save_scenario
 from apaa_jax.play.rollout import rollout
 from apaa_jax.policies import random_policy
+from apaa_jax.training import interrupt
 from apaa_jax.training.checkpoint import CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training, timeline_columns
@@ -47,7 +48,9 @@ PARAMS = tiny_params()
 # G = 1 update per iteration; K = 25 iterations (100 episodes) per compiled call.
 CFG = TrainConfig(episodes=400, num_envs=4, num_seeds=3, seed=0, train_every=1, hidden=32,
                   layers=1, batch_size=32, buffer_size=16000, target_period=20, updates_per_round=1,
-                  eps0=0.8, eps_decay=0.98, lr=3e-3, eval_every=300, iters_per_call=25)
+                  eps0=0.8, eps_decay=0.98, lr=3e-3, eval_every=300, iters_per_call=25,
+                  checkpoint_interval_s=0.0)
+# checkpoint_interval_s = 0: a checkpoint after every chunk, which these tests count and delete.
 QUIET = {"progress": False, "log": lambda *a, **k: None}
 
 
@@ -293,6 +296,39 @@ def test_metrics_csv_holds_the_compiled_runs_numbers(fresh_run, chunked):
     for j, name in enumerate(METRICS):
         want = getattr(chunked["out"]["metrics"], name).reshape(3, 400)
         np.testing.assert_allclose(got[:, :, j], want, rtol=1e-5, atol=1e-4, err_msg=name)
+
+
+def test_sparse_checkpoints_change_no_number_and_still_save_where_a_run_stops(fresh_run,
+                                                                               tmp_path,
+                                                                               monkeypatch):
+    """``checkpoint_interval_s``: with every chunk inside the interval a run saves only at its
+    end, with the same files; stopped by Ctrl-C it saves where it stops, and the resume gives
+    the uninterrupted run's files."""
+    sparse = dataclasses.replace(CFG, checkpoint_interval_s=1e9)
+    whole = tmp_path / "whole"
+    run_training(sparse, PARAMS, whole, **QUIET)
+    assert checkpoint_steps(whole) == [100]
+    for name in ("metrics.csv", "eval.csv"):
+        assert (whole / name).read_text() == (fresh_run[0] / name).read_text(), name
+
+    # Ctrl-C arrives while the first chunk's end is handled (the programs are cached, so no
+    # compile message comes first): the run stops after the next chunk, and saves there.
+    note = interrupt.note
+
+    def ctrl_c_at_first_note(*a, **k):
+        interrupt.request()
+        note(*a, **k)
+
+    monkeypatch.setattr(interrupt, "note", ctrl_c_at_first_note)
+    cut = tmp_path / "cut"
+    with interrupt.deferred(), pytest.raises(interrupt.Interrupted):
+        run_training(sparse, PARAMS, cut, **QUIET)
+    monkeypatch.setattr(interrupt, "note", note)
+    assert checkpoint_steps(cut) == [50]  # none at 25 (inside the interval), one at the stop
+    run_training(sparse, PARAMS, cut, resume=True, **QUIET)
+    for name in ("metrics.csv", "eval.csv"):
+        assert (cut / name).read_text() == (fresh_run[0] / name).read_text(), name
+    assert checkpoint_steps(cut) == [50, 100]
 
 
 def test_existing_run_dir_is_refused_and_left_untouched(fresh_run):

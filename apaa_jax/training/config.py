@@ -181,6 +181,11 @@ class TrainConfig:
     """``K``: iterations per compiled call; 0 picks ``eval_every / num_envs`` (at least 1)."""
     keep_checkpoints: int = 3
     """Orbax checkpoints kept (the newest ones)."""
+    checkpoint_interval_s: float = 60.0
+    """Least wall-clock seconds between two checkpoints (0: one after every chunk). A run also
+    saves where it ends, at Ctrl-C and at its time limit, so only a crash loses more than this
+    and the chunk in flight. It changes no number: a resume from any checkpoint equals the
+    uninterrupted run."""
     log: str = "none"
     """Extra per-seed logging beside ``metrics.csv``: ``"none"`` or ``"tensorboard"`` (event
     files under ``tensorboard/seed_<s>/``; needs the ``tensorboard`` extra). It never changes
@@ -260,7 +265,7 @@ class TrainConfig:
         for name in ("entropy_clip", "per_eps", "ppo_max_grad_norm", "lr"):
             need(v(name) > 0, name, "> 0")
         for name in ("ppo_ent_coef", "ppo_vf_coef", "l2", "imitation_margin", "reward_task",
-                     "reward_energy", "reward_move", "reward_collision"):
+                     "reward_energy", "reward_move", "reward_collision", "checkpoint_interval_s"):
             need(v(name) >= 0, name, ">= 0")
         need(self.amendment.terms in TERMS, "apaa_terms", f"one of {list(TERMS)}")
         need(0 < self.dqn.eps_decay <= 1, "eps_decay", "in (0, 1]")

@@ -194,7 +194,8 @@ class Program:
             return self._own_programs
         # Which seeds, how many, and what is kept or logged on the host do not enter a block's
         # program: a sweep's runs, and a seed re-run alone, share one entry.
-        same = dataclasses.replace(c, num_seeds=1, seed_offset=0, keep_checkpoints=1, log="none")
+        same = dataclasses.replace(c, num_seeds=1, seed_offset=0, keep_checkpoints=1, log="none",
+                                   checkpoint_interval_s=0.0)
         return _PROGRAMS.get((self.trainer, same, params_key(self.env_params),
                               type(pl).__name__), build)
 
@@ -376,7 +377,7 @@ def _run(p: Program, out: Path, resume, overwrite, progress, log, max_wall_s) ->
         if ck.latest_step() is None:
             ck.save(done, state)
         stop(done)
-    t_start = time.perf_counter()
+    t_start = last_save = time.perf_counter()
     compile_s = 0.0
     seeds = config.num_seeds
 
@@ -452,7 +453,18 @@ def _run(p: Program, out: Path, resume, overwrite, progress, log, max_wall_s) ->
         rows = p.chunk_rows(ctx, state, outs, done, done + k, phase)
         write(rows)
         done += k
-        ck.save(done, state)
+        last = index + 1 == len(todo)
+        past_limit = (max_wall_s is not None and not last
+                      and _agreed(pl, time.perf_counter() - t_start > max_wall_s))
+        interrupted = not last and _agreed(pl, interrupt.requested())
+        # A checkpoint at most every checkpoint_interval_s of wall time, and always where the
+        # run ends or stops: at 32 seeds a save writes the replay pools, about 1 GB, which
+        # cost a sweep worker a seventh of its time when it came after every chunk.
+        due = (last or past_limit or interrupted or config.checkpoint_interval_s <= 0
+               or _agreed(pl, time.perf_counter() - last_save >= config.checkpoint_interval_s))
+        if due:
+            ck.save(done, state)
+            last_save = time.perf_counter()
         if board is not None:
             board.flush()
         timeline.append([done * scale, prev_wall + time.perf_counter() - t_start,
@@ -463,14 +475,12 @@ def _run(p: Program, out: Path, resume, overwrite, progress, log, max_wall_s) ->
                 "timeline": timeline}))
         bar.advance(d * scale, p.bar_fields(outs, rows, k, dt))
         interrupt.note(done * scale, total * scale, unit)
-        last = index + 1 == len(todo)
-        if (max_wall_s is not None and not last
-                and _agreed(pl, time.perf_counter() - t_start > max_wall_s)):
+        if past_limit:
             stopped = "time limit"
             log(f"stopping at {unit} {done * scale} of {total * scale}: past the time limit of "
                 f"{max_wall_s:.0f} s (--resume continues)")
             break
-        if not last and _agreed(pl, interrupt.requested()):
+        if interrupted:
             bar.close()
             stop(done)  # after this chunk's checkpoint
     bar.close()

@@ -7,11 +7,14 @@ alter what was already computed) may change. Every difference is listed at once.
 
 from __future__ import annotations
 
-RESUMABLE = frozenset({"episodes", "keep_checkpoints", "log", "seed_threads"})
+RESUMABLE = frozenset({"episodes", "keep_checkpoints", "checkpoint_interval_s", "log",
+                       "seed_threads"})
 """Fields of the paper-network trainer that a resume may change (``episodes`` extends or
 shortens the run; ``keep_checkpoints`` only prunes old checkpoints; ``log`` only adds or
-stops TensorBoard event files; ``seed_threads`` only decides how many blocks run at once)."""
-RESUMABLE_GENERALIST = frozenset({"learn_iterations", "keep_checkpoints", "log", "seed_threads"})
+stops TensorBoard event files; ``seed_threads`` only decides how many blocks run at once;
+``checkpoint_interval_s`` only decides how often the state is saved)."""
+RESUMABLE_GENERALIST = frozenset({"learn_iterations", "keep_checkpoints",
+                                  "checkpoint_interval_s", "log", "seed_threads"})
 """The same for the generalist trainer (its length is ``learn_iterations``)."""
 
 
