@@ -69,6 +69,41 @@ def test_a_profile_cannot_change_once_jax_has_started(monkeypatch):
     apply_profile("native")  # nothing to change: no error
     monkeypatch.setenv("XLA_FLAGS", PORTABLE)
     apply_profile("portable")  # already so
+    apply_profile("native")  # native never touches the flags, even a portable process's
+    assert os.environ["XLA_FLAGS"] == PORTABLE
+
+
+def test_a_profile_refused_says_why_and_how(monkeypatch):
+    jnp.ones(1).block_until_ready()
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    with pytest.raises(ValueError) as err:
+        apply_profile("portable")
+    assert str(err.value) == (
+        "numerics profile 'portable' must be chosen before JAX starts its backend (XLA reads "
+        "its flags once): pass --numerics to a fresh process or set APAA_NUMERICS=portable")
+
+
+def test_apply_profile_before_jax_starts_sets_xla_flags(monkeypatch):
+    """What a fresh process does (the CLI applies the profile before anything computes):
+    the profile's flags appended to the ones already set, a flag it sets replaced."""
+    from jax._src import xla_bridge
+
+    monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: False)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/tmp/d --xla_cpu_max_isa=SSE4_2")
+    apply_profile("portable")
+    assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/tmp/d " + PORTABLE
+    monkeypatch.delenv("XLA_FLAGS")
+    apply_profile("portable")
+    assert os.environ["XLA_FLAGS"] == PORTABLE
+
+
+def test_flag_values_may_hold_an_equals_sign():
+    # A flag's name ends at its first '=': the rest, '=' included, is its value.
+    assert numerics._flag_names("--xla_dump_to=/tmp/a=b --x") == {"--xla_dump_to": "/tmp/a=b",
+                                                                  "--x": ""}
+    assert profile_flags("portable", "--xla_cpu_max_isa=A=B") == PORTABLE
+    assert profile_flags("portable", None) == PORTABLE
+    assert profile_flags("portable", "") == PORTABLE
 
 
 def _cli(*args, env=None):
