@@ -47,19 +47,12 @@ FLOOR_ROUNDS = 50
 
 
 def cpu() -> dict:
-    """The CPU model and its ISA flags (``/proc/cpuinfo``), and the core count."""
-    model, flags = platform.processor() or "?", []
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() == "model name" and not flags:
-                model = value.strip()
-            if key.strip() == "flags":
-                flags = value.split()
-                break
-    except OSError:
-        pass
-    return {"cpu_model": model, "avx512": any(f.startswith("avx512") for f in flags),
+    """The CPU model and its ISA flags (the project's provenance), and the core count."""
+    from apaa_jax.training.provenance import provenance
+
+    p = provenance()
+    flags = p["cpu_flags"]
+    return {"cpu_model": p["cpu_model"], "avx512": any(f.startswith("avx512") for f in flags),
             "avx2": "avx2" in flags, "cores": os.cpu_count()}
 
 

@@ -52,24 +52,16 @@ def main(argv=None) -> dict:
         wall = time.perf_counter() - t0
         size = sum(f.stat().st_size for f in (Path(tmp) / "run" / "checkpoints").rglob("*")
                    if f.is_file())
+    from apaa_jax.training.provenance import provenance
+
     out = {"benchmark": "checkpoint_cost", "seeds": args.seeds, "episodes": args.episodes,
-           "cpu_model": _cpu(), "wall_s": wall, "saves": len(spent), "save_s": spent,
+           "cpu_model": provenance()["cpu_model"], "wall_s": wall, "saves": len(spent), "save_s": spent,
            "save_s_total": sum(spent), "save_s_mean": sum(spent) / max(len(spent), 1),
            "checkpoint_bytes_on_disk": size}
     print(f"{len(spent)} saves of {args.seeds} seeds: {out['save_s_mean']:.2f} s each, "
           f"{sum(spent):.1f} s of a {wall:.1f} s run")
     Path(args.out).write_text(json.dumps(out, indent=1))
     return out
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "?"
 
 
 if __name__ == "__main__":

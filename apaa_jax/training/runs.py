@@ -87,19 +87,24 @@ def load_run(run_dir) -> RunResult:
     if trainer_of(stored) == "generalist" and "layout" not in stored:
         raise RunDirError(f"'{run}' is a generalist run from before runs recorded their seed "
                           "layout: use it as a policy (--policy run:DIR)")
-    train, state = _restore(program, stored, run)
-
-    def columns(name):
-        return metrics_log.read_csv(run / name) if (run / name).exists() else {}
-
-    names = list(program.logs)
+    _, state = _restore(program, stored, run)
+    logs = {name: metrics_log.read_csv(run / name) for name in program.logs
+            if (run / name).exists()}
     summary_path = run / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    return run_result(program, stored, state, logs, summary, run)
+
+
+def run_result(program, stored: dict, state, logs: dict, summary: dict, out: Path) -> RunResult:
+    """The :class:`~apaa_jax.training.result.RunResult` of a run directory's record
+    (``stored``), its state (the run's seeds) and its logs' columns (``{file name: columns}``;
+    a missing log is empty)."""
+    names = list(program.logs)
     return RunResult(config=program.config, env_params=program.env_params, state=state,
-                     metrics=columns(names[0]),
-                     evaluations=columns(names[1]) if len(names) > 1 else {},
-                     summary=summary, train=train, out_dir=run, meta=stored.get("meta", {}),
-                     trainer=program.trainer)
+                     metrics=logs.get(names[0], {}),
+                     evaluations=logs.get(names[1], {}) if len(names) > 1 else {},
+                     summary=summary, train=program.programs()["train"], out_dir=Path(out),
+                     meta=stored.get("meta", {}), trainer=program.trainer)
 
 
 def _sized(policy, num_auvs: int, num_targets: int, where: str):

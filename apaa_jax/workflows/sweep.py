@@ -44,7 +44,9 @@ def start_pinned(cmd, env, log, core):
 
 def episodes_done(path: Path) -> int:
     """Episodes (the paper trainer) or iterations (the generalist) per seed a run directory
-    has checkpointed (its ``timing.json``)."""
+    has logged (its ``timing.json``). A run stopped by Ctrl-C or at its end has a checkpoint
+    there too; one that crashed may have saved its last checkpoint earlier
+    (``checkpoint_interval_s``)."""
     try:
         timing = json.loads((path / "timing.json").read_text())
     except (OSError, ValueError):
@@ -250,17 +252,13 @@ def merged_result(program, stored: dict, computed, logs: dict, out: Path):
     import jax.numpy as jnp
 
     from apaa_jax.training import metrics_log
-    from apaa_jax.training.result import RunResult
+    from apaa_jax.training.runs import run_result
     from apaa_jax.training.seed_blocks import SeedLayout
 
     layout = SeedLayout.from_dict(stored["layout"])
-    names = list(program.logs)
-    return RunResult(config=program.config, env_params=program.env_params,
-                     state=jax.tree.map(jnp.asarray, layout.select(computed)),
-                     metrics=metrics_log.columns_of(logs[names[0]]),
-                     evaluations=metrics_log.columns_of(logs[names[1]]) if len(names) > 1 else {},
-                     summary={}, train=program.programs()["train"], out_dir=out,
-                     meta=stored.get("meta", {}), trainer=program.trainer)
+    return run_result(program, stored, jax.tree.map(jnp.asarray, layout.select(computed)),
+                      {name: metrics_log.columns_of(rows) for name, rows in logs.items()}, {},
+                      out)
 
 
 def run_processes(cmds, logs, labels, runs, total: int, progress: bool, desc: str,
