@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import warnings
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -506,6 +507,22 @@ def bad_files(files):
                                           "v": (("depth", "y", "x"), np.stack([one] * 2))},
                          {"depth": [0.0, 5.0], "y": x, "x": x})
     out["lonlat"] = _lonlat_file(d, "ll.nc")
+    out["two_times"] = write(d / "two_times.nc", {"u": (("t", "time", "y", "x"), one[None, None]),
+                                                  "v": (("t", "time", "y", "x"), one[None, None])},
+                             {"t": [0.0], "time": [0.0], "y": x, "x": x})
+    out["no_y"] = write(d / "no_y.nc", {"u": (("y", "x"), one), "v": (("y", "x"), one)}, {"x": x})
+    out["nan_x"] = write(d / "nan_x.nc", {"u": (("y", "x"), one), "v": (("y", "x"), one)},
+                         {"y": x, "x": np.where(np.arange(7) == 3, np.nan, x)})
+    out["short_y"] = write(d / "short_y.nc", {"u": (("y", "x"), one), "v": (("y", "x"), one)},
+                           {"y": x / 2, "x": x})
+    out["text_time"] = write(d / "text_time.nc",
+                             {"u": (("time", "y", "x"), np.stack([one] * 2)),
+                              "v": (("time", "y", "x"), np.stack([one] * 2))},
+                             {"time": np.array(["day 1", "day 2"], object), "y": x, "x": x})
+    inf = one.copy()
+    inf[3, 3] = np.inf  # the node (5, 5), inside the region
+    out["inf"] = write(d / "inf.nc", {"u": (("y", "x"), inf), "v": (("y", "x"), one)},
+                       {"y": x, "x": x})
     return out
 
 
@@ -517,8 +534,15 @@ def _bad(files, bad_files):
         "missing variable": (g(path=files["coarse"], u="uo", v="vo"), "names variable 'uo'"),
         "no default names": (g(path=bad_files["names"]), "holds none of the pairs uo/vo"),
         "u without v": (g(path=bad_files["names"], u="east"), "'current.v' is missing"),
+        "v without u": (g(path=bad_files["names"], v="north"), "'current.u' is missing"),
         "non-monotonic": (g(path=bad_files["nonmono"]), "'x' is not monotonic"),
         "not covering": (g(path=bad_files["small"]), "does not cover the region"),
+        "not covering north": (g(path=bad_files["short_y"]), "does not cover the region"),
+        "no coordinate values": (g(path=bad_files["no_y"]), "without coordinate values"),
+        "nan coordinate": (g(path=bad_files["nan_x"]), "holds NaN or infinite values"),
+        "two time dimensions": (g(path=bad_files["two_times"]), "has two time dimensions"),
+        "text time axis": (g(path=bad_files["text_time"]), "time axis has values of type"),
+        "infinite velocity": (g(path=bad_files["inf"]), "'current.u' holds infinite values"),
         "mismatched shapes": (g(path=bad_files["shapes"]), "they must match"),
         "unknown dimension": (g(path=bad_files["dims"]), "has dimension 'band'"),
         "metres and degrees": (g(path=bad_files["mixed"]), "dimensions x and y (metres) or lon"),
@@ -527,6 +551,9 @@ def _bad(files, bad_files):
         "start outside time": (g(path=bad_files["late"]), "outside the file's time axis"),
         "dates without start": (g(path=bad_files["dates"]), "'current.start' is missing"),
         "bad start": (g(path=bad_files["dates"], start="yesterday"), "ISO date-time"),
+        "start not a string": (g(path=bad_files["dates"], start=5), "ISO date-time"),
+        "start after the frames": (g(path=bad_files["dates"], start="2024-01-01T03:00:00"),
+                                   "outside the file's time axis"),
         "start for seconds": (g(path=bad_files["late"], start="2024-01-01"), "only for a time axis of dates"),
         "start without time": (g(path=files["coarse"], start="2024-01-01"), "no time axis"),
         "depth index range": (g(path=bad_files["depth"], depth_index=2), "must be in 0..1"),
@@ -549,12 +576,13 @@ def _bad(files, bad_files):
         "eddies no velocity": ({"model": "moving_eddies"}, "'current.velocity' is missing"),
         "eddies count": ({"model": "moving_eddies", "velocity": [[0, 0]]}, "one [vx, vy] per eddy (4)"),
         "eddies element": ({"model": "moving_eddies", "velocity": [0, "x"]}, "'current.velocity[1]'"),
+        "eddies pair": ({"model": "moving_eddies", "velocity": [1, 2, 3]}, "list of 2 numbers"),
     }
 
 
 BAD_CASES = list(_bad({"coarse": "", "dir": ""}, {k: "" for k in (
     "text", "names", "nonmono", "small", "shapes", "dims", "mixed", "units", "time_back", "late",
-    "dates", "depth", "lonlat")}))
+    "dates", "depth", "lonlat", "two_times", "no_y", "nan_x", "short_y", "text_time", "inf")}))
 
 
 @pytest.mark.parametrize("case", BAD_CASES)
@@ -575,10 +603,24 @@ BAD_MESSAGES = {
         "scenario field 'current.u' is not given and the file holds none of the pairs uo/vo, water_u/water_v, u/v (variables: east, north); name them with 'u' and 'v'",
     'u without v':
         "scenario field 'current.v' is missing: give both 'u' and 'v' or neither",
+    'v without u':
+        "scenario field 'current.u' is missing: give both 'u' and 'v' or neither",
     'non-monotonic':
         "scenario field 'current.path' names a file whose coordinate 'x' is not monotonic (it must strictly increase or strictly decrease)",
     'not covering':
         "scenario field 'current.path' names a grid that does not cover the region: 'x' spans x in [-0.5, 5.5] m, the region is [0, 10] m",
+    'not covering north':
+        "scenario field 'current.path' names a grid that does not cover the region: 'y' spans y in [-0.5, 5.5] m, the region is [0, 10] m",
+    'no coordinate values':
+        "scenario field 'current.path' names a file without coordinate values for dimension 'y' (north)",
+    'nan coordinate':
+        "scenario field 'current.path' names a file whose coordinate 'x' holds NaN or infinite values",
+    'two time dimensions':
+        "scenario field 'current.u' variable 'u' has two time dimensions ('t', 'time')",
+    'text time axis':
+        "scenario field 'current.path' names a file whose time axis has values of type <U5 (a non-standard calendar?); give seconds from the episode start or standard dates",
+    'infinite velocity':
+        "scenario field 'current.u' holds infinite values",
     'mismatched shapes':
         "scenario field 'current.v' has dimensions ('time', 'y', 'x') and shape (1, 7, 7), but u ('u') has ('y', 'x') and (7, 7): they must match",
     'unknown dimension':
@@ -595,6 +637,10 @@ BAD_MESSAGES = {
         'scenario field \'current.start\' is missing: the file\'s time axis holds dates, so give the date and time of the episode start, e.g. "2024-01-01T00:00:00"',
     'bad start':
         'scenario field \'current.start\' must be an ISO date-time string such as "2024-01-01T00:00:00", got \'yesterday\'',
+    'start not a string':
+        "scenario field 'current.start' must be an ISO date-time string, got 5",
+    'start after the frames':
+        "scenario field 'current.start' puts the episode start outside the file's time axis: 'start' is 10800 s after its first frame and the axis spans 3600 s",
     'start for seconds':
         "scenario field 'current.start' is only for a time axis of dates; this file's time axis is in seconds from the episode start",
     'start without time':
@@ -639,6 +685,8 @@ BAD_MESSAGES = {
         "scenario field 'current.velocity' must list one [vx, vy] per eddy (4), got 1",
     'eddies element':
         "scenario field 'current.velocity[1]' must be a finite number, got 'x'",
+    'eddies pair':
+        "scenario field 'current.velocity' must be a list of 2 numbers [vx, vy], got [1, 2, 3]",
 }
 
 
@@ -784,3 +832,83 @@ def test_a_time_axis_of_durations_is_read_in_seconds(tmp_path):
     assert str(err.value) == ("scenario field 'current.start' is only for a time axis of "
                               "dates; this file's time axis is in seconds from the episode "
                               "start")
+
+
+def test_a_grid_may_fall_short_of_the_region_by_the_tolerance_and_no_more(tmp_path):
+    """COVER_TOLERANCE = 1e-3 m: nodes from 0.001 to 10 - 0.001 cover the 10 m region (the
+    sliver is rounding of projected coordinates); 0.0001 m more on either side does not."""
+    one = np.ones((5, 5))
+
+    def grid(xs):
+        return write(tmp_path / f"edge-{xs[0]}-{xs[-1]}.nc",
+                     {"u": (("y", "x"), one), "v": (("y", "x"), one)}, {"y": xs, "x": xs})
+
+    edge = np.array([0.001, 2.5, 5.0, 7.5, 10.0 - 0.001])
+    p = params_from_dict(paper_dict(model="grid", path=grid(edge)))
+    # Every node is kept: none lies at or below 0, none at or above 10.
+    np.testing.assert_array_equal(np.asarray(p.current.x), edge.astype(np.float32))
+    np.testing.assert_array_equal(np.asarray(p.current.y), edge.astype(np.float32))
+    for xs, span in (([0.0011, 2.5, 5.0, 7.5, 10.0 - 0.001], "[0.0011, 9.999]"),
+                     ([0.001, 2.5, 5.0, 7.5, 10.0 - 0.0011], "[0.001, 9.9989]")):
+        with pytest.raises(ScenarioError) as err:
+            params_from_dict(paper_dict(model="grid", path=grid(np.array(xs))))
+        assert str(err.value) == (
+            "scenario field 'current.path' names a grid that does not cover the region: 'x' "
+            f"spans x in {span} m, the region is [0, 10] m")
+
+
+def test_a_start_finer_than_a_nanosecond_is_read_to_the_nanosecond(bad_files):
+    """The file's dates are nanoseconds; a start written to the picosecond is cut to the
+    nanosecond too. Read in its own unit it would put the frames 5e-10 s off, and five
+    months away it overflows (datetime64[ps] spans +-106 days) into a wrong window."""
+    g = {"model": "grid", "path": bad_files["dates"]}  # frames at 2024-01-01T00 and T01
+    p = params_from_dict(paper_dict(**g, start="2024-01-01T00:00:00.0000000005"))
+    np.testing.assert_array_equal(np.asarray(p.current.t), [0.0, 3600.0])
+    with pytest.raises(ScenarioError) as err:
+        params_from_dict(paper_dict(**g, start="2024-06-01T00:00:00.0000000005Z"))
+    # 2024-06-01 is 152 days after 2024-01-01: 152 * 86400 = 13132800 s.
+    assert str(err.value) == (
+        "scenario field 'current.start' puts the episode start outside the file's time axis: "
+        "'start' is 1.31328e+07 s after its first frame and the axis spans 3600 s")
+
+
+def test_speeds_in_cm_per_s_are_rounded_to_float32_once(tmp_path):
+    """A float32 file in cm/s: the factor is applied in double precision, so the stored
+    float32 is the one nearest the speed in m/s. float32(4.07) = 4.070000171661377, times
+    0.01 = 0.04070000171661377, whose nearest float32 is 0.04070000350475311 (1.79e-9 away;
+    0.040699999779462814 is 1.94e-9 away). A product in float32 rounds twice and lands on the
+    lower one."""
+    x = np.linspace(-1.0, 11.0, 4)
+    u = np.full((4, 4), 4.07, np.float32)
+    path = write(tmp_path / "cms.nc", {"u": (("y", "x"), u, {"units": "cm/s"}),
+                                       "v": (("y", "x"), -u, {"units": "cm/s"})},
+                 {"y": x, "x": x})
+    uv = np.asarray(params_from_dict(paper_dict(model="grid", path=path)).current.uv)
+    want = np.float32(0.04070000350475311)
+    assert want == np.nextafter(np.float32(0.0407), np.float32(1.0))  # the upper neighbour
+    np.testing.assert_array_equal(uv[..., 0], np.full((1, 4, 4), want))
+    np.testing.assert_array_equal(uv[..., 1], np.full((1, 4, 4), -want))
+
+
+def test_a_grid_source_is_the_same_for_any_key_order(files):
+    """The source record is static metadata of the params (part of their tree structure): the
+    same grid object written with its keys in another order must give the same record, or
+    the two scenarios would be different programs and could not be stacked into a batch."""
+    path = str(Path(files["coarse"]).resolve())
+    shuffled = params_from_dict(dict(paper_dict(), current={"v": "v", "path": path, "u": "u",
+                                                            "model": "grid"}))
+    ordered = params_from_dict(paper_dict(model="grid", path=path, u="u", v="v"))
+    assert shuffled.current.source == (
+        '{"model": "grid", "path": ' + json.dumps(path) + ', "u": "u", "v": "v"}')
+    assert jax.tree.structure(shuffled) == jax.tree.structure(ordered)
+
+
+def test_the_steady_models_write_no_current_object():
+    """'vortex' and 'paper' are named by the file's current_model; the eddies say the rest."""
+    from apaa_jax.env.current_io import current_to_dict
+
+    for model in ("vortex", "paper"):
+        p = paper_params(current_model=model)
+        assert current_to_dict(p) is None
+        d = params_to_dict(p)
+        assert d["current_model"] == model and "current" not in d
