@@ -523,6 +523,8 @@ def bad_files(files):
     inf[3, 3] = np.inf  # the node (5, 5), inside the region
     out["inf"] = write(d / "inf.nc", {"u": (("y", "x"), inf), "v": (("y", "x"), one)},
                        {"y": x, "x": x})
+    out["inf_v"] = write(d / "inf_v.nc", {"u": (("y", "x"), one), "v": (("y", "x"), -inf)},
+                         {"y": x, "x": x})
     return out
 
 
@@ -543,6 +545,7 @@ def _bad(files, bad_files):
         "two time dimensions": (g(path=bad_files["two_times"]), "has two time dimensions"),
         "text time axis": (g(path=bad_files["text_time"]), "time axis has values of type"),
         "infinite velocity": (g(path=bad_files["inf"]), "'current.u' holds infinite values"),
+        "infinite v only": (g(path=bad_files["inf_v"]), "'current.v' holds infinite values"),
         "mismatched shapes": (g(path=bad_files["shapes"]), "they must match"),
         "unknown dimension": (g(path=bad_files["dims"]), "has dimension 'band'"),
         "metres and degrees": (g(path=bad_files["mixed"]), "dimensions x and y (metres) or lon"),
@@ -582,7 +585,7 @@ def _bad(files, bad_files):
 
 BAD_CASES = list(_bad({"coarse": "", "dir": ""}, {k: "" for k in (
     "text", "names", "nonmono", "small", "shapes", "dims", "mixed", "units", "time_back", "late",
-    "dates", "depth", "lonlat", "two_times", "no_y", "nan_x", "short_y", "text_time", "inf")}))
+    "dates", "depth", "lonlat", "two_times", "no_y", "nan_x", "short_y", "text_time", "inf", "inf_v")}))
 
 
 @pytest.mark.parametrize("case", BAD_CASES)
@@ -621,6 +624,8 @@ BAD_MESSAGES = {
         "scenario field 'current.path' names a file whose time axis has values of type <U5 (a non-standard calendar?); give seconds from the episode start or standard dates",
     'infinite velocity':
         "scenario field 'current.u' holds infinite values",
+    'infinite v only':
+        "scenario field 'current.v' holds infinite values",
     'mismatched shapes':
         "scenario field 'current.v' has dimensions ('time', 'y', 'x') and shape (1, 7, 7), but u ('u') has ('y', 'x') and (7, 7): they must match",
     'unknown dimension':

@@ -312,6 +312,13 @@ def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict,
                 rec = json.loads(line)
                 if "rc" in rec and rec["name"] not in results:
                     results[rec["name"]] = rec["rc"]
+                    if rec["name"] == "clean" and rec["rc"] != 0:
+                        # Every kill after a failing clean run would be the clean failure's.
+                        proc.kill()
+                        proc.wait()
+                        raise SystemExit(f"the unmutated code fails its tests (pytest exit "
+                                         f"{rec['rc']}); run the subset in {workdir / 'mutants'}"
+                                         " to see which test")
                     done = len([n for n in results if n not in ("clean", "fail")])
                     if done and done % 10 == 0:
                         print(f"  {done}/{len(names)} tested, {time.time() - t_start:.0f} s",

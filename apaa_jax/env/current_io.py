@@ -368,8 +368,9 @@ def load_grid(obj: dict, *, region: float, base_dir=None) -> GridCurrent:
             GridLandWarning, stacklevel=3,
         )
         data = np.where(land[..., None], 0.0, data)  # a cell missing u or v is land: both 0
-    if not np.all(np.isfinite(data)):
-        _fail("u", "holds infinite values")
+    finite = np.isfinite(data).reshape(-1, 2).all(axis=0)
+    if not finite.all():
+        _fail("u" if not finite[0] else "v", "holds infinite values")
     source = dict(obj, path=str(path))
     f32 = lambda a: jnp.asarray(np.asarray(a, np.float32))  # noqa: E731
     return GridCurrent(
