@@ -48,7 +48,8 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parent.parent
-COPY = ("apaa_jax", "tests", "benchmarks", "experiments")
+COPY = ("apaa_jax", "tests", "benchmarks", "experiments", "docs", "README.md")
+"""What the scratch copy holds: the package, its tests, and what tests read (docs, README)."""
 CONFTEST = '''"""Written by tools/mutation.py: fresh traces for mutmut's in-process runs."""
 
 import os
@@ -223,7 +224,10 @@ def prepare(name: str, workdir: Path) -> Path:
     workdir.mkdir(parents=True)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "mutants")
     for d in COPY:
-        shutil.copytree(ROOT / d, workdir / d, ignore=ignore)
+        if (ROOT / d).is_dir():
+            shutil.copytree(ROOT / d, workdir / d, ignore=ignore)
+        else:
+            shutil.copy2(ROOT / d, workdir / d)
     (workdir / "pyproject.toml").write_text(_pyproject(base, modules[name]))
     (workdir / "conftest.py").write_text(CONFTEST)
     return workdir
