@@ -303,3 +303,22 @@ def test_a_value_at_the_edge_of_its_range_is_accepted_and_just_past_it_refused(
     assert TrainConfig(**base, **{name: edge}).get(name) == edge
     with pytest.raises(ValueError, match=f"config field '{name}' must be"):
         TrainConfig(**base, **{name: past})
+
+
+def test_a_section_given_as_a_dict_is_built_and_a_wrong_type_is_named():
+    # A record stores each section as a nested dict: it is built into its class, with the
+    # values it holds and the section's defaults for the rest.
+    config = TrainConfig(dqn={"batch_size": 7})
+    assert isinstance(config.dqn, DQNConfig)
+    assert config.dqn == dataclasses.replace(DQNConfig(), batch_size=7)
+    assert config.get("batch_size") == 7
+    with pytest.raises(ValueError) as err:
+        TrainConfig(ppo=3)
+    assert str(err.value) == "config section 'ppo' must be a PPOConfig, got int"
+
+
+@pytest.mark.parametrize("name, value", [("episodes", 0), ("batch_size", -2), ("hidden", 1.5)])
+def test_an_integer_field_out_of_range_states_the_bound_in_full(name, value):
+    with pytest.raises(ValueError) as err:
+        TrainConfig(**{name: value})
+    assert str(err.value) == f"config field '{name}' must be an integer >= 1, got {value!r}"
