@@ -322,3 +322,58 @@ def test_an_integer_field_out_of_range_states_the_bound_in_full(name, value):
     with pytest.raises(ValueError) as err:
         TrainConfig(**{name: value})
     assert str(err.value) == f"config field '{name}' must be an integer >= 1, got {value!r}"
+
+
+# Every refusal of TrainConfig.validate, each with one bad value and its message in full
+# (a message is the user's only guide to the fix: its field, rule and value all matter).
+_F = "config field"
+REFUSALS = [
+    ({"algo": "sac"}, f"{_F} 'algo' must be one of ['ddqn', 'per', 'ppo', 'apaa'], got 'sac'"),
+    ({"seed_offset": -1}, f"{_F} 'seed_offset' must be an integer >= 0, got -1"),
+    ({"seed_threads": -1},
+     f"{_F} 'seed_threads' must be an integer >= 0 (0: one per CPU core), got -1"),
+    ({"per_beta_episodes": -1},
+     f"{_F} 'per_beta_episodes' must be an integer >= 0 (0: the run's episodes), got -1"),
+    ({"random_scenarios": 1}, f"{_F} 'random_scenarios' must be true or false, got 1"),
+    ({"tsm_unique": "yes"}, f"{_F} 'tsm_unique' must be true or false, got 'yes'"),
+    ({"log": "wandb"}, f"{_F} 'log' must be one of ['none', 'tensorboard'], got 'wandb'"),
+    ({"eta": 1.0}, f"{_F} 'eta' must be in (0, 1), got 1.0"),
+    ({"gamma": 1.5}, f"{_F} 'gamma' must be in [0, 1], got 1.5"),
+    ({"lr": 0.0}, f"{_F} 'lr' must be > 0, got 0.0"),
+    ({"l2": -1.0}, f"{_F} 'l2' must be >= 0, got -1.0"),
+    ({"checkpoint_interval_s": -1}, f"{_F} 'checkpoint_interval_s' must be >= 0, got -1"),
+    ({"apaa_terms": "e"},
+     f"{_F} 'apaa_terms' must be one of ['tcr', 'tcr+e', 'tcr+sr', 'tcr+e+sr'], got 'e'"),
+    ({"eps_decay": 0.0}, f"{_F} 'eps_decay' must be in (0, 1], got 0.0"),
+    ({"apaa_key": "rank"},
+     f"{_F} 'apaa_key' must be one of ['index', 'emergency', 'weight'], got 'rank'"),
+    ({"network": "cnn"}, f"{_F} 'network' must be one of ['mlp', 'attention'], got 'cnn'"),
+    ({"interface": "joint"}, f"{_F} 'interface' must be one of ['motion', 'macro'], got 'joint'"),
+    ({"interface": "macro"},
+     f"{_F} 'interface' must be 'motion' unless network=attention, got 'macro'"),
+    ({**GENERALIST, "algo": "per"},
+     f"{_F} 'algo' must be one of ['ppo', 'ddqn', 'apaa'] with network=attention, got 'per'"),
+    ({**GENERALIST, "hidden": 32},
+     f"{_F} 'hidden' does not apply to network=attention (the attention network's width is "
+     "attention_dim); leave it at its default 64, got 32"),
+    ({**GENERALIST, "attention_dim": 30},
+     f"{_F} 'attention_dim' must be a multiple of attention_heads=4, got 30"),
+    ({"eps0": 0.5, "eps_min": 0.6}, f"{_F} 'eps_min' must be in [0, eps0=0.5], got 0.6"),
+    ({**GENERALIST, "algo": "apaa", "apaa_key": "index"},
+     f"{_F} 'apaa_key' must be 'emergency' or 'weight' with network=attention (target indices "
+     "mean nothing across random scenarios), got 'index'"),
+    ({**GENERALIST, "interface": "motion", "imitation_iterations": 1},
+     f"{_F} 'imitation_iterations' must be 0 unless interface=macro (the teacher allocates "
+     "targets), got 1"),
+    ({**GENERALIST, "interface": "motion", "expert_iterations": 1},
+     f"{_F} 'expert_iterations' must be 0 unless interface=macro (the teacher improves target "
+     "choices), got 1"),
+    ({"num_envs": 3, "train_every": 2}, f"{_F} 'num_envs' must be a multiple of train_every=2, got 3"),
+]
+
+
+@pytest.mark.parametrize("fields, message", REFUSALS, ids=[str(r[0]) for r in REFUSALS])
+def test_every_refusal_names_its_field_rule_and_value_in_full(fields, message):
+    with pytest.raises(ValueError) as err:
+        TrainConfig(**fields)
+    assert str(err.value) == message
