@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from apaa_jax.env import NUM_ACTIONS, load_scenario, obs_dim, reset, step
+from apaa_jax.env import NUM_ACTIONS, EnvParams, load_scenario, make_scenario, obs_dim, reset, step
 from apaa_jax.env.actions import DIRECTIONS
 from tests.tiny import tiny_scenario
 
@@ -23,10 +23,15 @@ jaxmarl_baselines = pytest.importorskip("jaxmarl.wrappers.baselines")
 gymnax_purerl = pytest.importorskip("gymnax.wrappers.purerl")
 
 from apaa_jax.adapters.gymnax import (  # noqa: E402
+    MAX_FLAT_ACTIONS,
     METRICS,
     AUVSalvageGymnax,
     GymnaxEnvParams,
     JointDiscrete,
+    check_flat_actions,
+    flat_to_joint,
+    joint_to_flat,
+    max_flat_auvs,
 )
 from apaa_jax.adapters.jaxmarl import AUVSalvageMARL  # noqa: E402
 
@@ -245,6 +250,171 @@ def test_docs_examples_run():
     assert len(readme_blocks) == 1
     for code, where in [(b, "docs/ecosystem.md") for b in blocks] + [(readme_blocks[0], "README.md")]:
         exec(compile(code, where, "exec"), {"__name__": "docs_example"})
+
+
+# ------------------------------------------- spaces, encodings and refusals, stated in full
+
+
+def three_auv_params():
+    """Three AUVs and one target: shapes other than the tiny scenario's two and two."""
+    return EnvParams(scenario=make_scenario(
+        auv_pos=[[1, 1], [2, 2], [3, 3]], auv_speed=[1] * 3, auv_power=[3] * 3,
+        auv_energy=[600] * 3, target_pos=[[5, 5]], target_weight=[2], target_emergency=[8],
+        eddy_center=[[5, 5]], eddy_strength=[1.0]))
+
+
+def test_jaxmarl_spaces_avail_actions_and_joint_action(params):
+    env = AUVSalvageMARL(params)
+    assert env.num_actions == 17 and env.obs_dim == 22  # 6 + 4 * 1 + 5 * 2 + 2
+    for a in env.agents:
+        box = env.observation_space(a)
+        assert box.shape == (22,) and box.dtype == jnp.float32
+        assert box.low == -jnp.inf and box.high == jnp.inf
+        assert env.action_space(a).n == 17 and env.action_space(a).dtype == jnp.int32
+    _, state = env.reset(jax.random.PRNGKey(0))
+    avail = env.get_avail_actions(state)
+    assert list(avail) == ["auv_0", "auv_1"]
+    for a in env.agents:  # every action, as a bool mask
+        assert avail[a].dtype == jnp.bool_ and avail[a].tolist() == [True] * 17
+    # () and (1,) scalars alike, into one int32 (N_u,) joint action.
+    joint = env.joint_action({"auv_0": jnp.int32(3), "auv_1": jnp.array([5])})
+    assert joint.dtype == jnp.int32 and joint.tolist() == [3, 5]
+    joint = env.joint_action({"auv_0": jnp.array([16.0]), "auv_1": jnp.uint8(9)})
+    assert joint.dtype == jnp.int32 and joint.tolist() == [16, 9]
+
+
+def test_gymnax_params_refusals_in_full(params):
+    with pytest.raises(TypeError) as err:
+        GymnaxEnvParams.of({"max_steps": 20})
+    assert str(err.value) == "params must be an apaa_jax.env.EnvParams, got dict"
+    with pytest.raises(TypeError) as err:
+        AUVSalvageGymnax(None)
+    assert str(err.value) == "params must be an apaa_jax.env.EnvParams, got NoneType"
+    gp = GymnaxEnvParams.of(params)
+    assert gp.max_steps == 20
+    one = gp.replace(max_steps_in_episode=1)  # the smallest time limit
+    assert isinstance(one, GymnaxEnvParams) and one.max_steps == one.max_steps_in_episode == 1
+    assert gp.replace(max_steps_in_episode=2).max_steps == 2
+    assert gp.replace(max_steps=7).max_steps_in_episode == 7 and gp.max_steps == 20
+    with pytest.raises(ValueError) as err:
+        gp.replace(max_steps=5, max_steps_in_episode=5)
+    assert str(err.value) == "give max_steps or max_steps_in_episode, not both (they are one field)"
+    for bad in (0, -3, True, False, 2.0, "5", None):
+        with pytest.raises(ValueError) as err:
+            gp.replace(max_steps_in_episode=bad)
+        assert str(err.value) == ("max_steps_in_episode must be a positive Python int (it is the "
+                                  f"static field EnvParams.max_steps), got {bad!r}")
+
+
+def test_flat_encoding_by_hand():
+    # 3267 = 3 + 5 * 17 + 11 * 17 ** 2: AUV 0 is the lowest digit.
+    joint = flat_to_joint(jnp.int32(3267), 3)
+    assert joint.dtype == jnp.int32 and joint.tolist() == [3, 5, 11]
+    batch = flat_to_joint(jnp.array([[0, 16], [17, 288]]), 2)
+    assert batch.dtype == jnp.int32 and batch.tolist() == [[[0, 0], [16, 0]], [[0, 1], [16, 16]]]
+    # A float flat action is cast to int32 first: 30 = 13 + 1 * 17.
+    joint = flat_to_joint(jnp.float32(30.0), 2)
+    assert joint.dtype == jnp.int32 and joint.tolist() == [13, 1]
+    flat = joint_to_flat(jnp.array([3, 5, 11]))
+    assert flat.dtype == jnp.int32 and int(flat) == 3267
+    assert joint_to_flat(jnp.array([[16, 16], [0, 1], [13, 1]])).tolist() == [288, 17, 30]
+    every = jnp.arange(17 ** 2)
+    back = joint_to_flat(flat_to_joint(every, 2))
+    assert back.dtype == jnp.int32 and back.tolist() == list(range(289))
+
+
+def test_flat_action_limit_in_full():
+    assert MAX_FLAT_ACTIONS == 5000 and max_flat_auvs() == 3
+    assert (check_flat_actions(1), check_flat_actions(2), check_flat_actions(3)) == (17, 289, 4913)
+    for n_u, count in ((4, 83521), (5, 1419857)):
+        with pytest.raises(ValueError) as err:
+            check_flat_actions(n_u)
+        assert str(err.value) == (
+            f"flat_actions=True offers one Discrete(17 ** num_auvs) action, and num_auvs = {n_u} "
+            f"gives {count} joint actions, above MAX_FLAT_ACTIONS = 5000 (num_auvs <= 3) for a "
+            "single categorical head. Use the MARL adapter, apaa_jax.adapters.jaxmarl."
+            "AUVSalvageMARL (one Discrete(17) per AUV), or AUVSalvageGymnax(params) without "
+            "flat_actions (a JointDiscrete (N_u,) multi-discrete action for a factorised head)")
+
+
+def test_joint_discrete_space():
+    space = JointDiscrete(NUM_ACTIONS, 3)
+    assert space.shape == (3,) and space.dtype == jnp.int32 and space.num_categories == 17
+    assert (space.low, space.high) == (0, 16)  # inclusive, gymnax's Box form
+    sample = space.sample(jax.random.PRNGKey(0))
+    assert sample.shape == (3,) and sample.dtype == jnp.int32
+    assert bool(space.contains(jnp.array([0, 8, 16])))
+    assert bool(space.contains(jnp.array([0.0, 8.0, 16.0])))  # integral floats are actions
+    assert not bool(space.contains(jnp.array([0.0, 8.5, 16.0])))
+    assert not bool(jax.jit(space.contains)(jnp.array([0.0, 8.5, 16.0])))
+    assert not bool(space.contains(jnp.array([-1, 8, 16])))
+    assert not bool(space.contains(jnp.array([0, 8, 17])))
+    assert not bool(space.contains(jnp.array([0.0, 8.0, 17.0])))
+    assert not bool(space.contains(jnp.array([0, 8])))  # the shape is part of the space
+    assert not bool(space.contains(jnp.array([[0, 8, 16]])))
+    assert not bool(space.contains(jnp.array(3)))
+    # A predicate answers for any array, a bool one included (whose answer is not pinned
+    # here: the env's check_actions refuses bools, gymnax's Box compares them as 0 and 1).
+    answer = space.contains(jnp.array([True, False, True]))
+    assert answer.shape == () and answer.dtype == jnp.bool_
+
+
+def test_gymnax_spaces_and_obs_follow_the_params_given(params):
+    env, three = AUVSalvageGymnax(params), three_auv_params()
+    # Default params (None), the same ones given, and other ones with other shapes.
+    for space, shape in ((env.observation_space(), (2, 22)),
+                         (env.observation_space(params), (2, 22)),
+                         (env.observation_space(three), (3, 21))):  # 6 + 4 * 2 + 5 + 2
+        assert type(space).__name__ == "Box" and space.shape == shape
+        assert space.low == -jnp.inf and space.high == jnp.inf and space.dtype == jnp.float32
+    assert env.action_space().shape == (2,) and env.action_space(three).shape == (3,)
+    flat = AUVSalvageGymnax(params, flat_actions=True)
+    assert flat.action_space().n == 289 and flat.action_space(three).n == 4913
+    _, state = env.reset(jax.random.PRNGKey(0))
+    # The own position, 2 pos / region - 1, of the AUVs at (3, 3) and (7, 7).
+    np.testing.assert_allclose(env.get_obs(state)[:, :2], [[-0.4, -0.4], [0.4, 0.4]],
+                               rtol=0, atol=1e-6)
+    np.testing.assert_allclose(env.get_obs(state, params.replace(region=20.0))[:, :2],
+                               [[-0.7, -0.7], [-0.3, -0.3]], rtol=0, atol=1e-6)
+
+
+def test_gymnax_joint_action_and_refusals_in_full(params):
+    env, flat = AUVSalvageGymnax(params), AUVSalvageGymnax(params, flat_actions=True)
+    for given in (jnp.array([3, 5]), jnp.array([3.0, 5.0]), jnp.array([3, 5], jnp.uint8)):
+        joint = env.joint_action(given, params)
+        assert joint.dtype == jnp.int32 and joint.tolist() == [3, 5]
+    for given in (jnp.int32(88), jnp.array([88])):  # 88 = 3 + 5 * 17
+        joint = flat.joint_action(given, params)
+        assert joint.dtype == jnp.int32 and joint.tolist() == [3, 5]
+    for action, n_u, p in ((jnp.int32(0), 2, params), (jnp.zeros((2,)), 3, three_auv_params())):
+        with pytest.raises(ValueError) as err:
+            env.joint_action(action, p)
+        assert str(err.value) == (
+            f"action has shape {action.shape}: the joint action must have shape ({n_u},), one "
+            "action in 0..16 per AUV (or pass flat_actions=True for a single Discrete action)")
+    with pytest.raises(ValueError) as err:
+        flat.joint_action(jnp.zeros((2,), jnp.int32), params)
+    assert str(err.value) == ("action has shape (2,): with flat_actions=True it must be one "
+                              "integer in 0..288, of shape () or (1,)")
+
+
+def test_require_names_the_given_pip_package(monkeypatch):
+    import sys
+
+    from apaa_jax.adapters import require
+    from apaa_jax.env.extras import MissingExtra
+
+    assert require("gymnax.environments.spaces", "gymnax") is sys.modules[
+        "gymnax.environments.spaces"]
+    monkeypatch.setitem(sys.modules, "apaa_absent_module", None)  # an import of it now fails
+    with pytest.raises(MissingExtra) as caught:
+        require("apaa_absent_module.sub", "apaa-absent-dist")
+    err = caught.value  # the pip package given, not the module's top-level name
+    assert (err.extra, err.name) == ("ecosystem", "apaa-absent-dist")
+    assert str(err) == (
+        "apaa_jax.adapters needs the 'apaa-absent-dist' package, which is not installed; install "
+        "the 'ecosystem' extra: pip install -e \".[ecosystem]\" in the apaa_jax folder, or pip "
+        "install \"jaxmarl>=0.2\" \"gymnax>=1.0\"")
 
 
 @pytest.mark.parametrize("module, library", [("apaa_jax.adapters.jaxmarl", "jaxmarl"),

@@ -127,11 +127,18 @@ def test_jaxmarl_unbatchified_actions_step_like_scalars(params, marl_steps):
 def test_jaxmarl_rejects_a_non_scalar_agent_action(params):
     env = AUVSalvageMARL(params)
     _, state = env.reset(jax.random.PRNGKey(0))
-    bad = {"auv_0": jnp.zeros((2,), jnp.int32), "auv_1": jnp.zeros((), jnp.int32)}
-    with pytest.raises(ValueError, match=r"actions\['auv_0'\] has shape \(2,\).*\(\) or \(1,\)"):
-        jax.eval_shape(env.step_env, jax.random.PRNGKey(0), state, bad)
-    with pytest.raises(ValueError, match=r"lacks agents \['auv_1'\]"):
+    for agent, shape in (("auv_0", (2,)), ("auv_1", (1, 1))):
+        bad = {"auv_0": jnp.zeros((), jnp.int32), "auv_1": jnp.zeros((), jnp.int32)}
+        bad[agent] = jnp.zeros(shape, jnp.int32)
+        with pytest.raises(ValueError) as err:
+            jax.eval_shape(env.step_env, jax.random.PRNGKey(0), state, bad)
+        assert str(err.value) == (
+            f"actions[{agent!r}] has shape {shape}: one agent's action must be a scalar in "
+            "0..16, of shape () or (1,) (JaxMARL's unbatchify gives (1,) per env)")
+    with pytest.raises(ValueError) as err:
         jax.eval_shape(env.step_env, jax.random.PRNGKey(0), state, {"auv_0": jnp.int32(0)})
+    assert str(err.value) == ("actions lacks agents ['auv_1']: it must have one action for each "
+                              "of ['auv_0', 'auv_1']")
 
 
 # ------------------------------------------------------------------------------- gymnax
