@@ -353,10 +353,10 @@ def test_joint_discrete_space():
     assert not bool(space.contains(jnp.array([0, 8])))  # the shape is part of the space
     assert not bool(space.contains(jnp.array([[0, 8, 16]])))
     assert not bool(space.contains(jnp.array(3)))
-    # A predicate answers for any array, a bool one included (whose answer is not pinned
-    # here: the env's check_actions refuses bools, gymnax's Box compares them as 0 and 1).
+    # The env's check_actions refuses bool actions, so the space holds none (gymnax's Box
+    # alone would compare them as 0 and 1).
     answer = space.contains(jnp.array([True, False, True]))
-    assert answer.shape == () and answer.dtype == jnp.bool_
+    assert answer.shape == () and answer.dtype == jnp.bool_ and not bool(answer)
 
 
 def test_gymnax_spaces_and_obs_follow_the_params_given(params):

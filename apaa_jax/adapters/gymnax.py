@@ -127,7 +127,8 @@ def joint_to_flat(joint) -> jnp.ndarray:
 
 class JointDiscrete(_spaces.Box):
     """``(N_u,)`` integer actions, each in ``0 .. num_categories - 1`` (a multi-discrete space
-    in gymnax's ``Box`` form, whose ``low`` and ``high`` are inclusive)."""
+    in gymnax's ``Box`` form, whose ``low`` and ``high`` are inclusive). ``contains`` takes
+    whole-number floats as actions and no bool array, as the environment does."""
 
     def __init__(self, num_categories: int, num_agents: int):
         super().__init__(0, num_categories - 1, (num_agents,), jnp.int32)
@@ -138,6 +139,8 @@ class JointDiscrete(_spaces.Box):
 
     def contains(self, x):
         x = jnp.asarray(x)
+        if x.dtype == jnp.bool_:  # the env refuses bool actions (check_actions): so does the space
+            return jnp.asarray(False)
         integral = jnp.all(x == jnp.round(x)) if jnp.issubdtype(x.dtype, jnp.floating) else True
         return jnp.logical_and(super().contains(x), integral) & (x.shape == self.shape)
 
