@@ -438,3 +438,28 @@ def test_missing_library_names_the_extra(monkeypatch, module, library):
         "the 'ecosystem' extra: pip install -e \".[ecosystem]\" in the apaa_jax folder, or pip "
         "install \"jaxmarl>=0.2\" \"gymnax>=1.0\"")
     assert err.__cause__ is None and err.__suppress_context__
+
+
+def test_gymnax_observe_and_the_end_flags_by_hand(params):
+    env = AUVSalvageGymnax(params)
+    key = jax.random.PRNGKey(0)
+    obs, state = env.reset(key, params)
+    action = jnp.zeros(params.num_auvs, jnp.int32)
+    seen = env.observe(key, state, action, params)
+    assert seen.shape == (params.num_auvs, obs_dim(params.num_auvs, params.num_targets))
+    assert np.array_equal(np.asarray(seen), np.asarray(obs))  # the reset's own observation
+    flags = lambda s: (bool(env.is_terminated(s, params)), bool(env.is_truncated(s, params)))  # noqa: E731
+    ones, zeros = jnp.ones_like(state.completed), jnp.zeros_like(state.target_weight)
+    assert flags(state) == (False, False)  # at reset every target is open
+    assert flags(state.replace(t=jnp.int32(params.max_steps))) == (False, True)
+    assert flags(state.replace(t=jnp.int32(params.max_steps - 1))) == (False, False)
+    assert flags(state.replace(done=jnp.bool_(True), completed=ones)) == (True, False)
+    assert flags(state.replace(done=jnp.bool_(True), target_weight=zeros)) == (True, False)
+    # Every target closed but the episode not yet ended: not terminated (the env decides).
+    assert flags(state.replace(completed=ones)) == (False, False)
+    # Ended with a target open before the limit (every AUV out of energy): neither flag.
+    assert flags(state.replace(done=jnp.bool_(True))) == (False, False)
+    # Closed at the limit: terminated, not truncated (no bootstrap past a finished task).
+    closed_late = state.replace(done=jnp.bool_(True), completed=ones,
+                                t=jnp.int32(params.max_steps))
+    assert flags(closed_late) == (True, False)
