@@ -5,6 +5,7 @@ run re-run seed by seed."""
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 
@@ -286,3 +287,25 @@ def test_another_setups_record_is_judged_by_its_distribution(recorded, tmp_path,
     text = capsys.readouterr().out
     assert "recorded on another setup" in text and "Some Other CPU" in text
     assert "consistent:" in text and "1 more statistically consistent" in text
+
+
+def test_rows_digest_is_the_sha256_of_the_rows_as_exact_text():
+    # The digest committed records hold: its text is fixed by hand here, so a change of the
+    # format (separator, order, number text) cannot pass unnoticed.
+    columns = {"seed": np.array([0, 1, 0]), "episode": np.array([2, 1, 1]),
+               "tcr": np.array([0.1, 5.0, 2.5]), "salvaged": np.array([3, 1, 2], np.int32)}
+    sha = lambda text: hashlib.sha256(text.encode()).hexdigest()  # noqa: E731
+    assert rows_digest(columns, 0) == sha("episode,salvaged,tcr\n1,2,2.5\n2,3,0.1")
+    assert rows_digest(columns, 1) == sha("episode,salvaged,tcr\n1,1,5.0")
+    assert rows_digest(columns, 7) == sha("episode,salvaged,tcr")  # no rows: the header
+    assert rows_digest({}, 0) == sha("")
+
+
+def test_a_seed_with_evaluations_only_gets_a_fingerprint():
+    metrics = {"seed": np.array([0]), "episode": np.array([1]), "tcr": np.array([1.0])}
+    evaluations = {"seed": np.array([0, 1]), "episode": np.array([1, 1]),
+                   "tcr": np.array([2.0, 3.0])}
+    fps = seed_fingerprints(metrics, evaluations, window=1, seed_offset=10)
+    assert [f["seed"] for f in fps] == [10, 11]
+    assert fps[0]["final"] == {"tcr": 1.0} and fps[0]["last_eval"] == {"tcr": 2.0}
+    assert math.isnan(fps[1]["final"]["tcr"]) and fps[1]["last_eval"] == {"tcr": 3.0}

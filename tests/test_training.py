@@ -19,7 +19,7 @@ from apaa_jax.env import EnvParams, make_scenario, save_scenario
 from apaa_jax.play.rollout import rollout
 from apaa_jax.policies import random_policy
 from apaa_jax.training import interrupt
-from apaa_jax.training.checkpoint import CheckpointError
+from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training, timeline_columns
 from apaa_jax.training.make_train import make_train, seed_keys
@@ -597,3 +597,23 @@ def test_config_overrides_and_derived_sizes():
     with pytest.raises(ValueError, match="'nosuch'"):
         TrainConfig.from_dict({"nosuch": 1})
     assert TrainConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_a_restore_error_quotes_orbax_on_one_line_cut_at_400_characters(tmp_path, monkeypatch):
+    ckpt = Checkpointer(tmp_path / "ck")
+    with pytest.raises(CheckpointError) as err:
+        ckpt.restore({"a": np.zeros(3, np.float32)})
+    assert str(err.value) == f"no checkpoint found in '{tmp_path / 'ck'}'"
+    ckpt.save(3, {"a": np.zeros(3, np.float32)})
+    long = "bad  file\n\t" * 50  # collapses to "bad file bad file ...": 449 characters
+
+    def fail(*_, **__):
+        raise ValueError(long)
+
+    monkeypatch.setattr(ckpt._mgr, "restore", fail)
+    with pytest.raises(CheckpointError) as err:
+        ckpt.restore({"a": np.zeros(3, np.float32)})
+    quoted = ("bad file " * 50)[:400]
+    assert str(err.value) == (
+        f"checkpoint 3 in '{tmp_path / 'ck'}' is corrupt or does not match this run's "
+        f"configuration (ValueError: {quoted}); nothing was restarted")
