@@ -318,6 +318,9 @@ def test_flat_encoding_by_hand():
     flat = joint_to_flat(jnp.array([3, 5, 11]))
     assert flat.dtype == jnp.int32 and int(flat) == 3267
     assert joint_to_flat(jnp.array([[16, 16], [0, 1], [13, 1]])).tolist() == [288, 17, 30]
+    # A float joint action is cast to int32 first, as a flat one is.
+    flat = joint_to_flat(jnp.array([3.0, 5.0, 11.0]))
+    assert flat.dtype == jnp.int32 and int(flat) == 3267
     every = jnp.arange(17 ** 2)
     back = joint_to_flat(flat_to_joint(every, 2))
     assert back.dtype == jnp.int32 and back.tolist() == list(range(289))

@@ -58,6 +58,10 @@ def test_cpu_model_and_flags_from_cpuinfo(tmp_path):
     assert flags == ["asimd", "fp", "sve"] and model  # platform fallback for the model
     model, flags = prov._cpu(tmp_path / "missing")
     assert flags == [] and isinstance(model, str)
+    # A byte that is not UTF-8 (some firmware writes Latin-1 names) is replaced, not fatal.
+    latin = tmp_path / "latin"
+    latin.write_bytes(b"model name\t: Caf\xe9 CPU\nflags\t: avx2 sse2\n")
+    assert prov._cpu(latin) == ("Caf\ufffd CPU", ["avx2", "sse2"])
 
 
 def test_no_differences_against_itself():

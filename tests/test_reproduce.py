@@ -309,3 +309,8 @@ def test_a_seed_with_evaluations_only_gets_a_fingerprint():
     assert [f["seed"] for f in fps] == [10, 11]
     assert fps[0]["final"] == {"tcr": 1.0} and fps[0]["last_eval"] == {"tcr": 2.0}
     assert math.isnan(fps[1]["final"]["tcr"]) and fps[1]["last_eval"] == {"tcr": 3.0}
+    # Its NaN final level equals the NaN of a re-run that has it too: no difference.
+    again = seed_fingerprints(metrics, evaluations, window=1, seed_offset=10)[1]
+    assert compare_fingerprints(fps[1], again) == {
+        "identical": True, "metrics_identical": True, "eval_identical": True,
+        "max_abs_diff": 0.0, "field": None}
