@@ -87,3 +87,11 @@ def test_differences_listed_readably():
     assert not any("jax " in d or "python" in d for d in diffs)
     assert not any("digest" in d for d in diffs)  # the flags themselves are listed
     assert provenance_differences({}, new)  # an older record: every key is new
+
+
+def test_a_flag_one_record_lacks_reads_as_unset():
+    old = {"jax_config": {"jax_a": None, "jax_b": False}}
+    new = {"jax_config": {"jax_b": False, "jax_c": True}}
+    # jax_a: unset in one, absent in the other (no entry); jax_c: absent, then set.
+    assert provenance_differences(old, new) == ["jax.config.jax_c unset -> True"]
+    assert provenance_differences(new, old) == ["jax.config.jax_c True -> unset"]

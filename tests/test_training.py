@@ -23,6 +23,7 @@ from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training, timeline_columns
 from apaa_jax.training.make_train import make_train, seed_keys
+from apaa_jax.training.result import RunResult
 from apaa_jax.training.rundir import RunDirError
 from apaa_jax.training.seed_blocks import blocked
 
@@ -617,3 +618,33 @@ def test_a_restore_error_quotes_orbax_on_one_line_cut_at_400_characters(tmp_path
     assert str(err.value) == (
         f"checkpoint 3 in '{tmp_path / 'ck'}' is corrupt or does not match this run's "
         f"configuration (ValueError: {quoted}); nothing was restarted")
+
+
+def test_a_results_agent_state_takes_a_seed_of_the_run_only():
+    import types
+
+    state = types.SimpleNamespace(agent={"w": np.arange(6.0).reshape(3, 2)})
+    result = RunResult(config=types.SimpleNamespace(num_seeds=3), env_params=None, state=state,
+                       metrics={}, evaluations={}, summary={})
+    assert result.agent_state(2)["w"].tolist() == [4.0, 5.0]
+    for seed in (3, -1):
+        with pytest.raises(ValueError) as err:
+            result.agent_state(seed)
+        assert str(err.value) == f"seed must be in 0..2, got {seed}"
+
+
+def test_a_folder_without_a_run_record_is_named_in_full(tmp_path):
+    from apaa_jax.training.rundir import read_record
+
+    with pytest.raises(RunDirError) as err:
+        read_record(tmp_path)
+    assert str(err.value) == f"'{tmp_path}' holds no config.json (not a training run directory)"
+    (tmp_path / "config.json").write_text('{"config": {}}')
+    with pytest.raises(RunDirError) as err:
+        read_record(tmp_path)
+    assert str(err.value) == f"'{tmp_path / 'config.json'}' is not a run config (no scenario)"
+    (tmp_path / "config.json").write_text("[1, 2]")
+    with pytest.raises(RunDirError) as err:
+        read_record(tmp_path)
+    assert str(err.value) == (f"'{tmp_path / 'config.json'}' is not a run config "
+                              "(no config or scenario)")

@@ -148,7 +148,8 @@ def provenance_differences(stored: dict, now: dict) -> list[str]:
             continue
         if key == "jax_config" and isinstance(a, dict) and isinstance(b, dict):
             for name in sorted(set(a) | set(b)):
-                if a.get(name, "missing") != b.get(name, "missing"):
+                # A flag one record lacks reads as unset: "unset -> unset" would be noise.
+                if a.get(name) != b.get(name):
                     out.append(f"jax.config.{name} {_show(a.get(name))} -> {_show(b.get(name))}")
         elif key == "cpu_flags" and isinstance(a, list) and isinstance(b, list):
             gained = sorted(set(b) - set(a))
