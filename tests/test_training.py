@@ -648,3 +648,37 @@ def test_a_folder_without_a_run_record_is_named_in_full(tmp_path):
         read_record(tmp_path)
     assert str(err.value) == (f"'{tmp_path / 'config.json'}' is not a run config "
                               "(no config or scenario)")
+
+
+class _Placement:
+    """A stand-in for a multi-process placement: records its barriers."""
+
+    def __init__(self, is_writer):
+        self.is_writer, self.barriers = is_writer, []
+
+    def sync(self, name):
+        self.barriers.append(name)
+
+
+def test_prepare_by_hand_resume_of_an_older_record_and_the_writer_alone_writes(tmp_path):
+    from apaa_jax.training.rundir import prepare
+
+    config = TrainConfig().to_dict()
+    record = {"trainer": "paper", "config": config, "scenario": {"auvs": 2}}
+    kw = dict(overwrite=False, resumable=(), own_files=("metrics.csv",))
+    # Only the writing process writes, and every process passes the barrier first.
+    reader, writer = _Placement(False), _Placement(True)
+    assert prepare(tmp_path / "r", record, resume=False, placement=reader, **kw) == record
+    assert reader.barriers == ["apaa_jax:prepare"] and not (tmp_path / "r").exists()
+    assert prepare(tmp_path / "r", record, resume=False, placement=writer, **kw) == record
+    assert writer.barriers == ["apaa_jax:prepare"]
+    assert json.loads((tmp_path / "r" / "config.json").read_text()) == record
+    # A record written before runs named their trainer resumes as its trainer's run.
+    older = {"config": config, "scenario": {"auvs": 2}}
+    (tmp_path / "r" / "config.json").write_text(json.dumps(older))
+    assert prepare(tmp_path / "r", record, resume=True, **kw)["trainer"] == "paper"
+    with pytest.raises(CheckpointError) as err:
+        prepare(tmp_path / "r", {**record, "scenario": {"auvs": 3}}, resume=True, **kw)
+    assert str(err.value) == (
+        f"--resume: the run in '{tmp_path / 'r'}' was made with other settings: the scenario "
+        "differs from the one the run used; resume with the same settings or start a new run")
