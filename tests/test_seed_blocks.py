@@ -200,3 +200,19 @@ def test_resume_warns_when_the_setup_changed(tmp_path):
     # The record keeps the setup the run started on; the warning is not stored.
     stored = json.loads(path.read_text())
     assert stored["provenance"]["jaxlib"] == "0.0.1" and "provenance_differences" not in stored
+
+
+def test_auto_threads_by_hand(monkeypatch):
+    from apaa_jax.training import seed_blocks
+
+    assert seed_blocks.auto_threads(3, 5) == 3  # as asked
+    assert seed_blocks.auto_threads(8, 2) == 2  # at most one per block
+    assert seed_blocks.auto_threads(1, 1) == 1
+    monkeypatch.setattr(seed_blocks.os, "sched_getaffinity", lambda pid: {0, 1, 2}, raising=False)
+    assert seed_blocks.auto_threads(0, 10) == 3  # the cores this process may run on
+    assert seed_blocks.auto_threads(0, 2) == 2
+    monkeypatch.delattr(seed_blocks.os, "sched_getaffinity")  # no affinity: the CPU count
+    monkeypatch.setattr(seed_blocks.os, "cpu_count", lambda: 5)
+    assert seed_blocks.auto_threads(0, 10) == 5
+    monkeypatch.setattr(seed_blocks.os, "cpu_count", lambda: None)  # unknown: one
+    assert seed_blocks.auto_threads(0, 10) == 1

@@ -682,3 +682,18 @@ def test_prepare_by_hand_resume_of_an_older_record_and_the_writer_alone_writes(t
     assert str(err.value) == (
         f"--resume: the run in '{tmp_path / 'r'}' was made with other settings: the scenario "
         "differs from the one the run used; resume with the same settings or start a new run")
+
+
+def test_load_run_keeps_the_records_meta_and_refuses_an_unlaid_generalist(fresh_run, copy_of):
+    from apaa_jax.training.runs import load_run
+
+    run = copy_of()
+    record = json.loads((run / "config.json").read_text())
+    assert load_run(run).meta == record["meta"] == {"scenario": str(fresh_run[0].parent / "tiny.json")}
+    generalist = TrainConfig(network="attention", interface="macro", algo="ppo", num_envs=2)
+    old = {"config": generalist.to_dict(), "scenario": record["scenario"]}  # no layout
+    (run / "config.json").write_text(json.dumps(old))
+    with pytest.raises(RunDirError) as err:
+        load_run(run)
+    assert str(err.value) == (f"'{run}' is a generalist run from before runs recorded their "
+                              "seed layout: use it as a policy (--policy run:DIR)")
