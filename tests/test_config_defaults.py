@@ -377,3 +377,45 @@ def test_every_refusal_names_its_field_rule_and_value_in_full(fields, message):
     with pytest.raises(ValueError) as err:
         TrainConfig(**fields)
     assert str(err.value) == message
+
+
+def test_set_parses_each_type_and_names_what_it_cannot_read():
+    base = TrainConfig()
+    got = base.with_overrides(["random_scenarios = TRUE", "tsm_unique=False", "lr=0.5",
+                               "episodes=7"])
+    assert (got.get("random_scenarios"), got.get("tsm_unique")) == (True, False)
+    assert (got.get("lr"), got.get("episodes")) == (0.5, 7)
+    assert base.with_overrides(["tsm_unique=1"]).get("tsm_unique") is True
+    assert base.with_overrides(["tsm_unique=0"]).get("tsm_unique") is False
+    for items, message in [
+        (["lr"], "--set expects name=value, got 'lr'"),
+        (["tsm_unique=yes"], "config field 'tsm_unique' expects bool, got 'yes'"),
+        (["episodes=2.5"], "config field 'episodes' expects int, got '2.5'"),
+        # Only the first '=' splits: the rest is the value, refused by its own rule.
+        (["log=none=x"], "config field 'log' must be one of ['none', 'tensorboard'], got 'none=x'"),
+    ]:
+        with pytest.raises(ValueError) as err:
+            base.with_overrides(items)
+        assert str(err.value) == message
+
+
+def test_an_unknown_field_lists_every_known_name():
+    with pytest.raises(ValueError) as err:
+        TrainConfig().with_overrides(["nope=1"])
+    known = ", ".join(sorted(TrainConfig().flat()))
+    assert str(err.value) == f"unknown config field 'nope' (known: {known})"
+
+
+def test_sizes_at_the_edges_of_their_ranges():
+    assert config_module.parse_sizes("1x1, 16X24") == ((1, 1), (16, 24))
+    for item in ("17x1", "1x25", "0x3", "2x0"):
+        with pytest.raises(ValueError) as err:
+            config_module.parse_sizes(f"2x3,{item}")
+        assert str(err.value) == (f"config field 'sizes': '{item}' needs AUVs in 1..16 and "
+                                  "targets in 1..24")
+
+
+def test_string_literals_lose_their_prefix_and_quotes():
+    body = config_module._string_body
+    assert body('r"a b"') == "a b" and body("R'x'") == "x" and body('u"y"') == "y"
+    assert body('"""three\nlines"""') == "three\nlines" and body("'''q'''") == "q"
