@@ -441,3 +441,13 @@ def test_eddy_layouts_move_only_the_eddy_centres():
     for spec in ("paper-eddies-0", "paper-eddies-x", "paper-eddies-"):
         with pytest.raises(ScenarioError, match="needs an integer layout K >= 1"):
             resolve_scenario(spec)
+
+
+def test_a_scenario_dicts_arrays_have_one_row_per_entity():
+    # One target more than the paper's: every per-entity array has a row per entity.
+    data = scenario_io.params_to_dict(paper_params())
+    data["targets"] = data["targets"] + [dict(data["targets"][0], pos=[7.0, 8.0])]
+    sc = scenario_io.params_from_dict(data).scenario
+    n_m, n_e = len(data["targets"]), len(data["eddies"])
+    assert sc.target_pos.shape == (n_m, 2) and sc.target_pos[-1].tolist() == [7.0, 8.0]
+    assert sc.eddy_center.shape == (n_e, 2) and sc.eddy_coef.shape == (n_e, 2)
