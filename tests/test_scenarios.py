@@ -451,3 +451,22 @@ def test_a_scenario_dicts_arrays_have_one_row_per_entity():
     n_m, n_e = len(data["targets"]), len(data["eddies"])
     assert sc.target_pos.shape == (n_m, 2) and sc.target_pos[-1].tolist() == [7.0, 8.0]
     assert sc.eddy_center.shape == (n_e, 2) and sc.eddy_coef.shape == (n_e, 2)
+
+
+def test_an_unknown_entity_key_lists_the_allowed_ones_in_full():
+    data = scenario_io.params_to_dict(paper_params())
+    data["targets"][2] = dict(data["targets"][2], position=[1.0, 2.0])
+    with pytest.raises(ScenarioError) as err:
+        scenario_io.params_from_dict(data)
+    assert str(err.value) == ("scenario field 'targets[2]' has unknown key 'position' (allowed: "
+                              "pos, weight, emergency)")
+
+
+def test_a_missing_extra_names_its_top_level_package_and_the_alternative():
+    from apaa_jax.env import extras
+
+    with pytest.raises(extras.MissingExtra) as err:
+        extras.require("apaa_absent_pkg.sub", "ocean", "the thing", alternative="use X instead")
+    assert err.value.name == "apaa_absent_pkg" and err.value.extra == "ocean"
+    assert str(err.value) == ("the thing needs the 'apaa_absent_pkg' package, which is not "
+                              f"installed; {extras.install_hint('ocean')}; use X instead")
