@@ -281,6 +281,11 @@ def score_interval(killed: int, scored: int, level: float = 0.95) -> tuple[float
     return float(ci.low), float(ci.high)
 
 
+def _clean_failed(rc: int, workdir: Path) -> SystemExit:
+    return SystemExit(f"the unmutated code fails its tests (pytest exit {rc}); run the subset "
+                      f"in {workdir / 'mutants'} to see which test")
+
+
 def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict,
                   patterns: list[str] | None = None, select: bool = True,
                   sample: float | None = None, sample_seed: int = 0) -> int:
@@ -320,9 +325,7 @@ def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict,
                         # Every kill after a failing clean run would be the clean failure's.
                         proc.kill()
                         proc.wait()
-                        raise SystemExit(f"the unmutated code fails its tests (pytest exit "
-                                         f"{rec['rc']}); run the subset in {workdir / 'mutants'}"
-                                         " to see which test")
+                        raise _clean_failed(rec["rc"], workdir)
                     done = len([n for n in results if n not in ("clean", "fail")])
                     if done and done % 10 == 0:
                         print(f"  {done}/{len(names)} tested, {time.time() - t_start:.0f} s",
@@ -347,7 +350,7 @@ def run_inprocess(workdir: Path, tests: list[str], timeout: float, env: dict,
         if proc.returncode not in (0, -9) and current is not None and current not in results:
             results[current] = proc.returncode  # the process died on this mutant
         if results.get("clean", 0) != 0:
-            raise SystemExit(f"the unmutated code fails its tests (pytest exit {results['clean']})")
+            raise _clean_failed(results["clean"], workdir)
         if "fail" in results and results["fail"] == 0:
             raise SystemExit("the forced failure passed: the tests do not run the mutated code")
         todo = [n for n in todo if n not in results]
