@@ -1,17 +1,20 @@
 """``evaluate``: several policies on the same scenarios, one table and one JSON.
 
     python experiments/run.py evaluate --policy learned --policy coalition --scenarios 1000 \
-        --scenario-seed 7 [--auvs 3 --targets 5 | --scenario paper|FILE] --out F.json
+        --scenario-seed 7 [--auvs 3 --targets 5 | --scenario paper|FILE] \
+        [--forecast-error RMS [--forecast-set FIELD=VALUE]] --out F.json
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 
 import jax
 
 from apaa_jax.cli.common import UsageError, check_new_file, policies_from_specs, write_json
+from apaa_jax.env.forecast import ForecastErrorConfig, forecast_batch
 from apaa_jax.env.scenario_io import resolve_scenario
 from apaa_jax.env.scenarios import RandomScenarioConfig, random_params
 from apaa_jax.play.evaluation import (
@@ -40,11 +43,58 @@ def scenarios_from_args(args):
                    f"(seed {args.scenario_seed})")
 
 
+FORECAST_FIELDS = ("correlation_length", "drift_speed", "eddy_shift", "strength_error", "modes")
+"""The forecast error fields ``--forecast-set`` may set (``rms`` is ``--forecast-error``)."""
+
+
+def forecast_config_from_args(args) -> ForecastErrorConfig | None:
+    """The forecast error of ``--forecast-error`` and ``--forecast-set``; None: perfect."""
+    if args.forecast_error is None:
+        if args.forecast_set:
+            raise UsageError("--forecast-set needs --forecast-error RMS (give 0 for none)")
+        return None
+    fields = {"rms": args.forecast_error}
+    for item in args.forecast_set:
+        name, sep, raw = item.partition("=")
+        name = name.strip()
+        if not sep or name not in FORECAST_FIELDS:
+            raise UsageError(f"--forecast-set {item}: give FIELD=VALUE with FIELD one of "
+                             f"{', '.join(FORECAST_FIELDS)}")
+        if name in fields:
+            raise UsageError(f"--forecast-set sets '{name}' twice")
+        try:
+            fields[name] = int(raw) if name == "modes" else float(raw)
+        except ValueError:
+            kind = "an integer" if name == "modes" else "a number"
+            raise UsageError(f"--forecast-set {item}: '{name}' must be {kind}") from None
+    try:
+        return ForecastErrorConfig(**fields).validate()
+    except ValueError as err:
+        raise UsageError(f"--forecast-error: {err}") from None
+
+
+def with_forecast(batch, config, args):
+    """``batch`` with its forecasts drawn (or as it is, for a perfect forecast)."""
+    if config is None:
+        return batch
+    if args.scenario is not None and batch.forecast is not None:
+        raise UsageError(f"--scenario {args.scenario} has its own 'forecast'; drop "
+                         "--forecast-error or the file's forecast")
+    try:
+        return forecast_batch(batch, config, args.forecast_seed)
+    except ValueError as err:
+        raise UsageError(f"--forecast-set: {err}") from None
+
+
 def run_evaluate(args) -> dict:
     specs = args.policy or ["learned", "coalition", "greedy", "random-macro", "random"]
     if len(set(specs)) != len(specs):
         raise UsageError(f"--policy names a policy twice: {specs}")
+    forecast = forecast_config_from_args(args)
     batch, label = scenarios_from_args(args)
+    batch = with_forecast(batch, forecast, args)
+    if forecast is not None:
+        label += f", forecast error {forecast.rms:g} m/s RMS (seed {args.forecast_seed})"
     size = (batch.scenario.auv_pos.shape[-2], batch.scenario.target_pos.shape[-2])
     policies = policies_from_specs(specs, args.search_budget, [size])
     # Checked now, created only when it is written: a policy can still be refused while it
@@ -53,7 +103,9 @@ def run_evaluate(args) -> dict:
     result = {"policies": {}, "ci95": {}, "settings": {
         "scenarios": label, "policies": specs, "scenario_seed": args.scenario_seed,
         "auvs": args.auvs, "targets": args.targets, "scenario": args.scenario,
-        "search_budget": args.search_budget}, "wall_s": {}}
+        "search_budget": args.search_budget,
+        "forecast_error": None if forecast is None else dataclasses.asdict(forecast),
+        "forecast_seed": args.forecast_seed}, "wall_s": {}}
     print(f"evaluating {len(specs)} policies on {label}")
     for spec, policy in policies.items():
         t0 = time.perf_counter()

@@ -267,6 +267,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=None,
                    help="'paper' or a scenario JSON file: evaluate on that one scenario instead "
                    "(default: random scenarios)")
+    p.add_argument("--forecast-error", type=float, default=None, metavar="RMS",
+                   help="every policy decides on a forecast: the truth plus a smooth random "
+                   "error of RMS speed RMS [m/s], drawn per scenario; the truth still moves the "
+                   "AUVs (docs/forecast.md) (default: a perfect forecast)")
+    p.add_argument("--forecast-set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="another forecast error field (repeatable): correlation_length, "
+                   "drift_speed, eddy_shift, strength_error, modes (docs/forecast.md)")
+    p.add_argument("--forecast-seed", type=int, default=0, metavar="K",
+                   help="K: scenario i's forecast error is drawn from a stream of PRNGKey(K)")
     _add_out(p, required=True, help="JSON file to write", overwrite="replace --out if it exists")
 
     p = add("plan", help="beam search over joint actions: the best plan found, replayable",

@@ -14,7 +14,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 from flax import struct
 
-from apaa_jax.env.current import current_at, episode_time
+from apaa_jax.env.current import episode_time
+from apaa_jax.env.forecast import forecast_at
 
 AUV_FEATURES = 10
 """Own position (2), velocity (2), ``vmax``, power, energy, current at the AUV (2), and the
@@ -74,7 +75,7 @@ def entity_observation(state, params, current=None) -> EntityObs:
     sc = params.scenario
     n_u = state.auv_pos.shape[0]
     if current is None:
-        current = current_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
+        current = forecast_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
                              episode_time(state, params))
     cur_auv, cur_tgt = current[:n_u], current[n_u:]
     region = params.region

@@ -11,7 +11,8 @@ import jax
 import jax.numpy as jnp
 
 from apaa_jax.env import dynamics, rewards
-from apaa_jax.env.current import current_at, episode_time
+from apaa_jax.env.current import episode_time
+from apaa_jax.env.forecast import world_at
 from apaa_jax.env.observation import observe
 from apaa_jax.env.params import EnvParams, EnvState, EpisodeMetrics
 
@@ -67,7 +68,7 @@ def step(key, state: EnvState, actions, params: EnvParams):
 
     # One field evaluation for AUVs and targets together.
     points = jnp.concatenate([state.auv_pos, state.target_pos], axis=0)
-    cur = current_at(points, params, episode_time(state, params))
+    cur = world_at(points, params, episode_time(state, params))
     cur_auv, cur_tgt = cur[:n_u], cur[n_u:]
 
     # 1. Commanded velocity, energy and refusal (Eq. 5).

@@ -6,7 +6,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 from flax import struct
 
-from apaa_jax.env.current import current_at, episode_time
+from apaa_jax.env.current import episode_time
+from apaa_jax.env.forecast import forecast_at
 
 
 def obs_dim(num_auvs: int, num_targets: int) -> int:
@@ -27,7 +28,7 @@ def observe(state, params, current=None):
     sc = params.scenario
     n_u = state.auv_pos.shape[0]
     if current is None:
-        current = current_at(state.auv_pos, params, episode_time(state, params))
+        current = forecast_at(state.auv_pos, params, episode_time(state, params))
     pos = 2.0 * state.auv_pos / params.region - 1.0
     vel = state.auv_vel / params.obs_speed_scale
     own = jnp.concatenate(

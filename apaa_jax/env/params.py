@@ -94,11 +94,19 @@ class EnvParams:
     :class:`~apaa_jax.env.current.DoubleGyre`, :class:`~apaa_jax.env.current.MovingEddies` or
     :class:`~apaa_jax.env.current.GridCurrent` matching ``current_model``; ``None`` for the
     steady eddies (``vortex``, ``paper``), which read the scenario's ``eddies``."""
+    forecast: object = None
+    """The field every decision reads, when it is not the truth: a
+    :class:`~apaa_jax.env.forecast.Forecast` (a model of its own plus a smooth random error);
+    ``None`` (the default): a perfect forecast, decisions read the truth (docs/forecast.md)."""
     max_steps: int = struct.field(pytree_node=False, default=100)
     """Episode length limit; truncation after this many steps (docs/model.md)."""
     current_model: str = struct.field(pytree_node=False, default="vortex")
     """``"vortex"`` (the default steady eddies), ``"paper"`` (Eqs. 2-3 as printed),
     ``"double_gyre"``, ``"moving_eddies"`` or ``"grid"`` (``docs/currents.md``)."""
+    moves_by: str = struct.field(pytree_node=False, default="truth")
+    """What moves the AUVs and targets: ``"truth"`` (every scored episode) or ``"forecast"``
+    (the model world a planner or rollout search imagines,
+    :func:`~apaa_jax.env.forecast.forecast_world`)."""
 
     @property
     def num_auvs(self) -> int:

@@ -12,11 +12,14 @@ The format (missing top-level constants take the documented defaults)::
 An eddy may also give ``"a": [a_x, a_y]`` for the ``paper`` current model (default ``(G, G)``);
 an AUV's ``energy`` defaults to ``MAXE = 600``. An optional ``"current"`` object picks an
 unsteady or gridded current model (:mod:`apaa_jax.env.current_io`, ``docs/currents.md``);
-without it the eddies of ``current_model`` are the field. Every error names the offending field.
+without it the eddies of ``current_model`` are the field. An optional ``"forecast"`` object
+gives the field every decision reads, when it is not the truth (:func:`parse_forecast`,
+``docs/forecast.md``). Every error names the offending field.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -28,6 +31,7 @@ import numpy as np
 from apaa_jax.env.current import STEADY_MODELS
 from apaa_jax.env.current_io import current_to_dict, parse_current
 from apaa_jax.env.errors import ScenarioError
+from apaa_jax.env.forecast import ForecastErrorConfig, draw_forecast, perfect_forecast
 from apaa_jax.env.params import EnvParams
 from apaa_jax.env.scenarios import (
     EDDY_LAYOUT_PREFIX,
@@ -52,7 +56,9 @@ _CONSTANTS = {
     "decay": ("unit", "in [0, 1]"),
 }
 _TOP_KEYS = set(_CONSTANTS) | {"max_steps", "current_model", "current", "auvs", "targets",
-                               "eddies"}
+                               "eddies", "forecast"}
+_FORECAST_KEYS = ("current", "eddies", "error")
+_ERROR_KEYS = tuple(f.name for f in dataclasses.fields(ForecastErrorConfig)) + ("seed",)
 _AUV_KEYS = {"pos": True, "speed": True, "power": True, "energy": False}
 _TARGET_KEYS = {"pos": True, "weight": True, "emergency": True}
 _EDDY_KEYS = {"center": True, "strength": True, "a": False}
@@ -109,6 +115,95 @@ def _entries(data: dict, key: str, allowed: dict, allow_empty: bool) -> list[dic
     return items
 
 
+def _eddy_arrays(eddies: list[dict], region: float):
+    """Centres, strengths and paper-model coefficients of validated ``eddies`` entries."""
+    e_c = [_vector(e["center"], f"eddies[{i}].center", region) for i, e in enumerate(eddies)]
+    e_g = [_ranged(e["strength"], f"eddies[{i}].strength", "any", "finite") for i, e in enumerate(eddies)]
+    e_a = [
+        _vector(e["a"], f"eddies[{i}].a", None) if "a" in e else [g, g]
+        for i, (e, g) in enumerate(zip(eddies, e_g))
+    ]
+    return e_c, e_g, e_a
+
+
+def _inside(prefix: str, parse, *args, **kwargs):
+    """``parse(*args)`` with every field its errors name put under ``prefix`` (``forecast.``)."""
+    try:
+        return parse(*args, **kwargs)
+    except ScenarioError as err:
+        raise ScenarioError(str(err).replace("scenario field '", f"scenario field '{prefix}", 1)
+                            .replace("scenario is missing field '",
+                                     f"scenario is missing field '{prefix}", 1)) from None
+
+
+def _error_config(obj) -> tuple[ForecastErrorConfig, int]:
+    if not isinstance(obj, dict):
+        raise ScenarioError(f"scenario field 'forecast.error' must be an object, got {obj!r}")
+    unknown = sorted(set(obj) - set(_ERROR_KEYS))
+    if unknown:
+        raise ScenarioError(f"scenario field 'forecast.error' has unknown key '{unknown[0]}' "
+                            f"(allowed: {', '.join(_ERROR_KEYS)})")
+    seed = obj.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
+        raise ScenarioError(f"scenario field 'forecast.error.seed' must be an integer in "
+                            f"0..{2**31 - 1}, got {seed!r}")
+    fields = {k: v for k, v in obj.items() if k != "seed"}
+    if isinstance(fields.get("modes"), float) and fields["modes"].is_integer():
+        fields["modes"] = int(fields["modes"])
+    try:
+        config = ForecastErrorConfig(**fields).validate()
+    except ValueError as err:
+        raise ScenarioError(f"scenario {str(err).replace('forecast error field', 'field', 1)}"
+                            .replace("field '", "field 'forecast.error.", 1)) from None
+    return config, seed
+
+
+def parse_forecast(obj, truth: EnvParams, base_dir=None) -> EnvParams:
+    """``truth`` with the forecast of a scenario file's ``"forecast"`` object.
+
+    The object holds up to three keys, each optional: ``"current"`` (the forecast's own
+    current model, an object as the scenario's ``"current"``), ``"eddies"`` (its own eddies,
+    entries as the scenario's) and ``"error"`` (a random error drawn from ``"seed"`` around
+    that model: the fields of :class:`~apaa_jax.env.forecast.ForecastErrorConfig`). What is
+    left out is the truth's; ``{}`` is a perfect forecast.
+    """
+    if not isinstance(obj, dict):
+        raise ScenarioError(f"scenario field 'forecast' must be an object, got {obj!r}")
+    unknown = sorted(set(obj) - set(_FORECAST_KEYS))
+    if unknown:
+        raise ScenarioError(f"scenario field 'forecast' has unknown key '{unknown[0]}' "
+                            f"(allowed: {', '.join(_FORECAST_KEYS)})")
+    region = float(truth.region)
+    model = truth
+    if "eddies" in obj:
+        eddies = _inside("forecast.", _entries, obj, "eddies", _EDDY_KEYS, allow_empty=True)
+        e_c, e_g, e_a = _inside("forecast.", _eddy_arrays, eddies, region)
+        sc = truth.scenario.replace(
+            eddy_center=np.array(e_c, np.float32).reshape(-1, 2),
+            eddy_strength=np.array(e_g, np.float32).reshape(-1),
+            eddy_coef=np.array(e_a, np.float32).reshape(-1, 2))
+        model = model.replace(scenario=jax.tree.map(jax.numpy.asarray, sc))
+    if "current" in obj:
+        cur_model, current = _inside("forecast.", parse_current, obj["current"], region=region,
+                                     num_eddies=model.scenario.num_eddies, base_dir=base_dir)
+        model = model.replace(current_model=cur_model, current=current)
+    if "error" in obj:
+        config, seed = _error_config(obj["error"])
+        try:
+            forecast = draw_forecast(jax.random.PRNGKey(seed), model, config).forecast
+        except ValueError as err:
+            raise ScenarioError(f"scenario field 'forecast.error': {err}") from None
+    else:
+        forecast = perfect_forecast(model)
+    source = {}
+    if "current" in obj:
+        source["current"] = current_to_dict(model)
+    for key in ("eddies", "error"):
+        if key in obj:
+            source[key] = obj[key]
+    return truth.replace(forecast=forecast.replace(source=json.dumps(source)))
+
+
 def params_from_dict(data: dict, base_dir=None) -> EnvParams:
     """Validate a scenario dict and build its :class:`EnvParams`; raises :class:`ScenarioError`.
 
@@ -152,12 +247,7 @@ def params_from_dict(data: dict, base_dir=None) -> EnvParams:
     t_pos = [_vector(t["pos"], f"targets[{i}].pos", region) for i, t in enumerate(targets)]
     t_w = [_ranged(t["weight"], f"targets[{i}].weight", "pos", "> 0") for i, t in enumerate(targets)]
     t_e = [_ranged(t["emergency"], f"targets[{i}].emergency", "pos", "> 0") for i, t in enumerate(targets)]
-    e_c = [_vector(e["center"], f"eddies[{i}].center", region) for i, e in enumerate(eddies)]
-    e_g = [_ranged(e["strength"], f"eddies[{i}].strength", "any", "finite") for i, e in enumerate(eddies)]
-    e_a = [
-        _vector(e["a"], f"eddies[{i}].a", None) if "a" in e else [g, g]
-        for i, (e, g) in enumerate(zip(eddies, e_g))
-    ]
+    e_c, e_g, e_a = _eddy_arrays(eddies, region)
     scenario = make_scenario(
         auv_pos=np.array(a_pos, np.float32).reshape(-1, 2),
         auv_speed=a_speed,
@@ -183,8 +273,11 @@ def params_from_dict(data: dict, base_dir=None) -> EnvParams:
                 f"{cur_model!r}, which reads eddies as {reading!r}; give the model in 'current' alone"
             )
         model = cur_model
-    return EnvParams(scenario=scenario, max_steps=int(max_steps), current_model=model,
-                     current=current, **consts)
+    params = EnvParams(scenario=scenario, max_steps=int(max_steps), current_model=model,
+                       current=current, **consts)
+    if "forecast" in data:
+        params = parse_forecast(data["forecast"], params, base_dir=base_dir)
+    return params
 
 
 def params_to_dict(params: EnvParams) -> dict:
@@ -211,6 +304,11 @@ def params_to_dict(params: EnvParams) -> dict:
         {"center": [fl(c[0]), fl(c[1])], "strength": fl(g), "a": [fl(a[0]), fl(a[1])]}
         for c, g, a in zip(sc.eddy_center, sc.eddy_strength, sc.eddy_coef)
     ]
+    if params.forecast is not None:
+        if not params.forecast.source:
+            raise ScenarioError("a forecast built in code (no 'forecast' object) cannot be "
+                                "written to a scenario file; give it in the file instead")
+        out["forecast"] = json.loads(params.forecast.source)
     return out
 
 
@@ -240,9 +338,10 @@ def save_scenario(path: str | os.PathLike, params: EnvParams) -> None:
     """
     path = Path(path)
     data = params_to_dict(params)
-    if "path" in data.get("current", {}):
-        data["current"]["path"] = os.path.relpath(data["current"]["path"],
-                                                  path.parent.resolve())
+    for holder in (data, data.get("forecast", {})):
+        if "path" in holder.get("current", {}):
+            holder["current"]["path"] = os.path.relpath(holder["current"]["path"],
+                                                        path.parent.resolve())
     path.write_text(json.dumps(data, indent=2) + "\n")
 
 

@@ -59,6 +59,7 @@ from apaa_jax.env.actions import NUM_ACTIONS
 from apaa_jax.env.current import current_at, episode_time, speed_bound
 from apaa_jax.env.dynamics import pairwise_distance
 from apaa_jax.env.environment import reset, step
+from apaa_jax.env.forecast import error_speed_bound, world_at, world_model
 from apaa_jax.env.params import EnvParams, EnvState, EpisodeMetrics
 from apaa_jax.play.rollout import replay
 
@@ -92,7 +93,17 @@ def joint_action_table(num_auvs: int) -> np.ndarray:
 
 
 def current_speed_bound(params: EnvParams, grid: int = 801) -> jnp.ndarray:
-    """An upper bound on ``|C(x)|`` over the region ``[0, L]^2``.
+    """An upper bound on the speed of the field that moves the sea (the truth, or the
+    forecast in a planner's world, :func:`apaa_jax.env.forecast.world_at`) over the region:
+    the bound of its base model (:func:`model_speed_bound`) plus that of a forecast's random
+    error (:func:`apaa_jax.env.forecast.error_speed_bound`)."""
+    base, error = world_model(params)
+    bound = model_speed_bound(base, grid)
+    return bound if error is None else bound + error_speed_bound(error) * 1.001
+
+
+def model_speed_bound(params: EnvParams, grid: int = 801) -> jnp.ndarray:
+    """An upper bound on ``|C(x)|`` of the truth's model over the region ``[0, L]^2``.
 
     The field is evaluated on a ``grid x grid`` lattice and a Lipschitz margin added (any point
     is within ``h / sqrt(2)`` of a lattice point): each Lamb-Oseen eddy has a velocity gradient
@@ -134,7 +145,7 @@ def _earliest_completion(state: EnvState, params: EnvParams, cmax):
     w0 = sc.target_weight
     slack = 1e-4  # float rounding of distances: err on the optimistic side
     points = jnp.concatenate([state.auv_pos, state.target_pos], axis=0)
-    drift = jnp.clip(points + dt * current_at(points, params, episode_time(state, params)),
+    drift = jnp.clip(points + dt * world_at(points, params, episode_time(state, params)),
                      0.0, params.region)
     p_next, m_next = drift[:n_u], drift[n_u:]
     y = pairwise_distance(p_next, m_next) - params.salvage_radius - slack  # (N_u, N_m)

@@ -8,7 +8,9 @@ of the AUV vmapped, and the AUV keeps the choice with the best final task reward
 base's choice, which is always its first candidate). Factoring the joint choice this way
 costs ``N_u * K`` rollouts per decision instead of ``(N_m + 1)^N_u``.
 
-The model is deterministic, so a trial's value is exact; the first candidate of the first
+Trials play in the world the decision-maker knows: the forecast moves the sea inside them
+(:func:`apaa_jax.env.forecast.forecast_world`; with a perfect forecast, the truth). The model
+is deterministic, so a trial's value is exact in that world; the first candidate of the first
 AUV reproduces the base's own episode, and every later AUV can only keep or raise the value,
 so the improved choice is worth at least the base's from every state (the rollout algorithm's
 cost-improvement property). :func:`improved_policy` plays that choice at every step.
@@ -20,6 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from apaa_jax.env.environment import step
+from apaa_jax.env.forecast import forecast_world
 from apaa_jax.policies.macro import macro_to_motion
 
 
@@ -42,7 +45,7 @@ def trial_value(state, params, macro, base_policy):
     return play_out(nxt, params, base_policy).metrics.task_reward
 
 
-def improve_choice(state, params, candidates, base_policy):
+def improve_choice(state, params, candidates, base_policy, imagine: bool = True):
     """The improved joint macro choice ``(N_u,)`` at ``state``.
 
     Args:
@@ -51,7 +54,11 @@ def improve_choice(state, params, candidates, base_policy):
         what the guarantee rests on.
       base_policy: ``policy(key, state, params) -> (N_u,)`` motion actions, the base played
         after each trial's first step.
+      imagine: the trials play in the forecast (what a deployed search knows); False: in the
+        truth, for a teacher in training that the simulator lets see it (static).
     """
+    if imagine:
+        params = forecast_world(params)
     joint = jnp.asarray(candidates[:, 0], jnp.int32)
     for i in range(joint.shape[0]):  # static: one vmapped batch of K trials per AUV
         trials = jnp.broadcast_to(joint, (candidates.shape[1], joint.shape[0]))

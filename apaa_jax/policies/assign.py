@@ -18,7 +18,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import optax
 
-from apaa_jax.env.current import current_at, episode_time
+from apaa_jax.env.current import episode_time
+from apaa_jax.env.forecast import forecast_at
 from apaa_jax.policies.steering import eta, next_target_pos, steer
 
 
@@ -83,7 +84,7 @@ def assign_plan(state, params, current=None):
     ``current`` is the field at the AUVs, evaluated here when not given.
     """
     if current is None:
-        current = current_at(state.auv_pos, params, episode_time(state, params))
+        current = forecast_at(state.auv_pos, params, episode_time(state, params))
     t = eta(state, params, current)
     is_open = state.open_targets()
     target = assign_targets(t, is_open)
@@ -102,7 +103,7 @@ def assign_policy(key, state, params):
     """
     del key
     n_u = state.auv_pos.shape[0]
-    cur = current_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
+    cur = forecast_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
                      episode_time(state, params))
     cur_auv, cur_tgt = cur[:n_u], cur[n_u:]
     target = assign_plan(state, params, cur_auv)

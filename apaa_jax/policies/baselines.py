@@ -6,7 +6,8 @@ import jax
 import jax.numpy as jnp
 
 from apaa_jax.env.actions import DIRECTIONS, NUM_ACTIONS, STAY
-from apaa_jax.env.current import current_at, episode_time
+from apaa_jax.env.current import episode_time
+from apaa_jax.env.forecast import forecast_at
 from apaa_jax.policies.macro import macro_to_motion
 from apaa_jax.policies.steering import next_target_pos, steer
 
@@ -28,7 +29,7 @@ def greedy_policy(key, state, params):
     """Each AUV steers, with current compensation (:func:`~apaa_jax.policies.steering.steer`),
     at where its nearest open target will be next step. With no target open it stays."""
     del key
-    cur = current_at(state.auv_pos, params, episode_time(state, params))
+    cur = forecast_at(state.auv_pos, params, episode_time(state, params))
     goal = next_target_pos(state, params)[nearest_open_target(state)]
     has_goal = jnp.broadcast_to(jnp.any(state.open_targets()), (state.auv_pos.shape[0],))
     return steer(state, params, goal, has_goal, cur)

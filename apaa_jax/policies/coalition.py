@@ -13,7 +13,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from apaa_jax.env.current import current_at, episode_time
+from apaa_jax.env.current import episode_time
+from apaa_jax.env.forecast import forecast_at
 from apaa_jax.env.rewards import emergency
 from apaa_jax.policies.steering import eta, next_target_pos, steer
 
@@ -81,7 +82,7 @@ def coalition_plan(state, params, current=None, *, leftover="coalition"):
     sc = params.scenario
     n_u, n_m = state.auv_pos.shape[0], state.target_pos.shape[0]
     if current is None:
-        current = current_at(state.auv_pos, params, episode_time(state, params))
+        current = forecast_at(state.auv_pos, params, episode_time(state, params))
     times = eta(state, params, current)
     is_open = state.open_targets()
     emerg = emergency(state.target_weight, sc.target_weight, sc.target_emergency)
@@ -124,7 +125,7 @@ def coalition_policy(key, state, params, *, leftover="coalition"):
     """
     del key
     n_u = state.auv_pos.shape[0]
-    cur = current_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
+    cur = forecast_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
                      episode_time(state, params))
     cur_auv, cur_tgt = cur[:n_u], cur[n_u:]
     target = coalition_plan(state, params, cur_auv, leftover=leftover)

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from apaa_jax.env.current import current_at, episode_time
+from apaa_jax.env.current import episode_time
+from apaa_jax.env.forecast import forecast_at
 from apaa_jax.policies.steering import next_target_pos, steer
 
 STAY_MACRO = 0
@@ -28,7 +29,7 @@ def macro_to_motion(state, params, macro, current=None):
     """
     n_u = state.auv_pos.shape[0]
     if current is None:
-        current = current_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
+        current = forecast_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
                              episode_time(state, params))
     cur_auv, cur_tgt = current[:n_u], current[n_u:]
     macro = jnp.asarray(macro, jnp.int32)

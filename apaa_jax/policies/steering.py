@@ -11,7 +11,8 @@ import jax
 import jax.numpy as jnp
 
 from apaa_jax.env.actions import NUM_ACTIONS, STAY, action_directions, action_speed_fractions
-from apaa_jax.env.current import current_at, episode_time
+from apaa_jax.env.current import episode_time
+from apaa_jax.env.forecast import forecast_at
 
 ARRIVE_FRACTION = 0.8
 """Default ``arrive_radius`` of :func:`steer` as a fraction of ``R_c``.
@@ -54,7 +55,7 @@ def next_target_pos(state, params, current=None):
     at the targets, evaluated here when not given.
     """
     if current is None:
-        current = current_at(state.target_pos, params, episode_time(state, params))
+        current = forecast_at(state.target_pos, params, episode_time(state, params))
     moved = jnp.clip(state.target_pos + params.dt * current, 0.0, params.region)
     return jnp.where(state.open_targets()[:, None], moved, state.target_pos)
 
@@ -124,7 +125,7 @@ def steer(state, params, goal_pos, has_goal=None, current=None, *, stay_fraction
     """
     n_u = state.auv_pos.shape[0]
     if current is None:
-        current = current_at(state.auv_pos, params, episode_time(state, params))
+        current = forecast_at(state.auv_pos, params, episode_time(state, params))
     if has_goal is None:
         has_goal = jnp.ones((n_u,), bool)
     if arrive_radius is None:
@@ -190,7 +191,7 @@ def eta(state, params, current=None, *, min_speed_fraction=0.1):
     """
     sc = params.scenario
     if current is None:
-        current = current_at(state.auv_pos, params, episode_time(state, params))
+        current = forecast_at(state.auv_pos, params, episode_time(state, params))
     delta = state.target_pos[None, :, :] - state.auv_pos[:, None, :]  # (N_u, N_m, 2)
     dist = jnp.linalg.norm(delta, axis=-1)
     safe = jnp.where(dist > 0.0, dist, 1.0)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import typing
 from pathlib import Path
 
@@ -108,6 +109,21 @@ class GeneralistConfig:
     """Weight of the collision reward ``r_o`` (Eq. 16)."""
     eval_scenarios: int = 256
     """Held-out random scenarios of the learning curve, per size."""
+    forecast_error: float = 0.0
+    """Largest RMS speed [m/s] of the forecast error a training episode decides on: each
+    episode draws its level uniformly in ``[0, forecast_error]`` and a smooth random error
+    field of that RMS around the truth (docs/forecast.md); 0: every episode decides on the
+    truth. The learning curve's held-out scenarios keep a perfect forecast."""
+    forecast_length: float = 2.0
+    """Correlation length [m] of the training episodes' forecast errors."""
+    privileged_teacher: bool = True
+    """Under forecast error, the distillation teachers (``coalition``; the network improved by
+    rollouts) decide in the true field, which the simulator knows, while the network reads
+    only the forecast; false: the teachers decide on the forecast too."""
+    init_weights: str = ""
+    """A generalist's folder (``config.json`` and ``params.msgpack``: a finished run, or
+    ``learned`` for the shipped weights) whose weights start the network instead of a random
+    initialisation; its attention_dim and attention_heads must be this run's. Empty: random."""
 
     @property
     def iterations(self) -> int:
@@ -254,7 +270,7 @@ class TrainConfig:
             integer(name, 0)
         integer("seed_threads", 0, "an integer >= 0 (0: one per CPU core)")
         integer("per_beta_episodes", 0, "an integer >= 0 (0: the run's episodes)")
-        for name in ("random_scenarios", "tsm_unique"):
+        for name in ("random_scenarios", "tsm_unique", "privileged_teacher"):
             need(isinstance(v(name), bool), name, "true or false")
         need(self.log in LOG_MODES, "log", f"one of {list(LOG_MODES)}")
         for name in ("eta", "w2", "w3", "ppo_clip"):
@@ -267,6 +283,16 @@ class TrainConfig:
         for name in ("ppo_ent_coef", "ppo_vf_coef", "l2", "imitation_margin", "reward_task",
                      "reward_energy", "reward_move", "reward_collision", "checkpoint_interval_s"):
             need(v(name) >= 0, name, ">= 0")
+        def number(name: str) -> bool:
+            x = v(name)
+            return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+        need(number("forecast_error") and v("forecast_error") >= 0, "forecast_error",
+             "a finite number >= 0 [m/s]")
+        need(number("forecast_length") and v("forecast_length") > 0, "forecast_length",
+             "a finite number > 0 [m]")
+        need(isinstance(v("init_weights"), str), "init_weights",
+             "a folder of a generalist's weights, 'learned' or empty")
         need(self.amendment.terms in TERMS, "apaa_terms", f"one of {list(TERMS)}")
         need(0 < self.dqn.eps_decay <= 1, "eps_decay", "in (0, 1]")
         need(self.amendment.key in AMEND_KEYS, "apaa_key", f"one of {list(AMEND_KEYS)}")

@@ -21,11 +21,13 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
 from apaa_jax.env.entities import EntityObs, entity_observation
 from apaa_jax.env.environment import reset, step
+from apaa_jax.env.forecast import ForecastErrorConfig, draw_forecast
 from apaa_jax.env.observation import agent_view
 from apaa_jax.env.params import EnvParams, EnvState
 from apaa_jax.env.scenarios import RandomScenarioConfig, random_params, random_params_like
@@ -150,10 +152,24 @@ class GeneralistTrain:
     optimizer: optax.GradientTransformation
     learner: object
     """PPO, DDQN or APAA pieces (:mod:`apaa_jax.training.generalist_learners`)."""
+    initial_params: object = None
+    """Network weights (NumPy leaves) that start the run (``init_weights``); None: random."""
 
     # ----------------------------------------------------------------- setup
+    def _scenario(self, template, key):
+        """One fresh training scenario; under ``forecast_error`` with its own forecast, whose
+        RMS is drawn uniformly in ``[0, forecast_error]`` (docs/forecast.md)."""
+        g = self.config.generalist
+        k_scenario, k_level, k_forecast = jax.random.split(key, 3)
+        params = random_params_like(template, k_scenario)
+        if g.forecast_error <= 0:
+            return params
+        rms = jax.random.uniform(k_level, (), jnp.float32, 0.0, g.forecast_error)
+        config = ForecastErrorConfig(rms=g.forecast_error, correlation_length=g.forecast_length)
+        return draw_forecast(k_forecast, params, config, rms=rms)
+
     def _fresh(self, template, key):
-        params = jax.vmap(lambda k: random_params_like(template, k))(
+        params = jax.vmap(lambda k: self._scenario(template, k))(
             jax.random.split(key, self.config.num_envs))
         _, state = jax.vmap(reset, in_axes=(None, 0))(None, params)
         return Envs(params=params, state=state)
@@ -165,6 +181,8 @@ class GeneralistTrain:
             _, s0 = reset(None, t)
             examples.append(entity_observation(s0, t))
         net_params = self.network.init(k_net, examples[0])
+        if self.initial_params is not None:
+            net_params = jax.tree.map(jnp.asarray, self.initial_params)
         envs = tuple(self._fresh(t, k) for t, k in
                      zip(self.templates, jax.random.split(k_env, len(self.templates))))
         return GeneralistState(params=net_params, opt_state=self.optimizer.init(net_params),
@@ -190,14 +208,19 @@ class GeneralistTrain:
         choice improved by rollouts of itself (``search_budget`` candidates per AUV,
         :func:`apaa_jax.planning.improve.improve_choice`), so that each round's teacher is
         the network of that round made better, never worse (expert iteration)."""
+        privileged = self.config.generalist.privileged_teacher
         if phase == "imitation":
-            return lambda s, p: macro_from_targets(coalition_plan(s, p))
+            # A privileged coalition allocates on the truth; its labels are target choices.
+            see = (lambda p: p.replace(forecast=None)) if privileged else (lambda p: p)
+            return lambda s, p: macro_from_targets(coalition_plan(s, see(p)))
         base = network_policy(self.network, net_params, "macro")
 
         def improved(s, p):
             logits = self.network.apply(net_params, entity_observation(s, p))[0]
             candidates = top_candidates(logits, self.config.generalist.search_budget)
-            return improve_choice(s, p, candidates, base)
+            # Privileged: the trials play in the truth, the network inside them still reads
+            # the forecast, so each label is the best choice for the network as deployed.
+            return improve_choice(s, p, candidates, base, imagine=not privileged)
 
         return improved
 
@@ -318,9 +341,12 @@ def make_learner(config: TrainConfig, network: AllocationNet, optimizer):
                      f"network=attention, got {config.algo!r}")
 
 
-def make_generalist_train(config: TrainConfig, env_params: EnvParams | None = None):
+def make_generalist_train(config: TrainConfig, env_params: EnvParams | None = None,
+                          initial_params=None):
     """Bind ``config`` (``network=attention``) to its sizes: ``config.generalist.sizes``, or the
-    size of ``env_params`` when that is empty. ``env_params`` also supplies the model constants."""
+    size of ``env_params`` when that is empty. ``env_params`` also supplies the model constants.
+    ``initial_params``: weights that start the network (``init_weights``), checked against
+    the network's shapes; None: a random initialisation."""
     if config.generalist.sizes:
         sizes = parse_sizes(config.generalist.sizes)
     elif env_params is not None:
@@ -340,5 +366,17 @@ def make_generalist_train(config: TrainConfig, env_params: EnvParams | None = No
     optimizer = optax.chain(optax.clip_by_global_norm(config.ppo.max_grad_norm),
                             optax.adam(config.lr))
     network = make_network(config)
+    if initial_params is not None:
+        _, s0 = reset(None, templates[0])
+        want = jax.eval_shape(network.init, jax.random.PRNGKey(0),
+                              entity_observation(s0, templates[0]))
+        got = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype),
+                           initial_params)
+        if jax.tree.structure(want) != jax.tree.structure(got) or jax.tree.leaves(want) != \
+                jax.tree.leaves(got):
+            raise ValueError("config field 'init_weights' names weights of another network "
+                             f"shape than attention_dim={config.generalist.attention_dim}, "
+                             f"attention_heads={config.generalist.attention_heads}")
     return GeneralistTrain(config=config, sizes=sizes, templates=templates, network=network,
-                           optimizer=optimizer, learner=make_learner(config, network, optimizer))
+                           optimizer=optimizer, learner=make_learner(config, network, optimizer),
+                           initial_params=initial_params)

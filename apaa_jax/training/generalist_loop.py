@@ -18,6 +18,7 @@ import jax
 import numpy as np
 from flax import serialization
 
+import apaa_jax.pretrained
 from apaa_jax.env.entities import entity_observation
 from apaa_jax.env.environment import reset
 from apaa_jax.play.evaluation import (
@@ -103,7 +104,8 @@ class GeneralistProgram(Program):
             f"heldout_{s}_{k}" for s in self.batches for k in HELDOUT_METRICS)}
 
     def make(self):
-        return make_generalist_train(self.config, self.env_params)
+        return make_generalist_train(self.config, self.env_params,
+                                     initial_weights(self.config))
 
     def extras(self, train):
         return {"batches": heldout_batches(train, self.config.generalist.eval_scenarios)}
@@ -225,6 +227,33 @@ def run_generalist(config: TrainConfig, env_params, out_dir, *, resume: bool = F
                                 LocalPlacement() if placement is None else placement, meta)
     return run(program, out_dir, resume=resume, overwrite=overwrite, progress=progress,
                log=log, max_wall_s=max_wall_s)
+
+
+SHIPPED_WEIGHTS = Path(apaa_jax.pretrained.__file__).resolve().parent / "generalist"
+"""The folder ``init_weights=learned`` names: the shipped generalist's weights."""
+
+
+def initial_weights(config: TrainConfig):
+    """The network weights ``init_weights`` names (NumPy leaves), or None for a random
+    start. Raises ``RunDirError`` naming the folder when it holds no generalist's weights, and
+    ``ValueError`` when their network differs from this run's."""
+    name = config.generalist.init_weights
+    if not name:
+        return None
+    folder = SHIPPED_WEIGHTS if name == "learned" else Path(name)
+    try:
+        stored, _, net_params = load_generalist(folder)
+    except RunDirError as err:
+        raise RunDirError(f"config field 'init_weights': {err}") from None
+    for field in ("attention_dim", "attention_heads"):
+        if getattr(stored.generalist, field) != getattr(config.generalist, field):
+            raise ValueError(f"config field 'init_weights' names weights with {field}="
+                             f"{getattr(stored.generalist, field)}, but this run has "
+                             f"{field}={getattr(config.generalist, field)}")
+    if stored.interface != config.interface:
+        raise ValueError(f"config field 'init_weights' names weights of interface="
+                         f"{stored.interface!r}, but this run has interface={config.interface!r}")
+    return net_params
 
 
 def load_generalist(run_dir, seed: int = 0):
