@@ -74,8 +74,9 @@ def forecast_config_from_args(args) -> ForecastErrorConfig | None:
 
 
 def with_forecast(batch, config, args):
-    """``batch`` with its forecasts drawn (or as it is, for a perfect forecast)."""
-    if config is None:
+    """``batch`` with its forecasts drawn (or as it is, for a perfect forecast: an error of
+    RMS 0 draws nothing, so its numbers are the perfect forecast's bit for bit)."""
+    if config is None or config.is_perfect:
         return batch
     if args.scenario is not None and batch.forecast is not None:
         raise UsageError(f"--scenario {args.scenario} has its own 'forecast'; drop "

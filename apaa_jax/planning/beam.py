@@ -59,7 +59,7 @@ from apaa_jax.env.actions import NUM_ACTIONS
 from apaa_jax.env.current import current_at, episode_time, speed_bound
 from apaa_jax.env.dynamics import pairwise_distance
 from apaa_jax.env.environment import reset, step
-from apaa_jax.env.forecast import error_speed_bound, world_at, world_model
+from apaa_jax.env.forecast import error_speed_bound, forecast_world, world_at, world_model
 from apaa_jax.env.params import EnvParams, EnvState, EpisodeMetrics
 from apaa_jax.play.rollout import replay
 
@@ -326,9 +326,12 @@ def beam_search(params: EnvParams, width: int, objective: str = "tcr",
 
     Returns:
       :class:`PlanResult`; ``replay(params, result.actions)`` reproduces ``result.metrics``
-      (see :func:`replay_check`).
+      (see :func:`replay_check`). A scenario with a forecast is planned on the forecast
+      (:func:`apaa_jax.env.forecast.forecast_world`): the metrics are then the forecast
+      world's, and ``replay(params, result.actions)`` scores the plan in the truth.
     """
     width, horizon = _check(params, width, objective, horizon)
+    params = forecast_world(params)
     weight = jnp.asarray(penalty_weight if objective == "tcr" else 0.0, jnp.float32)
     return _beam_search(params, weight, width, objective, horizon)
 
@@ -425,9 +428,10 @@ def _beam_search(params: EnvParams, penalty_weight, width: int, objective: str,
 
 
 def replay_check(params: EnvParams, result: PlanResult) -> EpisodeMetrics:
-    """Metrics of the final state of ``replay(params, result.actions)``.
+    """Metrics of the final state of ``replay`` of the plan in the world it was planned in
+    (the forecast's, for a scenario with one; else the truth).
 
     Compare with ``result.metrics`` to confirm the plan reproduces what the planner reported.
     """
-    _, final, _ = jax.jit(replay)(params, result.actions)
+    _, final, _ = jax.jit(replay)(forecast_world(params), result.actions)
     return final.metrics
