@@ -8,7 +8,10 @@ Scenarios
     ``paper_params()``: the paper's scenario (Tables 6-8) as ``EnvParams``;
     ``random_params(key, config)``: a random scenario (Sec. 6.1) of a
     ``RandomScenarioConfig(num_auvs=..., num_targets=...)``;
-    ``load_scenario(path)``: a scenario JSON file.
+    ``load_scenario(path)``: a scenario JSON file;
+    ``draw_forecast(key, params, config)``: the scenario with a forecast, drawn around its
+    truth by a ``ForecastErrorConfig(rms=...)``, that every decision reads while the truth
+    moves the AUVs (``docs/forecast.md``).
 Policies and episodes
     ``POLICIES``: name -> ``policy(key, state, params)`` (the classical allocators and the
     shipped generalist, as ``--policy`` spells them);
@@ -53,6 +56,8 @@ _EXPORTS = {
     "random_params": "apaa_jax.env.scenarios",
     "RandomScenarioConfig": "apaa_jax.env.scenarios",
     "load_scenario": "apaa_jax.env.scenario_io",
+    "ForecastErrorConfig": "apaa_jax.env.forecast",
+    "draw_forecast": "apaa_jax.env.forecast",
     "POLICIES": "apaa_jax.named_policies",
     "evaluate_batch": "apaa_jax.play.evaluation",
     "beam_search": "apaa_jax.planning",

@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 EXPORTS = ("TrainConfig", "make_train", "run_training", "RunResult", "load_run",
            "policy_from_run", "paper_params", "random_params", "RandomScenarioConfig",
            "load_scenario", "POLICIES", "evaluate_batch", "beam_search", "rollout",
-           "MissingExtra")
+           "MissingExtra", "ForecastErrorConfig", "draw_forecast")
 
 
 def readme_api_blocks() -> list[str]:

@@ -211,7 +211,9 @@ GENERALIST_NOT_DEFAULT = {"sizes": "2x3", "rollout_steps": 4, "learn_iterations"
                           "imitation_mix": 0.7,
                           "imitation_margin": 0.5, "attention_dim": 16, "attention_heads": 2,
                           "reward_task": 0.5, "reward_energy": 0.1, "reward_move": 0.0,
-                          "reward_collision": 0.5, "eval_scenarios": 8}
+                          "reward_collision": 0.5, "eval_scenarios": 8, "forecast_error": 0.2,
+                          "forecast_length": 3.0, "privileged_teacher": False,
+                          "init_weights": "learned"}
 
 
 @pytest.mark.parametrize("name", sorted(config_module.NOT_FOR_ATTENTION))

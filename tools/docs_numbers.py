@@ -64,6 +64,8 @@ CLOSE = re.compile(r"<!--\s*/num\s*-->")
 # Generated blocks: name -> (renderer script, its function of the parsed JSON, the JSON).
 BLOCKS = {
     "bench_env": ("benchmarks/readme_table.py", "markdown_table", "benchmarks/results/env.json"),
+    "forecast_table": ("studies/forecast_robustness.py", "markdown_table",
+                       "docs/forecast/robustness.json"),
 }
 BLOCK = re.compile(r"<!-- (?P<name>[\w-]+):begin -->\n(?P<body>.*?)\n?<!-- (?P=name):end -->",
                    re.S)
