@@ -417,3 +417,29 @@ def test_error_config_fields_are_the_file_keys():
     keys = [f.name for f in dataclasses.fields(ForecastErrorConfig)]
     assert keys == ["rms", "correlation_length", "drift_speed", "eddy_shift", "strength_error",
                     "modes"]
+
+
+def test_a_grid_file_as_forecast_round_trips_with_its_path(tmp_path):
+    pytest.importorskip("xarray")
+    from apaa_jax.cli import make_current_file
+    from apaa_jax.env import load_scenario, save_scenario
+    from apaa_jax.env.current_io import load_grid
+
+    grid = tmp_path / "data" / "forecast.nc"
+    grid.parent.mkdir()
+    assert make_current_file.main(["--field", "eddies", "--resolution", "0.5",
+                                   "--out", str(grid)]) == 0
+    scenario = tmp_path / "data" / "s.json"
+    scenario.write_text(json.dumps(_with({"current": {"model": "grid", "path": "forecast.nc"}})))
+    p = load_scenario(scenario)
+    assert p.current_model == "vortex" and p.forecast.current_model == "grid"
+    pts = jnp.asarray([[2.25, 3.5], [7.0, 7.75]], jnp.float32)
+    want = current_at(pts, paper_params(current_model="grid", current=load_grid(
+        {"model": "grid", "path": str(grid)}, region=10.0)))
+    np.testing.assert_array_equal(forecast_at(pts, p), want)
+    # Written elsewhere, the grid's path is relative to the new file and reads back the same.
+    moved = tmp_path / "elsewhere" / "s.json"
+    moved.parent.mkdir()
+    save_scenario(moved, p)
+    assert json.loads(moved.read_text())["forecast"]["current"]["path"] == "../data/forecast.nc"
+    np.testing.assert_array_equal(forecast_at(pts, load_scenario(moved)), want)
