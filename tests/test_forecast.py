@@ -120,6 +120,60 @@ def test_correlation_length_scales_the_wavevectors():
     assert float(b.amplitude) == pytest.approx(4.0 * float(a.amplitude), rel=1e-5)
 
 
+def test_speed_bound_by_hand():
+    # One mode k = (3, 4): |error| <= |A| sqrt(2 / 1) 5; three modes: |A| sqrt(2 / 3) sum |k|.
+    one = _mode([[3.0, 4.0]], [0.0], -0.5)
+    assert float(error_speed_bound(one)) == pytest.approx(0.5 * math.sqrt(2.0) * 5.0, rel=1e-6)
+    three = _mode([[3.0, 4.0], [1.0, 0.0], [0.0, 2.0]], [0.0, 1.0, 2.0], 0.5)
+    assert float(error_speed_bound(three)) == pytest.approx(
+        0.5 * math.sqrt(2.0 / 3.0) * 8.0, rel=1e-6)
+    # The single mode reaches it where sin = 1: at k . x = pi / 2.
+    x = jnp.asarray([[math.pi / 2 / 3.0, 0.0]], jnp.float32)
+    assert float(jnp.linalg.norm(error_velocity(x, one))) == pytest.approx(
+        float(error_speed_bound(one)), rel=1e-5)
+
+
+def test_drift_directions_cover_the_circle():
+    cfg = ForecastErrorConfig(drift_speed=1.0, modes=2)
+    drift = jax.vmap(lambda k: draw_error_modes(k, 0.1, cfg).drift)(
+        jax.random.split(KEY, 400))
+    angle = np.mod(np.arctan2(drift[:, 1], drift[:, 0]), 2 * math.pi)
+    # Uniform on [0, 2 pi): every quarter of the circle holds about a quarter of the draws.
+    counts = np.histogram(angle, bins=4, range=(0, 2 * math.pi))[0]
+    assert counts.min() > 70, counts
+
+
+def test_drawn_forecast_follows_its_key_rule():
+    """Each part of a forecast is drawn from its own third of ``split(key, 3)``: the eddy
+    shift (added), the strength scale, the error modes."""
+    params = paper_params()
+    cfg = ForecastErrorConfig(rms=0.2, eddy_shift=0.7, strength_error=0.3, modes=4)
+    key = jax.random.PRNGKey(21)
+    fc = draw_forecast(key, params, cfg).forecast
+    k_shift, k_scale, k_error = jax.random.split(key, 3)
+    sc = params.scenario
+    np.testing.assert_allclose(
+        fc.eddy_center, sc.eddy_center + 0.7 * jax.random.normal(k_shift, (4, 2)), rtol=1e-6)
+    np.testing.assert_allclose(
+        fc.eddy_strength, sc.eddy_strength * jnp.exp(0.3 * jax.random.normal(k_scale, (4,))),
+        rtol=1e-6)
+    want = draw_error_modes(k_error, 0.2, cfg)
+    for x, y in zip(jax.tree.leaves(fc.error), jax.tree.leaves(want)):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_forecast_batch_key_rule_and_default_seed():
+    batch = jax.vmap(lambda k: random_params(k))(jax.random.split(KEY, 3))
+    cfg = ForecastErrorConfig(rms=0.2, modes=4)
+    got = forecast_batch(batch, cfg)
+    stream = jax.random.fold_in(jax.random.PRNGKey(0), 0x46435354)
+    for i in range(3):
+        one = draw_forecast(jax.random.fold_in(stream, i),
+                            jax.tree.map(lambda x, i=i: x[i], batch), cfg).forecast
+        np.testing.assert_array_equal(got.forecast.error.phase[i], one.error.phase)
+        np.testing.assert_array_equal(got.forecast.error.wavevector[i], one.error.wavevector)
+
+
 def test_drift_has_the_configured_speed_and_zero_rms_gives_zero_error():
     e = draw_error_modes(KEY, 0.0, ForecastErrorConfig(drift_speed=0.3, modes=4))
     assert float(jnp.linalg.norm(e.drift)) == pytest.approx(0.3, rel=1e-6)
@@ -153,7 +207,7 @@ def test_perfect_forecast_plays_every_allocator_bit_for_bit():
 
 def test_forecast_is_its_model_plus_the_error():
     params = paper_params()
-    fc = _noisy(params, rms=0.3, eddy_shift=0.5, strength_error=0.2)
+    fc = _noisy(params, rms=0.3, eddy_shift=0.5, strength_error=0.2, drift_speed=0.4)
     pts = jax.random.uniform(KEY, (32, 2), jnp.float32, 0.0, 10.0)
     model = forecast_model(fc)
     assert model.forecast is None and model.moves_by == "truth"
@@ -214,7 +268,12 @@ def test_eddy_errors_on_a_field_without_eddies_are_refused():
     with pytest.raises(ValueError, match="'eddy_shift' and 'strength_error' act on eddies; "
                                          "the 'double_gyre' current has none"):
         _noisy(params, eddy_shift=0.5)
-    assert _noisy(params, rms=0.1).forecast.current_model == "double_gyre"
+    fc = _noisy(params, rms=0.1)
+    assert fc.forecast.current_model == "double_gyre"
+    # The forecast is the gyre (its own parameters) plus the error.
+    pts = jnp.asarray([[2.0, 3.0], [8.0, 1.0]], jnp.float32)
+    np.testing.assert_allclose(forecast_at(pts, fc, 4.0), current_at(pts, params, 4.0)
+                               + error_velocity(pts, fc.forecast.error, 4.0), rtol=1e-6)
 
 
 def test_a_second_field_as_forecast():

@@ -147,7 +147,7 @@ def world_model(params):
     moves the sea (:func:`world_at`) and the error on top of it (``None``: none), for bounds."""
     if params.moves_by == "forecast" and params.forecast is not None:
         return forecast_model(params), params.forecast.error
-    return params.replace(forecast=None, moves_by="truth"), None
+    return params.replace(forecast=None), None
 
 
 @dataclasses.dataclass(frozen=True)
