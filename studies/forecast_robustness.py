@@ -86,6 +86,11 @@ def run_study(specs, levels, count, scenario_seed, forecast_seed, size, search_b
     return result
 
 
+def label(spec: str) -> str:
+    """A policy's name in tables and figures: a ``run:DIR`` by its folder's name."""
+    return spec.rstrip("/").rsplit("/", 1)[-1] if spec.startswith("run:") else spec
+
+
 def markdown_table(result: dict) -> str:
     """Task/max [95 % interval] per policy and level, salvage at the largest level, and the
     loss from the first level to each (paired interval): the table of docs/forecast.md."""
@@ -104,7 +109,7 @@ def markdown_table(result: dict) -> str:
         for v in levels[1:]:
             d = result["loss"][spec][v]
             cells.append(f"{d['mean']:+.3f} [{d['lo']:+.3f}, {d['hi']:+.3f}]")
-        lines.append(f"| {spec} | " + " | ".join(cells) + " |")
+        lines.append(f"| {label(spec)} | " + " | ".join(cells) + " |")
     n = result["policies"][s["policies"][0]][levels[0]]["n"]
     lines.append("")
     lines.append(f"{n} held-out {s['auvs']}x{s['targets']} scenarios (seed {s['scenario_seed']}), "
@@ -127,11 +132,11 @@ def plot(result: dict, path: Path) -> None:
             m = [result["policies"][spec][str(v)][field] for v in levels]
             ci = np.array([result["ci95"][spec][str(v)][field] for v in levels])
             ax.errorbar(levels, m, yerr=[np.subtract(m, ci[:, 0]), np.subtract(ci[:, 1], m)],
-                        marker="o", capsize=3, label=spec)
+                        marker="o", capsize=3, label=label(spec))
     s = result["settings"]
-    for ax, label in zip(axes, ("task reward / max", "salvage rate")):
+    for ax, ylabel in zip(axes, ("task reward / max", "salvage rate")):
         ax.set_xlabel("forecast error, RMS speed [m/s]")
-        ax.set_ylabel(label)
+        ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle(f"{s['scenarios']} held-out {s['auvs']}x{s['targets']} scenarios "
