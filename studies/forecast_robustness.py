@@ -126,7 +126,7 @@ def plot(result: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     levels = result["settings"]["levels"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.2))
     for spec in result["settings"]["policies"]:
         for ax, field in zip(axes, ("task_fraction", "salvage_rate")):
             m = [result["policies"][spec][str(v)][field] for v in levels]
@@ -138,7 +138,7 @@ def plot(result: dict, path: Path) -> None:
         ax.set_xlabel("forecast error, RMS speed [m/s]")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    axes[1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.suptitle(f"{s['scenarios']} held-out {s['auvs']}x{s['targets']} scenarios "
                  f"(seed {s['scenario_seed']}); decisions on the forecast, the truth moves "
                  f"the AUVs; 95 % intervals", fontsize=9)
