@@ -28,8 +28,6 @@ from apaa_jax.training.generalist_loop import (
 )
 from apaa_jax.training.rundir import RunDirError
 
-pytestmark = pytest.mark.xdist_group("generalist")
-
 TINY = dict(algo="ppo", network="attention", interface="macro", sizes="2x3", num_envs=4,
             rollout_steps=4, attention_dim=16, attention_heads=2, ppo_minibatches=2,
             ppo_epochs=1, lr=1e-3, eval_scenarios=4, iters_per_call=1, learn_iterations=0)
