@@ -53,6 +53,13 @@ def _noisy(params, rms=1.0, seed=1, **fields):
                          ForecastErrorConfig(rms=rms, **fields))
 
 
+def _shifted(params, shift, seed):
+    """A forecast of displaced eddies and no error term at all: it and a truth equal to it
+    compile to the same operations, so they agree bit for bit on any CPU."""
+    fc = _noisy(params, rms=0.0, eddy_shift=shift, seed=seed)
+    return fc.replace(forecast=fc.forecast.replace(error=None))
+
+
 # ------------------------------------------------------------------ the error field by hand
 def test_one_mode_along_x_by_hand():
     # psi = A sqrt(2) cos(x): u = -dpsi/dy = 0, v = dpsi/dx = -A sqrt(2) sin(x).
@@ -354,7 +361,7 @@ def test_every_decision_reads_the_forecast():
 def test_rollout_search_imagines_the_forecast():
     """Trials in the forecast world equal trials in a truth that *is* that forecast."""
     params = random_params(jax.random.PRNGKey(12))
-    fc = _noisy(params, rms=0.0, eddy_shift=3.0, seed=2)  # a displaced field, no error term
+    fc = _shifted(params, 3.0, seed=2)  # a displaced field, no error term
     as_truth = forecast_model(fc)
     _, s0 = reset(None, params)
     base = CLASSICAL["greedy"]
@@ -370,7 +377,7 @@ def test_rollout_search_imagines_the_forecast():
 
 def test_planner_plans_on_the_forecast_and_replays_in_the_truth():
     params = paper_params(max_steps=12)
-    fc = _noisy(params, rms=0.0, eddy_shift=3.0, seed=4)
+    fc = _shifted(params, 3.0, seed=4)
     plan = beam_search(fc, width=4, objective="task")
     imagined = beam_search(forecast_model(fc), width=4, objective="task")
     np.testing.assert_array_equal(plan.actions, imagined.actions)

@@ -76,7 +76,7 @@ def entity_observation(state, params, current=None) -> EntityObs:
     n_u = state.auv_pos.shape[0]
     if current is None:
         current = forecast_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
-                             episode_time(state, params))
+                              episode_time(state, params))
     cur_auv, cur_tgt = current[:n_u], current[n_u:]
     region = params.region
     horizon = params.max_steps * params.dt

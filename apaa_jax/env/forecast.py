@@ -150,6 +150,9 @@ def world_model(params):
     return params.replace(forecast=None), None
 
 
+MAX_MODES = 1024
+"""The most Fourier modes a random error may have (each costs ``P`` sines per step)."""
+
 @dataclasses.dataclass(frozen=True)
 class ForecastErrorConfig:
     """How a forecast is drawn from the truth (:func:`draw_forecast`); all zero: perfect.
@@ -194,9 +197,6 @@ class ForecastErrorConfig:
         """Whether this config draws no error at all."""
         return self.rms == 0 and self.eddy_shift == 0 and self.strength_error == 0
 
-
-MAX_MODES = 1024
-"""The most Fourier modes a random error may have (each costs ``P`` sines per step)."""
 
 EDDY_MODELS = ("vortex", "paper", "moving_eddies")
 """Current models whose field is made of the scenario's eddies (shifts and rescales apply)."""

@@ -136,13 +136,19 @@ def _inside(prefix: str, parse, *args, **kwargs):
                                      f"scenario is missing field '{prefix}", 1)) from None
 
 
-def _error_config(obj) -> tuple[ForecastErrorConfig, int]:
+def _keyed_object(obj, field: str, allowed) -> dict:
+    """``obj`` checked to be a JSON object whose keys are all ``allowed``."""
     if not isinstance(obj, dict):
-        raise ScenarioError(f"scenario field 'forecast.error' must be an object, got {obj!r}")
-    unknown = sorted(set(obj) - set(_ERROR_KEYS))
+        raise ScenarioError(f"scenario field '{field}' must be an object, got {obj!r}")
+    unknown = sorted(set(obj) - set(allowed))
     if unknown:
-        raise ScenarioError(f"scenario field 'forecast.error' has unknown key '{unknown[0]}' "
-                            f"(allowed: {', '.join(_ERROR_KEYS)})")
+        raise ScenarioError(f"scenario field '{field}' has unknown key '{unknown[0]}' "
+                            f"(allowed: {', '.join(allowed)})")
+    return obj
+
+
+def _error_config(obj) -> tuple[ForecastErrorConfig, int]:
+    _keyed_object(obj, "forecast.error", _ERROR_KEYS)
     seed = obj.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
         raise ScenarioError(f"scenario field 'forecast.error.seed' must be an integer in "
@@ -167,12 +173,7 @@ def parse_forecast(obj, truth: EnvParams, base_dir=None) -> EnvParams:
     that model: the fields of :class:`~apaa_jax.env.forecast.ForecastErrorConfig`). What is
     left out is the truth's; ``{}`` is a perfect forecast.
     """
-    if not isinstance(obj, dict):
-        raise ScenarioError(f"scenario field 'forecast' must be an object, got {obj!r}")
-    unknown = sorted(set(obj) - set(_FORECAST_KEYS))
-    if unknown:
-        raise ScenarioError(f"scenario field 'forecast' has unknown key '{unknown[0]}' "
-                            f"(allowed: {', '.join(_FORECAST_KEYS)})")
+    _keyed_object(obj, "forecast", _FORECAST_KEYS)
     region = float(truth.region)
     model = truth
     if "eddies" in obj:

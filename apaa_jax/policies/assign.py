@@ -104,7 +104,7 @@ def assign_policy(key, state, params):
     del key
     n_u = state.auv_pos.shape[0]
     cur = forecast_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
-                     episode_time(state, params))
+                      episode_time(state, params))
     cur_auv, cur_tgt = cur[:n_u], cur[n_u:]
     target = assign_plan(state, params, cur_auv)
     goal = next_target_pos(state, params, cur_tgt)[jnp.clip(target, 0, None)]

@@ -126,7 +126,7 @@ def coalition_policy(key, state, params, *, leftover="coalition"):
     del key
     n_u = state.auv_pos.shape[0]
     cur = forecast_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
-                     episode_time(state, params))
+                      episode_time(state, params))
     cur_auv, cur_tgt = cur[:n_u], cur[n_u:]
     target = coalition_plan(state, params, cur_auv, leftover=leftover)
     goal = next_target_pos(state, params, cur_tgt)[jnp.clip(target, 0, None)]

@@ -30,7 +30,7 @@ def macro_to_motion(state, params, macro, current=None):
     n_u = state.auv_pos.shape[0]
     if current is None:
         current = forecast_at(jnp.concatenate([state.auv_pos, state.target_pos], axis=0), params,
-                             episode_time(state, params))
+                              episode_time(state, params))
     cur_auv, cur_tgt = current[:n_u], current[n_u:]
     macro = jnp.asarray(macro, jnp.int32)
     target = jnp.clip(macro - 1, 0, state.target_pos.shape[0] - 1)
