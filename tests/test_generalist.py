@@ -363,35 +363,36 @@ def test_help_texts_render(command, capsys):
 
 def test_generalist_sweep_equals_one_process(tiny_runs, tmp_path):
     """``sweep --preset generalist`` over two worker processes merges into the run directory
-    one ``train`` of both seeds writes: the same curve rows (bit for bit), weights of every
-    seed, a checkpoint that reads back as the run, and the held-out intervals."""
+    one run of both seeds writes: the same curve rows (bit for bit), weights of every seed, a
+    checkpoint that reads back as the run, and the held-out intervals. The command line sets
+    every field where the preset and the fixture's config differ, so its reference is the
+    fixture's two-seed run (and the workers' programs are the fixture's)."""
+    from apaa_jax.training.config import flatten
+    from apaa_jax.training.presets import preset_overrides
     from apaa_jax.training.runs import load_run
 
     config, root, *_ = tiny_runs
-    sets = sum((["--set", f"{k}={v}"] for k, v in TINY.items() if k not in ("algo",)), [])
-    sets += ["--set", f"imitation_iterations={config.generalist.imitation_iterations}",
-             "--set", "expert_iterations=0",
-             "--set", f"learn_iterations={config.generalist.learn_iterations}"]
+    preset = TrainConfig().with_overrides(preset_overrides("generalist"))
+    want, have = flatten(config.to_dict()), flatten(preset.to_dict())
+    sets = sum((["--set", f"{k}={v}"] for k, v in want.items() if have[k] != v), [])
+    assert len(sets) > 10  # the preset's sizes, budgets and rates are all replaced
     out = tmp_path / "sweep"
     assert main(["sweep", "--preset", "generalist", *sets, "--seeds", "2", "--workers", "2",
                  "--out", str(out), "--no-progress"]) == 0
+    assert load_generalist(out)[0] == dataclasses.replace(config, num_seeds=2)
+
     def curve(path):
         data = metrics_log.read_csv(path)
         order = np.lexsort((data["iteration"], data["seed"]))
         return {c: v[order] for c, v in data.items()}
 
-    # The reference: the same command line through one `train` of both seeds, in this
-    # process (the preset's fields that the sets above leave, e.g. lr, differ from TINY's).
-    ref = tmp_path / "train"
-    assert main(["train", "--preset", "generalist", *sets, "--seeds", "2", "--out", str(ref),
-                 "--no-progress"]) == 0
-    a, b = curve(out / "curve.csv"), curve(ref / "curve.csv")
+    a, b = curve(out / "curve.csv"), curve(root / "two" / "curve.csv")
     assert set(a) == set(b)
     for c in a:
         np.testing.assert_array_equal(a[c], b[c], err_msg=c)
     for seed in (0, 1):
         _, _, x = load_generalist(out, seed=seed)
-        _, _, y = load_generalist(ref, seed=seed)
+        _, _, y = load_generalist(root / "two", seed=seed)
         for u, v in zip(jax.tree.leaves(x), jax.tree.leaves(y)):
             np.testing.assert_array_equal(u, v)
     merged = load_run(out)

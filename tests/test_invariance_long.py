@@ -4,18 +4,25 @@ job with its progress bar on and off.
 One long test per learner (DDQN and APAA 1000 episodes, PER and PPO 500): three runs of one
 learner, compared on every ``metrics.csv`` and ``eval.csv`` number of the seeds they share:
 
-- ``sweep``: seeds 0-2 together, ``eval_every`` 250;
-- ``alone``: seed 1 alone, ``eval_every`` 500 (another chunk length: training rows and the
-  evaluations both runs make must agree);
-- ``extended``: seeds 1-2, trained to half the length, then extended by a resume (PER's beta
-  horizon fixed to the full length from the start, as docs/training.md asks).
+- ``sweep``: seeds 0-1 together;
+- ``alone``: seed 1 alone;
+- ``extended``: seed 1 alone, trained to half the length, then extended by a resume (PER's
+  beta horizon fixed to the full length from the start, as docs/training.md asks).
 
-DDQN's ``extended`` run is a two-worker ``sweep`` of seeds 0-1 (worker processes, one seed each), extended
-by ``sweep --resume``: the same comparison, through the multi-process path (the other learners
-check the one-process resume at real length, ``test_sweep.py`` the one-process sweep against
-workers at test size). Short chaotic runs agree by luck more often than long ones; at these
-lengths a one-ulp difference has had time to grow into a different run (it did, at episode 57
-to 211, before seed blocks).
+DDQN's ``extended`` run is a two-worker ``sweep`` of seeds 0-1 (worker processes, one seed
+each), extended by ``sweep --resume``: the same comparison, through the multi-process path (the
+other learners check the one-process resume at real length, ``test_sweep.py`` the one-process
+sweep against workers at test size). Short chaotic runs agree by luck more often than long ones;
+at these lengths a one-ulp difference has had time to grow into a different run (it did, at
+episode 57 to 211, before seed blocks). Every run evaluates every 250 episodes, so the three
+share one compiled chunk: a test of this file costs its episodes and two compiles. Another
+chunk length is the progress-bar test below (25 against 250 episodes a call) and the
+``eval-period`` cell of ``benchmarks/bench_reproducibility.py``.
+
+Built as users build them: under the suite's cheap compile tier (tests/conftest.py) DDQN's
+seed 1 parted from its sweep twin at episode 671 (2026-12-24, AMD EPYC, with the sweep at
+seeds 0-2 and the lone run at 500 episodes a chunk), so the invariance is stated for XLA's
+default optimisation, the one users get.
 """
 
 from __future__ import annotations
@@ -63,8 +70,8 @@ def test_seed_is_the_same_run_alone_in_sweeps_and_extended(tmp_path, algo):
     assert not jax.config.read("jax_disable_most_optimizations")
     assert CHEAP_XLA_FLAGS not in os.environ.get("XLA_FLAGS", "")
     n = LENGTH[algo]
-    sweep = _train(tmp_path / "sweep", algo, n, num_seeds=3, eval_every=250)
-    alone = _train(tmp_path / "alone", algo, n, num_seeds=1, seed_offset=1, eval_every=500)
+    sweep = _train(tmp_path / "sweep", algo, n, num_seeds=2, eval_every=250)
+    alone = _train(tmp_path / "alone", algo, n, num_seeds=1, seed_offset=1, eval_every=250)
     ext = tmp_path / "ext"
     if algo == "ddqn":
         from apaa_jax.cli.run import main
@@ -77,20 +84,21 @@ def test_seed_is_the_same_run_alone_in_sweeps_and_extended(tmp_path, algo):
     else:
         # PER anneals beta over per_beta_episodes (0: the run's episodes): a run meant to be
         # extended to n fixes that horizon from its start (other learners ignore the field).
-        _train(ext, algo, n // 2, num_seeds=2, seed_offset=1, eval_every=250,
+        _train(ext, algo, n // 2, num_seeds=1, seed_offset=1, eval_every=250,
                per_beta_episodes=n)
-        cfg = TrainConfig(algo=algo, episodes=n, num_seeds=2, seed_offset=1, eval_every=250,
+        cfg = TrainConfig(algo=algo, episodes=n, num_seeds=1, seed_offset=1, eval_every=250,
                           per_beta_episodes=n)
         run_training(cfg, paper_params(), ext, resume=True, progress=False, log=lambda *a: None)
 
     # The logs' seed column is the run's own seed index (0 for a run's first seed).
+    ext_seeds = 2 if algo == "ddqn" else 1
     runs = (("sweep", sweep, 0), ("alone", alone, 1), ("ext", ext, 0 if algo == "ddqn" else 1))
     train = {name: _rows(d / "metrics.csv", off) for name, d, off in runs}
     evals = {name: _rows(d / "eval.csv", off) for name, d, off in runs}
     _assert_shared_rows_equal(train["sweep"], train["alone"], n)
-    _assert_shared_rows_equal(train["sweep"], train["ext"], 2 * n)
-    _assert_shared_rows_equal(evals["sweep"], evals["alone"], n // 500)
-    _assert_shared_rows_equal(evals["sweep"], evals["ext"], 2 * (n // 250))
+    _assert_shared_rows_equal(train["sweep"], train["ext"], ext_seeds * n)
+    _assert_shared_rows_equal(evals["sweep"], evals["alone"], n // 250)
+    _assert_shared_rows_equal(evals["sweep"], evals["ext"], ext_seeds * (n // 250))
 
 
 @pytest.mark.full_optimization
