@@ -23,6 +23,7 @@ from apaa_jax.env.scenario_io import (
 )
 from apaa_jax.env.scenarios import (
     RandomScenarioConfig,
+    make_scenario,
     paper_eddy_layout,
     paper_params,
     random_params,
@@ -470,3 +471,17 @@ def test_a_missing_extra_names_its_top_level_package_and_the_alternative():
     assert err.value.name == "apaa_absent_pkg" and err.value.extra == "ocean"
     assert str(err.value) == ("the thing needs the 'apaa_absent_pkg' package, which is not "
                               f"installed; {extras.install_hint('ocean')}; use X instead")
+
+
+def test_make_scenario_takes_one_eddy_as_a_scalar_and_stores_float32():
+    """Integer inputs become float32, and a lone eddy's strength ``G`` may be a scalar: it is
+    one eddy, ``eddy_strength`` of shape ``(1,)`` and ``eddy_coef`` ``[[G, G]]``."""
+    s = make_scenario(auv_pos=[1, 2], auv_speed=[2], auv_power=[3], auv_energy=[600],
+                      target_pos=[[4, 5], [6, 7]], target_weight=[1, 2],
+                      target_emergency=[3, 1], eddy_center=[5, 5], eddy_strength=-0.5)
+    assert s.eddy_strength.shape == (1,) and s.eddy_strength.tolist() == [-0.5]
+    assert s.eddy_coef.tolist() == [[-0.5, -0.5]]
+    assert s.auv_pos.shape == (1, 2) and s.target_pos.shape == (2, 2)
+    assert s.eddy_center.tolist() == [[5.0, 5.0]]
+    for leaf in jax.tree.leaves(s):
+        assert leaf.dtype == np.float32

@@ -18,8 +18,8 @@ def make_scenario(auv_pos, auv_speed, auv_power, auv_energy, target_pos, target_
     With ``a = (G, G)`` the paper model turns the same way as the vortex model
     (``sgn(a_y) = sgn(G)``) with ``|a_x| = |G|``.
     """
-    f = lambda x: jnp.asarray(np.asarray(x, np.float32).reshape(np.shape(x)), jnp.float32)  # noqa: E731
-    strength = np.asarray(eddy_strength, np.float32).reshape(-1)
+    f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    strength = np.ravel(np.asarray(eddy_strength, np.float32))  # one eddy may come as a scalar
     if eddy_coef is None:
         eddy_coef = np.stack([strength, strength], axis=-1).reshape(-1, 2)
     return Scenario(
