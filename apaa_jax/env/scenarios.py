@@ -21,7 +21,7 @@ def make_scenario(auv_pos, auv_speed, auv_power, auv_energy, target_pos, target_
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     strength = np.ravel(np.asarray(eddy_strength, np.float32))  # one eddy may come as a scalar
     if eddy_coef is None:
-        eddy_coef = np.stack([strength, strength], axis=-1).reshape(-1, 2)
+        eddy_coef = np.stack([strength, strength], axis=-1)
     return Scenario(
         auv_pos=f(np.reshape(auv_pos, (-1, 2))),
         auv_speed=f(auv_speed),
