@@ -426,6 +426,15 @@ def test_scenario_file_forecast_round_trips():
     for x, y in zip(jax.tree.leaves(again), jax.tree.leaves(p)):
         np.testing.assert_array_equal(x, y)
     assert params_to_dict(p)["forecast"] == data["forecast"]
+    # All three keys at once are written back as they were read.
+    full = _with({"eddies": [{"center": [4, 6], "strength": 1.5}],
+                  "current": {"model": "double_gyre", "A": 0.2},
+                  "error": {"rms": 0.05, "modes": 4, "seed": 1}})
+    written = params_to_dict(params_from_dict(full))["forecast"]
+    assert set(written) == {"eddies", "current", "error"}
+    assert written["eddies"] == full["forecast"]["eddies"]
+    assert written["error"] == full["forecast"]["error"]
+    assert written["current"]["model"] == "double_gyre"
 
 
 def test_scenario_file_empty_forecast_is_perfect_and_own_eddies_are_read():

@@ -57,6 +57,26 @@ def test_each_training_episode_draws_its_level_in_zero_to_the_maximum():
     np.testing.assert_array_equal(params.forecast.eddy_center, params.scenario.eddy_center)
 
 
+def test_a_training_scenario_and_its_forecast_take_their_own_keys():
+    """The episode key splits in three: the scenario, the error level and the forecast's
+    modes. The forecast drawn with the scenario's key would repeat the scenario's randomness
+    in the error (a reused key)."""
+    from apaa_jax.env.forecast import ForecastErrorConfig, draw_forecast
+    from apaa_jax.training.generalist import random_params_like
+
+    train = make_generalist_train(TrainConfig(**TINY, imitation_iterations=1,
+                                              forecast_error=0.4, forecast_length=3.0))
+    template, key = train.templates[0], jax.random.PRNGKey(7)
+    got = jax.jit(lambda k: train._scenario(template, k))(key)  # noqa: SLF001
+    k_scenario, k_level, k_forecast = jax.random.split(key, 3)
+    rms = jax.random.uniform(k_level, (), jnp.float32, 0.0, 0.4)
+    want = jax.jit(lambda: draw_forecast(
+        k_forecast, random_params_like(template, k_scenario),
+        ForecastErrorConfig(rms=0.4, correlation_length=3.0), rms=rms))()
+    for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        np.testing.assert_array_equal(x, y)
+
+
 def test_without_forecast_error_the_training_scenarios_are_perfect():
     train = make_generalist_train(TrainConfig(**TINY, imitation_iterations=1))
     envs = jax.jit(lambda k: train._fresh(train.templates[0], k))(jax.random.PRNGKey(1))  # noqa: SLF001
