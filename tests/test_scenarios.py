@@ -481,7 +481,42 @@ def test_make_scenario_takes_one_eddy_as_a_scalar_and_stores_float32():
                       target_emergency=[3, 1], eddy_center=[5, 5], eddy_strength=-0.5)
     assert s.eddy_strength.shape == (1,) and s.eddy_strength.tolist() == [-0.5]
     assert s.eddy_coef.tolist() == [[-0.5, -0.5]]
+    # Its paper-model coefficients may come flat, ``[a_x, a_y]``.
+    flat = make_scenario(auv_pos=[1, 2], auv_speed=[2], auv_power=[3], auv_energy=[600],
+                         target_pos=[4, 5], target_weight=[1], target_emergency=[3],
+                         eddy_center=[5, 5], eddy_strength=1.0, eddy_coef=[0.25, -0.5])
+    assert flat.eddy_coef.tolist() == [[0.25, -0.5]]
     assert s.auv_pos.shape == (1, 2) and s.target_pos.shape == (2, 2)
     assert s.eddy_center.tolist() == [[5.0, 5.0]]
     for leaf in jax.tree.leaves(s):
         assert leaf.dtype == np.float32
+
+
+def test_random_scenarios_span_their_ranges_and_draw_each_part_independently():
+    """Over 2000 draws every part of a random scenario comes near both ends of its range
+    (Sec. 6.1's generator: positions on ``[0, L]``, the rest on the config's ranges), most
+    scenarios mix eddies of both signs, and no two parts are correlated: each is drawn from
+    its own key."""
+    config = RandomScenarioConfig()
+    sc = jax.jit(jax.vmap(lambda k: random_scenario(k, config)))(
+        jax.random.split(jax.random.PRNGKey(11), 2000))
+    parts = {"auv_pos": (sc.auv_pos, (0.0, config.region)),
+             "auv_speed": (sc.auv_speed, config.speed),
+             "auv_power": (sc.auv_power, config.power),
+             "target_pos": (sc.target_pos, (0.0, config.region)),
+             "target_weight": (sc.target_weight, config.weight),
+             "target_emergency": (sc.target_emergency, config.emergency),
+             "eddy_center": (sc.eddy_center, (0.0, config.region)),
+             "eddy_strength": (np.abs(sc.eddy_strength), config.strength)}
+    for name, (x, (lo, hi)) in parts.items():
+        x = np.asarray(x)
+        assert lo <= x.min() < lo + 0.01 * (hi - lo), (name, x.min())
+        assert hi - 0.01 * (hi - lo) < x.max() <= hi, (name, x.max())
+    signs = np.sign(np.asarray(sc.eddy_strength))
+    mixed = (signs.min(axis=1) < 0) & (signs.max(axis=1) > 0)
+    assert abs(mixed.mean() - 7 / 8) < 0.05  # 4 eddies: all of one sign with p = 1/8
+    firsts = np.stack([np.asarray(x).reshape(2000, -1)[:, 0] for x, _ in parts.values()]
+                      + [signs[:, 0]])
+    corr = np.corrcoef(firsts)
+    off = corr[~np.eye(len(firsts), dtype=bool)]
+    assert np.abs(off).max() < 0.1, corr.round(2)
