@@ -65,3 +65,32 @@ def test_episodes_to_settle_by_hand():
 def test_wall_at_reads_the_timeline_linearly_within_chunks():
     got = wall_at(np.array([4.0, 6.0, 2.0, np.nan, 10.0]), [4, 8, 10], [2.0, 6.0, 7.0])
     np.testing.assert_allclose(got, [2.0, 4.0, 1.0, np.nan, 7.0])
+
+
+def test_convergence_definitions_state_the_windows_and_levels_they_were_given():
+    """The sentences a report prints beside its convergence columns, every argument in its
+    place (a report that trained with other windows must not state the defaults)."""
+    from apaa_jax.analysis.convergence import definition, settle_definition
+
+    assert definition(0.8, 20, 300, target="the best level") == (
+        "first episode whose 20-episode moving average has covered 80 % of the way from the "
+        "curve's start (its first 20 episodes) to the best level (mean of the last 300 "
+        "episodes); a falling curve is read the same way downward, so negative rewards are "
+        "handled; 'never' if it is not reached")
+    assert settle_definition(0.05, 20, 300) == (
+        "first episode from which the 20-episode moving average of TCR stays, to the end of "
+        "the run, within ± 5 % of the distance the curve travelled (from the mean of its first "
+        "20 episodes to its final level, the mean of the last 300 episodes) around that final "
+        "level; 'never' if it is outside the band at the last episode")
+    # The defaults are the windows of docs/results.md: 90 %, 50 episodes, the last 500.
+    assert definition() == definition(0.9, 50, 500, target="its own final level")
+    assert settle_definition() == settle_definition(0.1, 50, 500)
+
+
+def test_final_level_is_the_mean_of_the_last_500_episodes_by_default():
+    from apaa_jax.analysis.curves import final_level
+
+    curves = np.concatenate([np.zeros((2, 500)), np.ones((2, 500))], axis=1)
+    curves[1, -1] = 3.0
+    np.testing.assert_array_equal(final_level(curves), [1.0, 1.0 + 2.0 / 500])
+    np.testing.assert_array_equal(final_level(curves, last=1000), [0.5, 0.5 + 2.0 / 1000])
