@@ -520,3 +520,23 @@ def test_random_scenarios_span_their_ranges_and_draw_each_part_independently():
     corr = np.corrcoef(firsts)
     off = corr[~np.eye(len(firsts), dtype=bool)]
     assert np.abs(off).max() < 0.1, corr.round(2)
+
+
+def test_random_params_like_keeps_the_templates_sizes_region_and_constants():
+    """A random scenario like a 2-AUV, 3-target, 1-eddy template on an 8 m region: the same
+    sizes (the generator's defaults are 3, 5 and 4 on 10 m), positions inside 8 m, and the
+    template's constants and static fields."""
+    from apaa_jax.env.scenarios import random_config_like, random_params_like
+
+    template = random_params(jax.random.PRNGKey(0), RandomScenarioConfig(
+        num_auvs=2, num_targets=3, num_eddies=1, region=8.0), max_steps=40)
+    assert random_config_like(template) == RandomScenarioConfig(
+        num_auvs=2, num_targets=3, num_eddies=1, region=8.0)
+    like = jax.vmap(lambda k: random_params_like(template, k))(
+        jax.random.split(jax.random.PRNGKey(1), 200))
+    sc = like.scenario
+    assert sc.auv_pos.shape == (200, 2, 2) and sc.target_pos.shape == (200, 3, 2)
+    assert sc.eddy_center.shape == (200, 1, 2) and sc.eddy_coef.shape == (200, 1, 2)
+    for pos in (sc.auv_pos, sc.target_pos, sc.eddy_center):
+        assert float(pos.max()) <= 8.0 and float(pos.max()) > 7.5
+    assert like.max_steps == 40 and float(like.region[0]) == 8.0
