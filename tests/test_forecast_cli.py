@@ -78,3 +78,25 @@ def test_a_scenario_file_with_its_own_forecast_refuses_a_second_one(tmp_path, ca
     assert main(["evaluate", *POLICIES, "--scenario", str(path), "--no-progress",
                  "--out", str(out)]) == 0
     assert json.loads(out.read_text())["policies"]["coalition"]["n"] == 1
+
+
+def test_forecast_seed_picks_the_drawn_forecasts():
+    """``--forecast-seed K`` draws the batch's forecasts with :func:`forecast_batch`'s seed
+    ``K``: seed 3 is that batch, and another seed another one."""
+    import argparse
+
+    import jax
+    import numpy as np
+
+    from apaa_jax.cli.evaluate_cmd import with_forecast
+    from apaa_jax.env.forecast import ForecastErrorConfig, forecast_batch
+    from apaa_jax.play.evaluation import evaluation_scenarios
+
+    batch = evaluation_scenarios(paper_params(), 3, 5)
+    config = ForecastErrorConfig(rms=0.3, modes=4)
+    got = with_forecast(batch, config, argparse.Namespace(scenario=None, forecast_seed=3))
+    for x, y in zip(jax.tree.leaves(got.forecast),
+                    jax.tree.leaves(forecast_batch(batch, config, 3).forecast)):
+        np.testing.assert_array_equal(x, y)
+    other = forecast_batch(batch, config, 0).forecast.error.phase
+    assert not np.array_equal(got.forecast.error.phase, other)
