@@ -94,3 +94,37 @@ def test_final_level_is_the_mean_of_the_last_500_episodes_by_default():
     curves[1, -1] = 3.0
     np.testing.assert_array_equal(final_level(curves), [1.0, 1.0 + 2.0 / 500])
     np.testing.assert_array_equal(final_level(curves, last=1000), [0.5, 0.5 + 2.0 / 1000])
+
+
+def test_feasible_range_tightens_only_the_metric_each_bound_is_for():
+    from apaa_jax.analysis.intervals import feasible_range
+
+    inf = float("inf")
+    bounds = dict(max_task_reward=50.0, horizon=200.0, num_targets=5)
+    assert feasible_range("time", **bounds) == (0.0, 200.0)
+    assert feasible_range("task_reward", **bounds) == (0.0, 50.0)
+    assert feasible_range("salvaged", **bounds) == (0.0, 5.0)
+    # Each bound is one metric's: the others keep their own ranges.
+    assert feasible_range("energy_used", **bounds) == (0.0, inf)
+    assert feasible_range("tcr", horizon=200.0) == (-inf, inf)
+    assert feasible_range("salvage_rate", **bounds) == (0.0, 1.0)
+    assert feasible_range("time") == (0.0, inf)
+    assert feasible_range("no_such_metric", **bounds) == (-inf, inf)
+
+
+def test_episodes_to_fraction_counts_reaching_the_level_exactly_both_ways():
+    """The level is reached when the moving average equals it (``>=`` rising, ``<=``
+    falling), and the default window is 50 episodes. Halves of small counts are exact."""
+    from apaa_jax.analysis.curves import episodes_to_fraction
+
+    episodes = np.arange(1, 201)
+    # Window 4: four zeros, then ones. Start 0, final level 1, the 50 % level 0.5: the
+    # 4-episode average is 2/4 at episode 6. Falling (the mirror): 0.5 again, at 6.
+    up = np.concatenate([np.zeros(4), np.ones(196)])
+    curves = np.stack([up, 1.0 - up])
+    np.testing.assert_array_equal(
+        episodes_to_fraction(episodes, curves, 0.5, last=100, window=4), [6, 6])
+    # The default window: 50 zeros, then ones; 25 ones of 50 at episode 75.
+    up = np.concatenate([np.zeros(50), np.ones(150)])
+    np.testing.assert_array_equal(
+        episodes_to_fraction(episodes, np.stack([up, 1.0 - up]), 0.5, last=100), [75, 75])
