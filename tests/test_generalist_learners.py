@@ -399,3 +399,52 @@ def test_env_steps_and_episodes_count_every_size():
         assert ((v >= 0) & (v <= 1)).all() and v.max() > 0, (name, v)
     for envs, (n_u, n_m) in zip(after.envs, train.sizes):
         assert envs.state.auv_pos.shape == (4, n_u, 2) and envs.params.num_targets == n_m
+
+
+def test_ppo_loss_by_hand_clips_masks_and_takes_one_mean_over_sizes():
+    """The generalist PPO loss on hand-made logits (a stand-in network returns them): every
+    AUV's logits are ``[0, 0]``, so ``log pi(a) = log 1/2`` and the old log-probabilities
+    set each ratio. With clip 0.2 the surrogates are ``min(rho A, clip(rho) A)``:
+    ``(2, +1) -> 1.2``, ``(1/2, +1) -> 0.5``, ``(3, -1) -> -3``, ``(1/2, -1) -> -0.8``,
+    ``(1, 3) -> 3`` (not symmetric in ``rho -> 1/rho``: new and old are not interchangeable), and a padding AUV (ratio 10) counts for nothing. The two sizes' AUV-steps
+    make one mean (5 real ones)."""
+    from collections import namedtuple
+
+    from apaa_jax.training.generalist_learners import PPOLearner
+
+    Obs = namedtuple("Obs", "logits value auv_mask")
+
+    class StandIn:
+        @staticmethod
+        def apply(params, obs):
+            return obs.logits, obs.value
+
+    config = TrainConfig(algo="ppo", network="attention", ppo_clip=0.2, ppo_vf_coef=0.5,
+                         ppo_ent_coef=0.01)
+    learner = PPOLearner(config=config, network=StandIn(), optimizer=None)
+    half = np.log(0.5)
+
+    def batch(ratio, adv, value, ret, mask):
+        n = len(ratio)
+        return {"obs": Obs(jnp.zeros((1, n, 2)), jnp.asarray([value], jnp.float32),
+                           jnp.asarray([mask])),
+                "action": jnp.zeros((1, n), jnp.int32),
+                "logp": jnp.asarray([half - np.log(ratio)], jnp.float32),
+                "adv": jnp.asarray([adv], jnp.float32), "ret": jnp.asarray([ret], jnp.float32),
+                "teacher": jnp.ones((1, n), jnp.int32)}
+
+    batches = [batch([2.0, 0.5, 3.0], [1.0, 1.0, -1.0], [1.0, 2.0, 3.0], [0.0, 2.0, 5.0],
+                     [True, True, True]),
+               batch([0.5, 1.0, 10.0], [-1.0, 3.0, 5.0], [0.0, 1.0, 100.0], [1.0, 1.0, 0.0],
+                     [True, True, False])]
+    total, m = learner._loss(None, batches, imitation=False)  # noqa: SLF001
+    pg = -(1.2 + 0.5 - 3.0 - 0.8 + 3.0) / 5
+    vf = 0.5 * (1.0 + 0.0 + 4.0 + 1.0 + 0.0) / 5
+    np.testing.assert_allclose(m["policy_loss"], pg, rtol=1e-5)
+    np.testing.assert_allclose(m["value_loss"], vf, rtol=1e-6)
+    np.testing.assert_allclose(m["entropy"], np.log(2.0), rtol=1e-6)
+    np.testing.assert_allclose(m["imitation_loss"], np.log(2.0), rtol=1e-6)
+    np.testing.assert_allclose(total, pg + 0.5 * vf - 0.01 * np.log(2.0), rtol=1e-5)
+    # A distillation phase: the teacher's cross-entropy and the value, no surrogate.
+    total, _ = learner._loss(None, batches, imitation=True)  # noqa: SLF001
+    np.testing.assert_allclose(total, np.log(2.0) + 0.5 * vf, rtol=1e-6)

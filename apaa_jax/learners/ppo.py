@@ -88,16 +88,27 @@ def gae_advantages(rewards, values, next_values, discounts, valid, lam):
     return advantages, advantages + values
 
 
-def clipped_surrogate_loss(logp_new, logp_old, advantages, clip, mask):
-    """``-mean_mask(min(rho A, clip(rho, 1 - clip, 1 + clip) A))`` with ``rho = exp(new - old)``."""
+def clipped_surrogate(logp_new, logp_old, advantages, clip):
+    """PPO-Clip's objective per element, ``min(rho A, clip(rho, 1 - clip, 1 + clip) A)`` with
+    ``rho = exp(new - old)`` (to be maximised; the losses below negate its mean)."""
     ratio = jnp.exp(logp_new - logp_old)
     clipped = jnp.clip(ratio, 1.0 - clip, 1.0 + clip)
-    return -masked_mean(jnp.minimum(ratio * advantages, clipped * advantages), mask)
+    return jnp.minimum(ratio * advantages, clipped * advantages)
+
+
+def clipped_surrogate_loss(logp_new, logp_old, advantages, clip, mask):
+    """``-mean_mask(min(rho A, clip(rho, 1 - clip, 1 + clip) A))`` with ``rho = exp(new - old)``."""
+    return -masked_mean(clipped_surrogate(logp_new, logp_old, advantages, clip), mask)
+
+
+def squared_error(values, returns):
+    """``0.5 (v - R)^2`` per element: the plain squared error, without PPO's value clipping."""
+    return 0.5 * jnp.square(values - returns)
 
 
 def value_loss(values, returns, mask):
-    """``0.5 mean_mask((v - R)^2)``: the plain squared error, without PPO's value clipping."""
-    return 0.5 * masked_mean(jnp.square(values - returns), mask)
+    """``0.5 mean_mask((v - R)^2)`` (:func:`squared_error`)."""
+    return masked_mean(squared_error(values, returns), mask)
 
 
 def entropy(logits):

@@ -44,7 +44,7 @@ from apaa_jax.env.observation import agent_view
 from apaa_jax.learners import replay_buffer as rb
 from apaa_jax.learners.attention import NEG_INF, AllocationNet
 from apaa_jax.learners.losses import batched_double_q_td_error, l2_loss, large_margin_loss
-from apaa_jax.learners.ppo import gae_advantages
+from apaa_jax.learners.ppo import clipped_surrogate, gae_advantages, squared_error
 from apaa_jax.learners.schedules import decayed_epsilon, periodic_target, step_discounts
 from apaa_jax.policies.macro import macro_to_motion
 
@@ -116,14 +116,13 @@ class PPOLearner:
             mask = b["obs"].auv_mask.astype(jnp.float32)
             logp_all = jax.nn.log_softmax(logits, axis=-1)
             logp = jnp.take_along_axis(logp_all, b["action"][..., None], axis=-1)[..., 0]
-            ratio = jnp.exp(logp - b["logp"])
-            adv = b["adv"]
-            surr = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - c.ppo.clip, 1 + c.ppo.clip) * adv)
+            # The paper learner's pieces, summed here: one mean over every size's AUV-steps.
+            surr = clipped_surrogate(logp, b["logp"], b["adv"], c.ppo.clip)
             probs = jnp.exp(logp_all)
             ent = -jnp.sum(jnp.where(probs > 0, probs * logp_all, 0.0), axis=-1)
             bc = -jnp.take_along_axis(logp_all, b["teacher"][..., None], axis=-1)[..., 0]
             sums["pg"] += -jnp.sum(surr * mask)
-            sums["vf"] += 0.5 * jnp.sum(jnp.square(value - b["ret"]) * mask)
+            sums["vf"] += jnp.sum(squared_error(value, b["ret"]) * mask)
             sums["ent"] += jnp.sum(ent * mask)
             sums["bc"] += jnp.sum(bc * mask)
             sums["n"] += jnp.sum(mask)
