@@ -448,3 +448,19 @@ def test_ppo_loss_by_hand_clips_masks_and_takes_one_mean_over_sizes():
     # A distillation phase: the teacher's cross-entropy and the value, no surrogate.
     total, _ = learner._loss(None, batches, imitation=True)  # noqa: SLF001
     np.testing.assert_allclose(total, np.log(2.0) + 0.5 * vf, rtol=1e-6)
+
+
+def test_dqn_target_follows_every_period_updates_counted_from_one():
+    """One iteration makes ``updates_per_round = 3`` gradient updates, numbered 1, 2, 3
+    (the target starts as the initial network). With ``target_period`` 2 the target is the
+    network after update 2: neither the iteration's last network (a count from 0 syncs after
+    updates 1 and 3) nor the initial one (no sync)."""
+    config = TrainConfig(**dict(TINY_Q, target_period=2, updates_per_round=3),
+                         algo="ddqn", interface="macro")
+    train = make_generalist_train(config)
+    gs = jax.jit(train.init)(jax.random.PRNGKey(0))
+    after, _ = jax.jit(lambda s: train.chunk(s, 1, "learn"))(gs)
+    assert int(after.learner.shared.updates) == 3
+    target = jax.tree.leaves(after.learner.shared.target_params)
+    assert not all(np.array_equal(t, p) for t, p in zip(target, jax.tree.leaves(after.params)))
+    assert not all(np.array_equal(t, p) for t, p in zip(target, jax.tree.leaves(gs.params)))
