@@ -464,3 +464,24 @@ def test_dqn_target_follows_every_period_updates_counted_from_one():
     target = jax.tree.leaves(after.learner.shared.target_params)
     assert not all(np.array_equal(t, p) for t, p in zip(target, jax.tree.leaves(after.params)))
     assert not all(np.array_equal(t, p) for t, p in zip(target, jax.tree.leaves(gs.params)))
+
+
+def test_each_size_samples_its_minibatch_with_its_own_key():
+    """Two pools holding the same 64 rows: each size's minibatch is the uniform sample of
+    its own split key, so the two differ (one key for both would draw the same rows)."""
+    from apaa_jax.learners import replay_buffer as rb
+    from apaa_jax.training.generalist_learners import sample_per_size
+
+    rows = jnp.arange(64, dtype=jnp.int32)
+    zero = jnp.zeros((), jnp.float32)
+    example = rb.Transition(obs=rows[0], action=rows[0], reward=zero, next_obs=rows[0],
+                            discount=zero)
+    pool = rb.add_masked(rb.init_buffer(example, 64), rb.Transition(
+        obs=rows, action=rows, reward=rows * 0.0, next_obs=rows, discount=rows * 0.0),
+        jnp.ones(64, bool))
+    key = jax.random.PRNGKey(3)
+    a, b = sample_per_size([pool, pool], key, 16)
+    ka, kb = jax.random.split(key, 2)
+    np.testing.assert_array_equal(a.action, rb.sample_uniform(pool, ka, 16).action)
+    np.testing.assert_array_equal(b.action, rb.sample_uniform(pool, kb, 16).action)
+    assert not np.array_equal(a.action, b.action)

@@ -49,6 +49,13 @@ from apaa_jax.learners.schedules import decayed_epsilon, periodic_target, step_d
 from apaa_jax.policies.macro import macro_to_motion
 
 
+def sample_per_size(pools, key, batch_size: int) -> list:
+    """One uniform minibatch of ``batch_size`` rows from each size's pool, each drawn with its
+    own key (``key`` split in as many), so that pools of equal fill draw different rows."""
+    keys = jax.random.split(key, len(pools))
+    return [rb.sample_uniform(pool, k, batch_size) for pool, k in zip(pools, keys)]
+
+
 @struct.dataclass
 class LearnerState:
     shared: object
@@ -314,8 +321,7 @@ class DQNLearner:
 
         def one(carry, k):
             params, opt, shared = carry
-            batches = [rb.sample_uniform(p, kk, c.dqn.batch_size)
-                       for p, kk in zip(pools, jax.random.split(k, len(pools)))]
+            batches = sample_per_size(pools, k, c.dqn.batch_size)
             grads, metrics = grad_fn(params, shared.target_params, batches, imitation)
             upd, opt = self.optimizer.update(grads, opt, params)
             params = optax.apply_updates(params, upd)
