@@ -128,3 +128,15 @@ def test_episodes_to_fraction_counts_reaching_the_level_exactly_both_ways():
     up = np.concatenate([np.zeros(50), np.ones(150)])
     np.testing.assert_array_equal(
         episodes_to_fraction(episodes, np.stack([up, 1.0 - up]), 0.5, last=100), [75, 75])
+
+
+def test_an_interval_holds_its_mean_when_the_mean_rounds_past_the_samples():
+    """Three samples of 0.7 average to 0.6999999999999998 in floating point, below their own
+    minimum (and six of 0.7 to 0.7000000000000001, above their maximum): the min-max interval
+    still holds the mean, as every interval this project reports does."""
+    from apaa_jax.analysis.intervals import summarize
+
+    for n in (3, 6):
+        stat = summarize(np.full(n, 0.7))
+        assert stat["lo"] <= stat["mean"] <= stat["hi"], stat
+    assert summarize(np.full(3, 0.7))["lo"] == np.full(3, 0.7).mean()
