@@ -130,18 +130,3 @@ def _shared_compile_cache(request):
 def compile_cache():
     """Kept for the tests that name it: the session-wide cache above already serves them."""
     yield
-
-
-# The files whose tests take longest (``--durations`` of a whole run, 2026-12-24), run first
-# so that the two workers end together on the short ones, not one worker on a long test
-# while the other idles. Each file's tests stay together and in their order (module fixtures
-# are built once); only the order of files changes, which no test depends on.
-LONG_FILES_FIRST = ("test_invariance_long.py", "test_generalist.py", "test_host_loop.py",
-                    "test_generalization.py", "test_sweep.py", "test_forecast_training.py",
-                    "test_benchmarks.py", "test_generalist_learners.py", "test_compare.py",
-                    "test_improve.py")
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(LONG_FILES_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
