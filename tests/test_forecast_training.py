@@ -27,6 +27,7 @@ from apaa_jax.training.generalist_loop import (
     run_generalist,
 )
 from apaa_jax.training.rundir import RunDirError
+from tests.trees import assert_trees_close, trees_close
 
 TINY = dict(algo="ppo", network="attention", interface="macro", sizes="2x3", num_envs=4,
             rollout_steps=4, attention_dim=16, attention_heads=2, ppo_minibatches=2,
@@ -70,11 +71,16 @@ def test_a_training_scenario_and_its_forecast_take_their_own_keys():
     got = jax.jit(lambda k: train._scenario(template, k))(key)  # noqa: SLF001
     k_scenario, k_level, k_forecast = jax.random.split(key, 3)
     rms = jax.random.uniform(k_level, (), jnp.float32, 0.0, 0.4)
-    want = jax.jit(lambda: draw_forecast(
-        k_forecast, random_params_like(template, k_scenario),
-        ForecastErrorConfig(rms=0.4, correlation_length=3.0), rms=rms))()
-    for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
-        np.testing.assert_array_equal(x, y)
+
+    def drawn(k):
+        return jax.jit(lambda: draw_forecast(
+            k, random_params_like(template, k_scenario),
+            ForecastErrorConfig(rms=0.4, correlation_length=3.0), rms=rms))()
+
+    # Two programs (the trainer's and this one): floats within the cross-program tolerance,
+    # and the reused key lands outside it.
+    assert_trees_close(got, drawn(k_forecast))
+    assert not trees_close(got, drawn(k_scenario))
 
 
 def test_without_forecast_error_the_training_scenarios_are_perfect():

@@ -153,6 +153,7 @@ def world_model(params):
 MAX_MODES = 1024
 """The most Fourier modes a random error may have (each costs ``P`` sines per step)."""
 
+
 @dataclasses.dataclass(frozen=True)
 class ForecastErrorConfig:
     """How a forecast is drawn from the truth (:func:`draw_forecast`); all zero: perfect.
