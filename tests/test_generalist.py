@@ -422,10 +422,11 @@ def test_expert_iteration_distils_the_network_improved_by_its_own_rollouts(tmp_p
     def values(p):
         _, s = reset(None, p)
         own = jnp.argmax(train.network.apply(net, entity_observation(s, p))[0], -1)
-        return (trial_value(s, p, own.astype(jnp.int32), base),
-                trial_value(s, p, teacher(s, p), base))
+        # One vmapped trial for both choices: the network's rollout is traced once.
+        return jax.vmap(lambda m: trial_value(s, p, m, base))(
+            jnp.stack([own.astype(jnp.int32), teacher(s, p)]))
 
-    own, taught = jax.jit(jax.vmap(values))(batch)
+    own, taught = np.asarray(jax.jit(jax.vmap(values))(batch)).T
     assert (np.asarray(taught) >= np.asarray(own)).all(), (own, taught)
     result = run_generalist(config, paper_params(), tmp_path / "expert", progress=False,
                             log=lambda *a: None)

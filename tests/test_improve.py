@@ -69,13 +69,16 @@ def test_the_improved_choice_is_never_worse_than_the_base(scenarios):
             return step(None, s, coalition_policy(None, s, p), p)[1], None
 
         s8, _ = jax.lax.scan(advance, s0, None, length=8)
-        out = []
-        for s in (s0, s8):
+
+        # The two states and the two choices are vmapped, not looped: each rollout is traced
+        # once (tracing the searches is most of this test's cost).
+        def at(s):
             base = _coalition_macro(s, p)
             better = improve_choice(s, p, _every_choice(s, p), coalition_policy)
-            out.append((trial_value(s, p, base, coalition_policy),
-                        trial_value(s, p, better, coalition_policy)))
-        return jnp.array(out)
+            return jax.vmap(lambda m: trial_value(s, p, m, coalition_policy))(
+                jnp.stack([base, better]))
+
+        return jax.vmap(at)(jax.tree.map(lambda a, b: jnp.stack([a, b]), s0, s8))
 
     v = np.asarray(jax.jit(jax.vmap(values))(scenarios))  # (scenarios, 2 states, base/better)
     assert (v[..., 1] >= v[..., 0]).all(), v

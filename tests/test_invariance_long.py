@@ -9,10 +9,10 @@ learner, compared on every ``metrics.csv`` and ``eval.csv`` number of the seeds 
 - ``extended``: seed 1 alone, trained to half the length, then extended by a resume (PER's
   beta horizon fixed to the full length from the start, as docs/training.md asks).
 
-DDQN's ``extended`` run is a two-worker ``sweep`` of seeds 0-1 (worker processes, one seed
-each), extended by ``sweep --resume``: the same comparison, through the multi-process path (the
-other learners check the one-process resume at real length, ``test_sweep.py`` the one-process
-sweep against workers at test size). Short chaotic runs agree by luck more often than long ones;
+The multi-process path (a two-worker ``sweep`` extended by ``sweep --resume``) is checked at
+test size by ``test_sweep.py``: at real length it cost DDQN's test 40 s of worker processes
+(2026-12-24) for what the lone seed here already shows, so every learner here extends in one
+process. Short chaotic runs agree by luck more often than long ones;
 at these lengths a one-ulp difference has had time to grow into a different run (it did, at
 episode 57 to 211, before seed blocks). Every run evaluates every 250 episodes, so the three
 share one compiled chunk: a test of this file costs its episodes and two compiles. Another
@@ -66,39 +66,28 @@ def _train(out, algo, episodes, **changes):
 @pytest.mark.full_optimization
 @pytest.mark.parametrize("algo", list(LENGTH))
 def test_seed_is_the_same_run_alone_in_sweeps_and_extended(tmp_path, algo):
-    # Built as users build it: no cheap tier here (nor in the sweep's worker processes).
+    # Built as users build it: no cheap tier here.
     assert not jax.config.read("jax_disable_most_optimizations")
     assert CHEAP_XLA_FLAGS not in os.environ.get("XLA_FLAGS", "")
     n = LENGTH[algo]
     sweep = _train(tmp_path / "sweep", algo, n, num_seeds=2, eval_every=250)
     alone = _train(tmp_path / "alone", algo, n, num_seeds=1, seed_offset=1, eval_every=250)
     ext = tmp_path / "ext"
-    if algo == "ddqn":
-        from apaa_jax.cli.run import main
-
-        # Seeds 0-1 (a sweep splits its own seeds over the workers, from seed 0).
-        args = ["sweep", "--algo", algo, "--scenario", "paper", "--seeds", "2", "--workers", "2",
-                "--set", "eval_every=250", "--out", str(ext), "--no-progress"]
-        assert main([*args, "--episodes", str(n // 2)]) == 0
-        assert main([*args, "--episodes", str(n), "--resume"]) == 0
-    else:
-        # PER anneals beta over per_beta_episodes (0: the run's episodes): a run meant to be
-        # extended to n fixes that horizon from its start (other learners ignore the field).
-        _train(ext, algo, n // 2, num_seeds=1, seed_offset=1, eval_every=250,
-               per_beta_episodes=n)
-        cfg = TrainConfig(algo=algo, episodes=n, num_seeds=1, seed_offset=1, eval_every=250,
-                          per_beta_episodes=n)
-        run_training(cfg, paper_params(), ext, resume=True, progress=False, log=lambda *a: None)
+    # PER anneals beta over per_beta_episodes (0: the run's episodes): a run meant to be
+    # extended to n fixes that horizon from its start (other learners ignore the field).
+    _train(ext, algo, n // 2, num_seeds=1, seed_offset=1, eval_every=250, per_beta_episodes=n)
+    cfg = TrainConfig(algo=algo, episodes=n, num_seeds=1, seed_offset=1, eval_every=250,
+                      per_beta_episodes=n)
+    run_training(cfg, paper_params(), ext, resume=True, progress=False, log=lambda *a: None)
 
     # The logs' seed column is the run's own seed index (0 for a run's first seed).
-    ext_seeds = 2 if algo == "ddqn" else 1
-    runs = (("sweep", sweep, 0), ("alone", alone, 1), ("ext", ext, 0 if algo == "ddqn" else 1))
+    runs = (("sweep", sweep, 0), ("alone", alone, 1), ("ext", ext, 1))
     train = {name: _rows(d / "metrics.csv", off) for name, d, off in runs}
     evals = {name: _rows(d / "eval.csv", off) for name, d, off in runs}
     _assert_shared_rows_equal(train["sweep"], train["alone"], n)
-    _assert_shared_rows_equal(train["sweep"], train["ext"], ext_seeds * n)
+    _assert_shared_rows_equal(train["sweep"], train["ext"], n)
     _assert_shared_rows_equal(evals["sweep"], evals["alone"], n // 250)
-    _assert_shared_rows_equal(evals["sweep"], evals["ext"], ext_seeds * (n // 250))
+    _assert_shared_rows_equal(evals["sweep"], evals["ext"], n // 250)
 
 
 @pytest.mark.full_optimization

@@ -59,14 +59,19 @@ def improve_choice(state, params, candidates, base_policy, imagine: bool = True)
     """
     if imagine:
         params = forecast_world(params)
-    joint = jnp.asarray(candidates[:, 0], jnp.int32)
-    for i in range(joint.shape[0]):  # static: one vmapped batch of K trials per AUV
-        trials = jnp.broadcast_to(joint, (candidates.shape[1], joint.shape[0]))
+    candidates = jnp.asarray(candidates, jnp.int32)
+    n_u, k = candidates.shape
+
+    def improve_one(i, joint):
+        # AUV i's K trials, vmapped; a loop over the AUVs (not unrolled), so the rollouts are
+        # traced and compiled once whatever the fleet size.
+        trials = jnp.broadcast_to(joint, (k, n_u))
         trials = trials.at[:, i].set(candidates[i])
         values = jax.vmap(lambda m: trial_value(state, params, m, base_policy))(trials)
         # argmax keeps the first of equal values: the current choice, candidate 0.
-        joint = trials[jnp.argmax(values)]
-    return joint
+        return trials[jnp.argmax(values)]
+
+    return jax.lax.fori_loop(0, n_u, improve_one, candidates[:, 0])
 
 
 def improved_policy(candidates_fn, base_policy):
