@@ -136,11 +136,8 @@ def test_a_tiny_run_under_forecast_error_is_reproducible(tmp_path):
     assert np.isfinite(a.metrics["imitation_loss"]).all()
     for x, y in zip(jax.tree.leaves(a.metrics), jax.tree.leaves(b.metrics)):
         np.testing.assert_array_equal(x, y)
-    # Another forecast-error level changes the episodes, hence the losses.
-    c = run_generalist(TrainConfig(**TINY, imitation_iterations=2, forecast_error=1.0),
-                       paper_params(), tmp_path / "c",
-                       progress=False, log=lambda *x: None)
-    assert not np.array_equal(a.metrics["imitation_loss"], c.metrics["imitation_loss"])
+    # That the level reaches the episodes (and their draws) is the first test of this file;
+    # a third run at another level, once here, cost a whole compiled training.
 
 
 SHIPPED = dict(TINY, attention_dim=32, attention_heads=4)
