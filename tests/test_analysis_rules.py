@@ -44,8 +44,8 @@ def test_share_notes_by_hand():
         "share": -0.5, "note": "negative: the value (-5.0) is below zero"}
     assert share(5.0, None) == {"share": None,
                                 "note": "no share: the plan's value (None) is not positive"}
-    assert share(5.0, -3.0, "the best allocator")["note"] == (
-        "no share: the best allocator's value (-3.0) is not positive")
+    assert share(5.0, -2.25, "the best allocator")["note"] == (
+        "no share: the best allocator's value (-2.2) is not positive")
     for value in (None, NAN, math.inf):
         assert share(value, 10.0) == {"share": None, "note": "no share: the value is not finite"}
 
@@ -203,4 +203,9 @@ def test_note_names_every_kind_used_once():
     assert note([{"method": "t", "n": 6, "level": 0.9}]) == (
         "Intervals: 90 % Student-t interval of the mean over 6 seeds; every interval is "
         "clipped to the metric's possible range.")
-    assert "95 %" in note([{"method": "t", "n": 6}])
+    assert note([{"method": "t", "n": 6}]).startswith(
+        "Intervals: 95 % Student-t interval of the mean over 6 seeds;")
+    # Counts in numeric order, not as text ("10" before "6").
+    assert note([{"method": "t", "n": 10}, {"method": "t", "n": 6}]) == (
+        "Intervals: 95 % Student-t interval of the mean over 6 seeds; 95 % Student-t interval "
+        "of the mean over 10 seeds; every interval is clipped to the metric's possible range.")

@@ -140,7 +140,8 @@ def note(stats_list, of: str = "seeds") -> str:
     seen = {}
     for s in stats_list:
         seen.setdefault((s["method"], s["n"]), s.get("level", 0.95))
-    parts = [describe(m, n, of, lvl) for (m, n), lvl in sorted(seen.items(), key=str)
+    # By kind, then by count as a number (6 seeds before 10).
+    parts = [describe(m, n, of, lvl) for (m, n), lvl in sorted(seen.items(), key=lambda i: i[0])
              if m not in ("none", "single")]
     single = any(m == "single" for m, _ in seen)
     if not parts:
