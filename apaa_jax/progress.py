@@ -36,7 +36,6 @@ class Bar:
                  enabled: bool = True, clock=None):
         from tqdm.auto import tqdm
 
-        self.total = total
         self.excluded = 0.0
 
         class _Steady(tqdm):

@@ -66,3 +66,35 @@ def test_ticker_shows_the_elapsed_time_once_at_the_end(capsys):
         with ticker("failing", every=0.01):
             raise RuntimeError("boom")
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def _lines(err: str) -> list[str]:
+    return [x for x in err.replace("\r", "\n").split("\n") if x.strip()]
+
+
+def test_every_line_the_bar_draws_by_hand(capsys):
+    """With a clock that moves 2 s per update, the bar draws its start and each update once,
+    each with the fields of that update (none drawn early with the old count), then nothing
+    more on close."""
+    now = [0.0]
+    bar = Bar(10, desc="train", clock=lambda: now[0])
+    now[0] = 2.0
+    bar.advance(4, {"TCR": "1.0"})
+    now[0] = 4.0
+    bar.advance(6, {"TCR": "2.5"})
+    bar.close()
+    assert _lines(capsys.readouterr().err) == [
+        "train:   0%|          | 0/10 ep [00:00<?]",
+        "train:  40%|████      | 4/10 ep [00:02<00:03, TCR=1.0]",
+        "train: 100%|██████████| 10/10 ep [00:04<00:00, TCR=2.5]"]
+
+
+def test_a_bar_on_the_real_clock_with_its_defaults(capsys):
+    bar = Bar(2)
+    bar.advance(2)
+    bar.exclude(1.0)
+    bar.exclude(2.0)  # the excluded seconds add up
+    assert bar.excluded == 3.0
+    bar.close()
+    last = _lines(capsys.readouterr().err)[-1]
+    assert last.startswith("100%|") and " 2/2 ep [" in last and last.endswith("]")
