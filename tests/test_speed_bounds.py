@@ -39,3 +39,25 @@ def test_each_eddy_models_bound_covers_the_field_under_its_analytic_cap(model):
     # Without a forecast error the planner's bound is its model's, on the lattice it is given.
     assert float(current_speed_bound(params, grid=3)) == coarse
     assert float(current_speed_bound(params)) == fine
+
+
+@pytest.mark.parametrize("model, lip", [("vortex", 3.0), ("paper", 4.0)])
+def test_the_lattice_bound_by_hand_with_a_core_radius_of_two(model, lip):
+    """``(max over the 801 x 801 lattice + L_ip h / sqrt(2)) * 1.001 + 1e-6``, with the
+    gradient bound ``3 |G| / delta^2`` (Lamb-Oseen) or ``4 (|a_x| + |a_y|) / delta^2``
+    (the paper's eddy) and ``h = L / 800``; a radius of 2 tells ``/ delta^2`` from ``* delta^2``."""
+    params = paper_params().replace(current_model=model, core_radius=2.0)
+    sc = params.scenario
+    mag = float(np.sum(np.abs(sc.eddy_strength if model == "vortex" else sc.eddy_coef)))
+    sampled = _lattice_max(params, 801) + lip * mag / 4.0 * (params.region / 800) * math.sqrt(0.5)
+    assert float(model_speed_bound(params)) == pytest.approx(sampled * 1.001 + 1e-6, rel=1e-5)
+
+
+def test_the_unsteady_and_gridded_models_take_their_own_bound_with_its_margin():
+    from apaa_jax.env.current import DoubleGyre, speed_bound
+
+    params = paper_params().replace(current_model="double_gyre",
+                                    current=DoubleGyre(amplitude=0.1, epsilon=0.25, omega=0.2,
+                                                       scale=5.0))
+    assert float(model_speed_bound(params)) == pytest.approx(
+        float(speed_bound(params)) * 1.001 + 1e-6, abs=5e-7)  # the margin is 1e-6
