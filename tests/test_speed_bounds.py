@@ -1,6 +1,6 @@
-"""The planner's bound on the current's speed (:func:`apaa_jax.planning.beam.model_speed_bound`
-and ``current_speed_bound``): over the field on a fine lattice, under the analytic cap of
-each eddy model, and on the lattice it is given."""
+"""The planner's bounds by hand: the current's speed (:func:`apaa_jax.planning.beam.model_speed_bound`
+and ``current_speed_bound``: over the field on a fine lattice, under the analytic cap of each
+eddy model, on the lattice it is given) and a target's relaxed earliest completion."""
 
 from __future__ import annotations
 
@@ -61,3 +61,29 @@ def test_the_unsteady_and_gridded_models_take_their_own_bound_with_its_margin():
                                                        scale=5.0))
     assert float(model_speed_bound(params)) == pytest.approx(
         float(speed_bound(params)) * 1.001 + 1e-6, abs=5e-7)  # the margin is 1e-6
+
+
+def test_earliest_completion_by_hand_in_still_water():
+    """One AUV, one target 8 m away, still water (``cmax = 0``), energy and power to spare:
+    the relaxed arrival is ``x = (|p - m| - R_c - 1e-4) / (v dt)`` steps (the 1e-4 m slack
+    absorbs the rounding of distances, on the optimistic side) and the weight then is
+    ``w - alpha w0 dt x``."""
+    from apaa_jax.env.environment import reset
+    from apaa_jax.planning.beam import _earliest_completion
+    from apaa_jax.training.generalist import size_template
+
+    p = size_template(1, 1)
+    sc = p.scenario.replace(
+        auv_pos=jnp.array([[1.0, 1.0]]), target_pos=jnp.array([[9.0, 1.0]]),
+        auv_speed=jnp.array([0.5]), auv_power=jnp.array([50.0]),
+        auv_energy=jnp.array([1e6]), target_weight=jnp.array([20.0]),
+        eddy_strength=jnp.zeros_like(p.scenario.eddy_strength),
+        eddy_coef=jnp.zeros_like(p.scenario.eddy_coef))
+    params = p.replace(scenario=sc, current_model="vortex")
+    _, state = reset(None, params)
+    ok, s, w_at = _earliest_completion(state, params, 0.0)
+    dt, radius = float(params.dt), float(params.salvage_radius)
+    x = (8.0 - radius - 1e-4) / (0.5 * dt)
+    assert bool(ok[0]) and float(s[0]) == pytest.approx(x, rel=1e-6)
+    decay = float(params.decay) * 20.0 * dt
+    assert float(w_at[0]) == pytest.approx(20.0 - decay * x, rel=1e-6)
