@@ -87,3 +87,26 @@ def test_earliest_completion_by_hand_in_still_water():
     assert bool(ok[0]) and float(s[0]) == pytest.approx(x, rel=1e-6)
     decay = float(params.decay) * 20.0 * dt
     assert float(w_at[0]) == pytest.approx(20.0 - decay * x, rel=1e-6)
+
+
+@pytest.mark.parametrize("model, cap_per_unit", [("vortex", 0.6382), ("paper", math.sqrt(2.0))])
+def test_a_coarse_lattice_is_capped_by_the_analytic_bound_at_a_core_radius_of_two(model,
+                                                                                  cap_per_unit):
+    # 3 x 3 lattice: a margin of L_ip * 5 / sqrt(2) m exceeds the cap, which is then the bound.
+    params = paper_params().replace(current_model=model, core_radius=2.0)
+    sc = params.scenario
+    mag = float(np.sum(np.abs(sc.eddy_strength if model == "vortex" else sc.eddy_coef)))
+    assert float(model_speed_bound(params, grid=3)) == pytest.approx(
+        cap_per_unit * mag / 2.0 * 1.001 + 1e-6, rel=1e-6)
+
+
+def test_the_lattice_spans_the_whole_region_from_its_origin():
+    # One eddy at the corner (0, 0): its fastest ring (radius 1.12 m) lies in [0, 1]^2 only,
+    # where a lattice that started at 1 m would never look.
+    p = paper_params()
+    sc = p.scenario.replace(eddy_center=jnp.zeros((1, 2)), eddy_strength=jnp.ones((1,)),
+                            eddy_coef=jnp.ones((1, 2)))
+    params = p.replace(scenario=sc, current_model="vortex")
+    sampled = _lattice_max(params, 801) + 3.0 * (params.region / 800) * math.sqrt(0.5)
+    assert float(model_speed_bound(params)) == pytest.approx(
+        min(sampled, 0.6382) * 1.001 + 1e-6, rel=1e-5)
