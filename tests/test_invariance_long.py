@@ -10,9 +10,9 @@ learner, compared on every ``metrics.csv`` and ``eval.csv`` number of the seeds 
   beta horizon fixed to the full length from the start, as docs/training.md asks).
 
 The multi-process path (a two-worker ``sweep`` extended by ``sweep --resume``) is checked at
-test size by ``test_sweep.py``: at real length it cost DDQN's test 40 s of worker processes
-(2026-12-24) for what the lone seed here already shows, so every learner here extends in one
-process. Short chaotic runs agree by luck more often than long ones;
+test size by ``test_sweep.py``: at real length it doubled DDQN's test (94 s against 46 s in
+fresh-clone suite runs, 2026-12-24, AMD EPYC) for what the lone seed here already shows, so
+every learner here extends in one process. Short chaotic runs agree by luck more often than long ones;
 at these lengths a one-ulp difference has had time to grow into a different run (it did, at
 episode 57 to 211, before seed blocks). Every run evaluates every 250 episodes, so the three
 share one compiled chunk: a test of this file costs its episodes and two compiles. Another
