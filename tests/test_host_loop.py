@@ -26,14 +26,13 @@ from tests.tiny import tiny_scenario
 GOLDEN = Path(__file__).parent / "data" / "paper_golden.json"
 
 
-@pytest.mark.full_optimization  # the setup of the record: XLA's default optimisation
 def test_paper_learners_give_the_numbers_of_the_trainer_before_the_unified_loop(tmp_path):
     """Each paper learner's short run (2 seeds, 16 episodes, evaluations at 8 and 16) writes
     byte for byte the ``metrics.csv`` and ``eval.csv`` that the trainer before the unified
     host loop wrote (``tests/data/make_paper_golden.py`` at 003ab51), on the setup that
-    recorded them. Another CPU may round differently (docs/reproducibility.md): there the
-    bits are not this test's to judge. (One test for the four learners: one fresh
-    interpreter.)"""
+    recorded them: this CPU and the suite's cheap compiler tier (the record's provenance; at
+    these sizes the default tier wrote the same bytes). Another CPU may round differently
+    (docs/reproducibility.md): there the bits are not this test's to judge."""
     golden = json.loads(GOLDEN.read_text())
     differs = setup_differences(golden["provenance"], provenance())
     if differs:

@@ -697,3 +697,25 @@ def test_load_run_keeps_the_records_meta_and_refuses_an_unlaid_generalist(fresh_
         load_run(run)
     assert str(err.value) == (f"'{run}' is a generalist run from before runs recorded their "
                               "seed layout: use it as a policy (--policy run:DIR)")
+
+
+def test_seed_sharded_in_one_process_trains_the_local_run(fresh_run, tmp_path):
+    """:class:`SeedSharded` over one process (one CPU device: a mesh of one) runs the same
+    block programs behind its global-array interface: the same logs as the local run, and a
+    state whose every leaf is a global array holding all seeds, all-gathered to the same
+    NumPy values (neither a process axis added nor a row lost)."""
+    from apaa_jax.training.placement import SeedSharded
+
+    pl = SeedSharded()
+    assert (pl.groups, pl.num_devices, pl.is_writer, pl.distributed) == (1, 1, True, True)
+    out = run_training(CFG, PARAMS, tmp_path / "sharded", placement=pl, **QUIET)
+    for name in ("metrics.csv", "eval.csv"):
+        assert (tmp_path / "sharded" / name).read_bytes() == (fresh_run[0] / name).read_bytes()
+    local = make_train(CFG, PARAMS)
+    shapes = jax.eval_shape(jax.vmap(local.init), seed_keys(CFG, range(CFG.num_seeds)))
+    host = pl.to_host(out.state)
+    assert jax.tree.structure(host) == jax.tree.structure(shapes)
+    for got, want in zip(jax.tree.leaves(host), jax.tree.leaves(shapes)):
+        assert isinstance(got, np.ndarray) and got.shape == want.shape and got.dtype == want.dtype
+    assert pl.any_process(True) and not pl.any_process(False)
+    pl.sync("apaa_jax:test")  # a barrier of one process returns

@@ -1,5 +1,12 @@
 """Per-episode logs of each paper learner's short run, as the trainer before the unified
-host loop wrote them (commit 003ab51): the test that the unified loop changed no number."""
+host loop wrote them (commit 003ab51): the test that the unified loop changed no number.
+
+Written in a checkout of 003ab51 with the test suite's cheap compiler tier (tests/conftest.py),
+so the test compares in the suite's own process::
+
+    JAX_DISABLE_MOST_OPTIMIZATIONS=1 XLA_FLAGS=--xla_cpu_use_fusion_emitters=false \
+        python make_paper_golden.py tests/data/paper_golden.json
+"""
 import json
 import sys
 import tempfile
