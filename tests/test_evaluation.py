@@ -126,6 +126,26 @@ def test_chunking_changes_no_number_and_reports_progress(template):
     assert one == [(5, 5)]
 
 
+def test_the_default_chunk_is_250_scenarios(monkeypatch, template):
+    # 600 scenarios in calls of 250, 250 and 100, each given its own slice in order (the
+    # stand-in episode's TCR is its scenario's first target's x, so the concatenation is
+    # the batch's column). Only the slicing is under test: the episodes are stood in for.
+    def fake(policy, part):
+        x = part.scenario.target_pos[:, 0, 0]
+        zero = jnp.zeros_like(x)
+        return EpisodeMetrics(tcr=x, task_reward=zero, energy_used=zero, collisions=zero,
+                              time=zero, salvaged=jnp.full(x.shape, part.scenario.target_pos.shape[0]))
+
+    monkeypatch.setattr(ev, "evaluate_jit", fake)
+    batch = ev.evaluation_scenarios(template, 600, 0)
+    seen = []
+    per = ev.evaluate_policy(None, batch, progress=lambda d, t: seen.append((d, t)))
+    assert seen == [(250, 600), (500, 600), (600, 600)]
+    np.testing.assert_array_equal(per["tcr"], np.asarray(batch.scenario.target_pos[:, 0, 0], float))
+    # salvaged = the call's length, / 3 targets: the calls were 250, 250 and 100 long.
+    np.testing.assert_array_equal(per["salvage_rate"] * 3, [250] * 500 + [100] * 100)
+
+
 def test_agent_policy_is_the_greedy_of_the_observation(template):
     # The policy drops its key and asks the agent's greedy (or the one given) for the
     # observation's actions with the agent's state.
@@ -144,9 +164,7 @@ def test_agent_policy_is_the_greedy_of_the_observation(template):
     out = ev.agent_policy(agent, 3)(jax.random.PRNGKey(9), state, params)
     np.testing.assert_array_equal(np.asarray(out), [3, 3])
     assert calls[0][0] == 3 and calls[0][2] is params
-    want = observe_view(state, params)
-    for a, b in zip(jax.tree.leaves(calls[0][1]), jax.tree.leaves(want)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert_trees_close(calls[0][1], observe_view(state, params), rtol=0, atol=0)
     other = ev.agent_policy(agent, 3, lambda s, o, p: jnp.full(2, s + 1, jnp.int32))
     np.testing.assert_array_equal(np.asarray(other(None, state, params)), [4, 4])
     assert len(calls) == 1  # the given greedy, not the agent's
@@ -166,6 +184,17 @@ def test_summarize_bounds_time_by_the_longest_horizon():
     assert cis["salvage_rate"] == [1.0, 1.0] and cis["task_fraction"] == [0.0, 0.0]
     assert means["energy"] == 2.0 and cis["energy"] == [2.0, 2.0]
     assert means["collisions"] == 1.0 and cis["collisions"] == [1.0, 1.0]
+    # Each share is clipped to [0, 1] at both ends and the time at 0: 0, 0, 0, 0, 1 has mean
+    # 0.2 and half width 2.77645 * 0.44721 / sqrt(5) = 0.55529 -> [0, 0.75529]; 0, 1, 1, 1, 1
+    # -> [0.24471, 1]; the time 0, 0, 0, 0, 40 -> 8 +- 22.212 -> [0, 30.212].
+    low, high = np.array([0.0, 0, 0, 0, 1]), np.array([0.0, 1, 1, 1, 1])
+    for a, b in ((low, high), (high, low)):
+        _, cis = ev.summarize_evaluation({**per, "salvage_rate": a, "task_fraction": b,
+                                          "time": 40 * low}, batch)
+        for field, v in (("salvage_rate", a), ("task_fraction", b)):
+            want = [0.0, 0.2 + 0.555290] if v is low else [0.8 - 0.555290, 1.0]
+            np.testing.assert_allclose(cis[field], want, rtol=1e-5, err_msg=field)
+        np.testing.assert_allclose(cis["time"], [0.0, 8 + 22.2116], rtol=1e-5)
     # Energy and collisions are bounded below by 0 only. 0, 0, 0, 0, 100: mean 20, sd
     # 44.721, half width 2.77645 * 44.721 / sqrt(5) = 55.529 -> [-35.5, 75.53], clipped to
     # [0, 75.53]; the same values as collisions give the same interval.
