@@ -36,7 +36,7 @@ def test_the_local_placement_passes_its_block_threads_and_donation():
     # The defaults: one seed per block, threads by the machine, nothing donated.
     plain = local.vmap_jit(_double)
     assert (plain.block, plain.threads) == (1, 0)
-    y = jnp.ones((3, 2))
+    y = jnp.ones((1, 2))  # one seed: one block, the argument itself
     plain(y)
     assert not y.is_deleted()
     keys = jnp.zeros((3, 2), jnp.uint32)
