@@ -123,6 +123,35 @@ def test_policy_from_result_and_from_directory_play_the_same(readme_run):
         ap.policy_from_run(ns["result"], seed=2)
 
 
+def test_a_result_without_its_program_rebuilds_it_and_plays_the_same(readme_run):
+    """``result_policy`` of a result that lost its compiled program (``train=None``) builds
+    the program from the result's config and plays exactly what the result's own plays."""
+    import dataclasses
+
+    from apaa_jax.training.runs import result_policy
+
+    _, ns = readme_run
+    result, params = ns["result"], ns["params"]
+    bare = dataclasses.replace(result, train=None)
+    key = jax.random.PRNGKey(5)
+    runs = [jax.jit(lambda k, pol=pol: ap.rollout(k, params, pol))(key)[2].actions
+            for pol in (result_policy(result, 1), result_policy(bare, 1))]
+    np.testing.assert_array_equal(np.asarray(runs[0]), np.asarray(runs[1]))
+
+
+def test_restore_state_takes_the_run_directory_as_text(readme_run):
+    """``restore_state`` of the README run, its directory given as a string, restores the
+    result's final agent state leaf for leaf (and every computed seed with ``computed``)."""
+    from apaa_jax.training.rundir import read_record
+    from apaa_jax.training.runs import restore_state
+
+    base, ns = readme_run
+    run = str(base / "runs" / "api-demo")
+    _, state = restore_state(run, read_record(Path(run)))
+    for a, b in zip(jax.tree.leaves(ns["result"].state.agent), jax.tree.leaves(state.agent)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_console_script_is_the_cli(capsys):
     tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]

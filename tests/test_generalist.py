@@ -273,6 +273,28 @@ def test_tiny_motion_ppo_improves_its_training_reward(compile_cache):
         == set(logs)
 
 
+def test_policy_from_run_plays_the_seed_s_macro_network_from_a_directory_and_a_result(tiny_runs):
+    """``policy_from_run`` of a generalist (macro) run, from its directory and from the
+    result ``load_run`` reads, plays exactly the network's own greedy macro policy with seed
+    1's weights of two."""
+    from apaa_jax.training.generalist import network_policy
+    from apaa_jax.training.runs import load_run, policy_from_run
+
+    config, root, *_ = tiny_runs
+    _, net, p1 = load_generalist(root / "two", seed=1)
+    batch = evaluation_scenarios(size_template(2, 3), 1, 0)
+    params = jax.tree.map(lambda x: x[0], batch)
+    key = jax.random.PRNGKey(4)
+
+    def play(pol):
+        return np.asarray(jax.jit(lambda k: rollout(k, params, pol))(key)[2].actions)
+
+    ref = play(network_policy(net, p1, config.interface))
+    assert config.interface == "macro"
+    for run in (root / "two", load_run(root / "two")):
+        np.testing.assert_array_equal(play(policy_from_run(run, seed=1)), ref)
+
+
 def test_run_policy_plays_any_size_and_cli(tiny_runs, tmp_path):
     """A 2x3-trained run plays its size from the package and a 4x6 scenario from the CLI."""
     _, root, *_ = tiny_runs

@@ -90,7 +90,12 @@ sys.path.insert(0, os.getcwd())
 import jax
 import pytest
 from mutmut.mutation.trampoline import set_dependency_tracking_depth, set_mutant_under_test
+from mutmut.configuration import config
 from mutmut.state import state
+# mutmut reads its config on the first hit, from the working directory: a test that changes
+# directory first (the README example runs in a temporary one) would leave it unfound, and
+# mutmut then records no hit for the rest of the process. Read here, it is cached.
+config()
 tests, names, log, select = json.loads(sys.argv[1])
 opts = ["-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", "-W", "ignore",
         "--no-header", "-o", "addopts="]
