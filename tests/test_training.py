@@ -23,6 +23,7 @@ from apaa_jax.training.checkpoint import Checkpointer, CheckpointError
 from apaa_jax.training.config import TrainConfig
 from apaa_jax.training.loop import run_training, timeline_columns
 from apaa_jax.training.make_train import make_train, seed_keys
+from apaa_jax.training.placement import LocalPlacement
 from apaa_jax.training.result import RunResult
 from apaa_jax.training.rundir import RunDirError
 from apaa_jax.training.seed_blocks import blocked
@@ -719,3 +720,28 @@ def test_seed_sharded_in_one_process_trains_the_local_run(fresh_run, tmp_path):
         assert isinstance(got, np.ndarray) and got.shape == want.shape and got.dtype == want.dtype
     assert pl.any_process(True) and not pl.any_process(False)
     pl.sync("apaa_jax:test")  # a barrier of one process returns
+
+
+class _TwoGroups(LocalPlacement):
+    """A local placement whose seed layout pads for two processes (``groups = 2``)."""
+
+    groups = 2
+
+
+def test_a_run_padded_for_two_processes_loads_back_with_its_own_layout(fresh_run, tmp_path):
+    """A run whose layout pads its 3 seeds to 4 (blocks of 1, two groups) records that
+    layout; ``load_run`` restores the 4 computed lanes by the recorded layout (the config's own
+    has 3) and returns the asked-for 3, the run's final state; the padding changes nothing
+    of the seeds asked for (the same logs as the local run)."""
+    from apaa_jax.training.runs import load_run
+
+    out = run_training(CFG, PARAMS, tmp_path / "padded", placement=_TwoGroups(), **QUIET)
+    stored = json.loads((tmp_path / "padded" / "config.json").read_text())
+    assert (stored["layout"]["processes"], stored["layout"]["computed_seeds"]) == (2, [0, 4])
+    for name in ("metrics.csv", "eval.csv"):
+        assert (tmp_path / "padded" / name).read_bytes() == (fresh_run[0] / name).read_bytes()
+    back = load_run(tmp_path / "padded")
+    assert jax.tree.structure(back.state) == jax.tree.structure(out.state)
+    for a, b in zip(jax.tree.leaves(back.state), jax.tree.leaves(out.state)):
+        assert np.shape(a)[0] == CFG.num_seeds
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
