@@ -124,6 +124,7 @@ def test_reproduce_a_seed_of_a_run_bit_identical(recorded, tmp_path, capsys):
                  str(out), "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert "| ddqn | 1 | bit-identical |" in text and "1 of 1 seed runs" in text
+    assert "[ddqn seed 1] 1/1: training 4 episodes alone" in text.splitlines()
     cfg = json.loads((out / "ddqn-seed1" / "config.json").read_text())["config"]
     assert (cfg["seed_offset"], cfg["num_seeds"]) == (1, 1)
 
