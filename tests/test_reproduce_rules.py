@@ -208,3 +208,14 @@ def test_train_and_report_trains_on_its_placement_records_its_label_and_keeps_a_
     with pytest.raises(RunDirError, match="overwrite"):  # the default keeps a finished run
         train_and_report(config, params, out, "tiny.json", quiet=True, progress=False)
     assert (out / "metrics.csv").read_bytes() == before
+
+
+def test_a_record_without_its_window_takes_the_trainer_s_own():
+    # A generalist's curve has one row per chunk (a window of 1); a paper run's final level
+    # is final_window of its episodes: the preferred 500, at most half the run.
+    from apaa_jax.training.config import TrainConfig
+    from apaa_jax.workflows.reproduce import _default_window
+
+    assert _default_window(TrainConfig(network="attention", interface="macro")) == 1
+    assert _default_window(TrainConfig(episodes=60)) == 30
+    assert _default_window(TrainConfig(episodes=2000)) == 500
