@@ -485,3 +485,31 @@ def test_each_size_samples_its_minibatch_with_its_own_key():
     np.testing.assert_array_equal(a.action, rb.sample_uniform(pool, ka, 16).action)
     np.testing.assert_array_equal(b.action, rb.sample_uniform(pool, kb, 16).action)
     assert not np.array_equal(a.action, b.action)
+
+
+def test_log_softmax_at_picks_each_row_s_action_from_its_own_distribution():
+    from apaa_jax.training.generalist_learners import _log_softmax_at
+
+    # Row 0: uniform over 3 -> log(1/3); row 1: logits 1, 2, 3, action 2 -> 3 - logsumexp.
+    logits = jnp.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]])
+    got = np.asarray(_log_softmax_at(logits, jnp.array([1, 2])))
+    want = [np.log(1 / 3), 3.0 - np.log(np.e + np.e**2 + np.e**3)]
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+
+
+def test_advantages_are_standardized_over_the_real_steps_of_every_size():
+    from apaa_jax.training.generalist_learners import ADVANTAGE_EPS, standardize_advantages
+
+    # Two sizes: the real advantages are 1, 3 and 5 (mean 3, population sd sqrt(8/3)); the
+    # padded 99 is neither counted nor kept.
+    a, b = standardize_advantages([jnp.array([1.0, 3.0, 99.0]), jnp.array([5.0])],
+                                  [jnp.array([True, True, False]), jnp.array([True])])
+    sd = np.sqrt(8 / 3) + ADVANTAGE_EPS
+    np.testing.assert_allclose(np.asarray(a), [-2 / sd, 0.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(b), [2 / sd], rtol=1e-6)
+    # eps is added to the sd: at an sd of 1e-8 it halves the result (and equal advantages
+    # give zeros, not NaN).
+    (c,) = standardize_advantages([jnp.array([0.0, 2e-8])], [jnp.array([True, True])])
+    np.testing.assert_allclose(np.asarray(c), [-0.5, 0.5], rtol=1e-4)
+    (d,) = standardize_advantages([jnp.array([4.0, 4.0])], [jnp.array([True, True])])
+    assert np.all(np.asarray(d) == 0.0)

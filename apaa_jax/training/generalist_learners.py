@@ -74,6 +74,22 @@ def _log_softmax_at(logits, action):
     return jnp.take_along_axis(logp, action[..., None], axis=-1)[..., 0]
 
 
+ADVANTAGE_EPS = 1e-8
+"""Added to the advantages' standard deviation before dividing: equal advantages give zeros."""
+
+
+def standardize_advantages(advs, masks, eps: float = ADVANTAGE_EPS):
+    """PPO's advantages standardised together over every real AUV-step of every size:
+    ``(a - mean) / (std + eps)`` on the steps whose mask is set and 0 on padding, with the
+    mean and the population standard deviation over the real steps only (one list entry
+    per scenario size, any shapes)."""
+    masks = [m.astype(jnp.float32) for m in masks]
+    n = sum(jnp.sum(m) for m in masks)
+    mean = sum(jnp.sum(a * m) for a, m in zip(advs, masks)) / n
+    var = sum(jnp.sum(jnp.square(a - mean) * m) for a, m in zip(advs, masks)) / n
+    return [(a - mean) / (jnp.sqrt(var) + eps) * m for a, m in zip(advs, masks)]
+
+
 # --------------------------------------------------------------------------------------- PPO
 @dataclasses.dataclass(frozen=True)
 class PPOLearner:
@@ -152,13 +168,9 @@ class PPOLearner:
             data.append({"obs": jax.tree.map(flat, rec.obs), "action": flat(rec.action),
                          "logp": flat(_log_softmax_at(rec.aux["logits"], rec.action)),
                          "adv": flat(adv), "ret": flat(ret), "teacher": flat(rec.teacher)})
-        # Advantages standardised over every real AUV-step of every size.
-        masks = [d["obs"].auv_mask.astype(jnp.float32) for d in data]
-        n = sum(jnp.sum(m) for m in masks)
-        mean = sum(jnp.sum(d["adv"] * m) for d, m in zip(data, masks)) / n
-        var = sum(jnp.sum(jnp.square(d["adv"] - mean) * m) for d, m in zip(data, masks)) / n
-        data = [dict(d, adv=(d["adv"] - mean) / (jnp.sqrt(var) + 1e-8) * m)
-                for d, m in zip(data, masks)]
+        advs = standardize_advantages([d["adv"] for d in data],
+                                      [d["obs"].auv_mask for d in data])
+        data = [dict(d, adv=a) for d, a in zip(data, advs)]
         rows = c.generalist.rollout_steps * c.num_envs
         size = rows // c.ppo.minibatches
         grad_fn = jax.grad(self._loss, has_aux=True)
