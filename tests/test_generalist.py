@@ -185,6 +185,34 @@ def test_compiling_is_announced_and_timed(tiny_runs):
     assert not any(x.startswith("compil") for x in said["part"] + said["resumed"])
 
 
+def test_a_finished_run_s_summary_counts_its_environment_steps(tiny_runs):
+    """``env_steps``: rollout steps x environments x sizes, every iteration of every phase
+    (6 iterations of 16 steps of 8 environments of one size), the same after a resume."""
+    config, _, full, _, resumed = tiny_runs
+    want = 6 * 16 * 8 * 1
+    assert (config.generalist.iterations, config.generalist.rollout_steps,
+            config.num_envs) == (6, 16, 8)
+    assert full["env_steps"] == resumed["env_steps"] == want
+
+
+def test_load_generalist_names_a_malformed_config_and_gives_float32_weights(tiny_runs,
+                                                                            tmp_path):
+    from apaa_jax.training.generalist_loop import PARAMS_FILE
+    from apaa_jax.training.rundir import RunDirError
+
+    _, root, *_ = tiny_runs
+    for seed in (0, 1):
+        _, _, params = load_generalist(root / "two", seed=seed)
+        assert {np.asarray(x).dtype for x in jax.tree.leaves(params)} == {np.dtype("float32")}
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "config.json").write_text("{}")
+    (bad / PARAMS_FILE).write_bytes((root / "full" / PARAMS_FILE).read_bytes())
+    with pytest.raises(RunDirError) as err:
+        load_generalist(bad)
+    assert str(err.value) == f"'{bad / 'config.json'}' is not a generalist run config ('config')"
+
+
 def test_run_directory_and_resume_is_exact(tiny_runs):
     config, root, full, part, resumed = tiny_runs
     assert part["stopped"] == "time limit" and not part["finished"]

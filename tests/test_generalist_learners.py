@@ -513,3 +513,24 @@ def test_advantages_are_standardized_over_the_real_steps_of_every_size():
     np.testing.assert_allclose(np.asarray(c), [-0.5, 0.5], rtol=1e-4)
     (d,) = standardize_advantages([jnp.array([4.0, 4.0])], [jnp.array([True, True])])
     assert np.all(np.asarray(d) == 0.0)
+
+
+def test_an_apaa_run_s_summary_holds_its_final_state_s_amended_held_out_scores(tmp_path,
+                                                                              compile_cache):
+    """A finished generalist APAA run adds ``heldout_amended`` to its summary (in memory and
+    in ``summary.json``): the amended greedy policy of the run's final state on the curve's
+    held-out scenarios, as :func:`amended_heldout` computes it from that state."""
+    import json
+
+    from apaa_jax.env import paper_params
+    from apaa_jax.training.generalist_loop import amended_heldout, heldout_batches, run_generalist
+
+    config = TrainConfig(**TINY_Q, algo="apaa", interface="macro", apaa_key="emergency",
+                         amend_after=0, learn_iterations=2, eval_scenarios=8, iters_per_call=2)
+    out = tmp_path / "apaa"
+    result = run_generalist(config, paper_params(), out, progress=False, log=lambda *a: None)
+    stored = json.loads((out / "summary.json").read_text())["heldout_amended"]
+    assert stored == result.summary["heldout_amended"] and set(stored) == {"2x3"}
+    want = amended_heldout(result.train, result.state,
+                           heldout_batches(result.train, config.generalist.eval_scenarios))
+    assert stored == want
