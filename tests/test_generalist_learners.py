@@ -490,10 +490,14 @@ def test_each_size_samples_its_minibatch_with_its_own_key():
 def test_log_softmax_at_picks_each_row_s_action_from_its_own_distribution():
     from apaa_jax.training.generalist_learners import _log_softmax_at
 
-    # Row 0: uniform over 3 -> log(1/3); row 1: logits 1, 2, 3, action 2 -> 3 - logsumexp.
-    logits = jnp.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]])
-    got = np.asarray(_log_softmax_at(logits, jnp.array([1, 2])))
-    want = [np.log(1 / 3), 3.0 - np.log(np.e + np.e**2 + np.e**3)]
+    # Rows of a (2, 2, 3) batch, as (steps, AUVs, choices): a uniform row -> log(1/3); logits
+    # 1, 2, 3 at action 2 -> 3 - logsumexp; at action 0 -> 1 - logsumexp; logits 0, ln 3, 0
+    # at action 1 -> log(3/5).
+    lse = np.log(np.e + np.e**2 + np.e**3)
+    logits = jnp.array([[[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]],
+                        [[1.0, 2.0, 3.0], [0.0, np.log(3.0), 0.0]]])
+    got = np.asarray(_log_softmax_at(logits, jnp.array([[1, 2], [0, 1]])))
+    want = [[np.log(1 / 3), 3.0 - lse], [1.0 - lse, np.log(3 / 5)]]
     np.testing.assert_allclose(got, want, rtol=1e-6)
 
 
