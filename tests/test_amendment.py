@@ -958,6 +958,12 @@ def test_state_after_recomputes_the_runs_early_state(runs):
     assert not state_after(dataclasses.replace(result, metrics=metrics), 8)[1]
     with pytest.raises(ValueError, match="multiple of num_envs = 2 in 1..16"):
         state_after(result, 7)
+    # The edges of the range: the whole run is its final state, no episode is refused.
+    whole, matches = state_after(result, 16)
+    assert matches
+    assert_trees_equal(whole, result.state)
+    with pytest.raises(ValueError, match=r"in 1..16 \(the run's length\), got 0"):
+        state_after(result, 0)
 
 
 def test_tsm_table_counts_distinct_rows_and_shows_the_top_ones():
