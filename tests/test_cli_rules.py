@@ -155,3 +155,77 @@ def test_episodes_not_a_multiple_of_envs_name_the_set_that_gave_them():
         "--set episodes=10 is not a multiple of --envs 4: every iteration plays 4 episodes "
         "side by side, so 10 episodes would train 12; ask for 8 or 12 episodes, or another "
         "--envs")
+
+
+def test_the_launcher_is_this_checkout_s_shim_or_the_module(tmp_path, monkeypatch):
+    import sys
+
+    from apaa_jax.cli import options
+
+    monkeypatch.chdir(options.SHIM.parent.parent)
+    assert options.launcher() == [sys.executable, "experiments/run.py"]
+    assert options.launcher(relative=False) == [sys.executable, str(options.SHIM)]
+    monkeypatch.chdir(tmp_path)  # outside the checkout: the shim's full path
+    assert options.launcher() == [sys.executable, str(options.SHIM)]
+    monkeypatch.setattr(options, "_CHECKOUT", tmp_path)  # no pyproject.toml beside the shim
+    assert options.launcher() == [sys.executable, "-m", "apaa_jax.cli.run"]
+
+
+def _stored_run(out, config, trainer, meta=None):
+    from apaa_jax.env import paper_params
+    from apaa_jax.env.scenario_io import params_to_dict
+
+    out.mkdir(parents=True, exist_ok=True)
+    record = {"trainer": trainer, "config": config.to_dict(),
+              "scenario": params_to_dict(paper_params())}
+    if meta is not None:
+        record["meta"] = meta
+    (out / "config.json").write_text(json.dumps(record))
+    return out
+
+
+def test_resume_settings_refuse_no_run_in_full(tmp_path):
+    from apaa_jax.cli.options import resume_settings
+
+    assert _refusal(resume_settings, _args(["train", "--resume"]), scenario_from_args) == (
+        "--resume needs --out DIR, the run to continue")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    args = _args(["train", "--resume", "--out", str(empty)])
+    assert _refusal(resume_settings, args, scenario_from_args) == (
+        f"--resume: '{empty}' holds no config.json, so there is no run to resume")
+
+
+def test_resume_settings_read_the_run_s_label_and_name_its_folder_in_a_conflict(tmp_path):
+    from apaa_jax.cli.options import resume_settings
+    from apaa_jax.training.config import TrainConfig
+    from apaa_jax.training.resume import ResumeConflict
+
+    config = TrainConfig(episodes=8, num_envs=2)
+    run = _stored_run(tmp_path / "paper", config, "paper", meta={"scenario": "paper.json"})
+    got, _, label = resume_settings(_args(["train", "--resume", "--out", str(run), "--set",
+                                           "episodes=16"]), scenario_from_args)
+    assert (got.paper.episodes, label) == (16, "paper.json")
+    with pytest.raises(ResumeConflict) as err:
+        resume_settings(_args(["train", "--resume", "--out", str(run), "--set", "lr=0.5"]),
+                        scenario_from_args)
+    assert str(err.value).startswith(
+        f"--resume: 1 setting(s) differ from the run in '{run}': --set lr=0.5 differs from "
+        "the run's lr=")
+    bare = _stored_run(tmp_path / "bare", config, "paper")
+    assert resume_settings(_args(["train", "--resume", "--out", str(bare)]),
+                           scenario_from_args)[2] == "the run's scenario"
+
+
+def test_a_generalist_run_resumes_with_its_own_changeable_fields_and_its_preset(tmp_path):
+    from apaa_jax.cli.options import resume_settings
+    from apaa_jax.training.config import TrainConfig
+    from apaa_jax.training.presets import preset_overrides
+
+    config = TrainConfig().with_overrides(preset_overrides("generalist"))
+    run = _stored_run(tmp_path / "g", config, "generalist")
+    got, _, _ = resume_settings(_args(["train", "--resume", "--out", str(run), "--preset",
+                                       "generalist", "--set", "learn_iterations=3"]),
+                                scenario_from_args)
+    assert got.generalist.learn_iterations == 3  # the generalist's length may change
+    assert got.flat() == {**config.flat(), "learn_iterations": 3}
