@@ -964,6 +964,9 @@ def test_state_after_recomputes_the_runs_early_state(runs):
     assert_trees_equal(whole, result.state)
     with pytest.raises(ValueError, match=r"in 1..16 \(the run's length\), got 0"):
         state_after(result, 0)
+    # The log's row order does not matter: rows are compared by (seed, episode).
+    reversed_log = {c: v[::-1] for c, v in result.metrics.items()}
+    assert state_after(dataclasses.replace(result, metrics=reversed_log), 8)[1]
 
 
 def test_tsm_table_counts_distinct_rows_and_shows_the_top_ones():
