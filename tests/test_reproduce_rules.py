@@ -2,12 +2,14 @@
 refusal of a record by its whole message, a generalist run's fingerprint, the seeds chosen,
 the setup line logged before training, the verdicts' reasons and the printed table; and
 ``train_and_report`` (:mod:`apaa_jax.workflows.train`): its placement, its label and its
-refusal to overwrite a run. Nothing here trains but the last test (4 episodes)."""
+refusal to overwrite a run. Nothing here trains but the last two tests (4 episodes each)."""
 
 from __future__ import annotations
 
 import json
 
+import jax
+import numpy as np
 import pytest
 
 from apaa_jax.training.placement import LocalPlacement
@@ -219,3 +221,27 @@ def test_a_record_without_its_window_takes_the_trainer_s_own():
     assert _default_window(TrainConfig(network="attention", interface="macro")) == 1
     assert _default_window(TrainConfig(episodes=60)) == 30
     assert _default_window(TrainConfig(episodes=2000)) == 500
+
+
+def test_state_after_replays_one_environment_and_padded_seed_blocks_from_a_cold_chunk(tmp_path):
+    """A run of one environment whose 3 seeds train in blocks of 2 (padded to 4 lanes): its
+    state after 1 episode is replayed with a chunk of 1 iteration, which the run never
+    compiled, and its logged first episode matches; the whole run replays to its final
+    state."""
+    from apaa_jax.env import load_scenario
+    from apaa_jax.training.config import TrainConfig
+    from apaa_jax.training.loop import run_training
+    from apaa_jax.workflows.snapshot import state_after
+    from tests.tiny import tiny_scenario
+    from tests.trees import assert_trees_equal
+
+    params = load_scenario(tiny_scenario(tmp_path / "tiny.json"))
+    config = TrainConfig(algo="ddqn", episodes=4, num_envs=1, num_seeds=3, seed_block=2,
+                         hidden=16, layers=1, batch_size=32, buffer_size=2000)
+    result = run_training(config, params, tmp_path / "run", progress=False, log=lambda *a: None)
+    early, matches = state_after(result, 1)
+    assert matches
+    assert np.shape(jax.tree.leaves(early)[0])[0] == 3  # the asked-for seeds, padding cut
+    whole, matches = state_after(result, 4)
+    assert matches
+    assert_trees_equal(whole, result.state)
