@@ -379,16 +379,18 @@ def test_dqn_loss_by_hand_discounts_masks_and_margin():
 
 
 def test_env_steps_and_episodes_count_every_size():
-    """Two sizes in one run: every iteration adds ``rollout_steps * num_envs`` steps per
-    size, and the logged episodes are the episodes that ended in either size."""
-    config = TrainConfig(**dict(TINY_Q, sizes="2x3,3x4", num_envs=4, rollout_steps=30,
+    """Three sizes in one run: every iteration rolls out each size with its own key and adds
+    ``rollout_steps * num_envs`` steps per size, and the logged episodes are the episodes
+    that ended in any size."""
+    config = TrainConfig(**dict(TINY_Q, sizes="2x3,3x4,2x2", num_envs=4, rollout_steps=30,
                                 batch_size=8, updates_per_round=1), algo="ddqn",
                          interface="macro")
     train = make_generalist_train(config)
-    assert train.sizes == ((2, 3), (3, 4))
+    assert train.sizes == ((2, 3), (3, 4), (2, 2))
     gs = jax.jit(train.init)(jax.random.PRNGKey(0))
     after, logs = jax.jit(lambda s: train.chunk(s, 2, "imitation"))(gs)
-    assert int(after.env_steps) == 2 * 30 * 4 * 2 and int(after.iteration) == 2
+    assert int(after.env_steps) == 2 * 30 * 4 * 3 and int(after.iteration) == 2
+    assert len(after.envs) == 3
     # Episodes of the paper's 2 s steps end within max_steps; count them from the states.
     ended = np.asarray(logs["episodes"])
     assert ended.shape == (2,) and ended.sum() > 0
