@@ -540,3 +540,21 @@ def test_an_apaa_run_s_summary_holds_its_final_state_s_amended_held_out_scores(t
     want = amended_heldout(result.train, result.state,
                            heldout_batches(result.train, config.generalist.eval_scenarios))
     assert stored == want
+
+
+def test_finished_totals_by_hand_each_environment_its_own_emergencies():
+    from types import SimpleNamespace
+
+    from apaa_jax.training.generalist import finished_totals
+
+    # Three environments of 2 AUVs and 2 targets; the first and last ended. Their summed
+    # emergencies are 4 and 2 (the one still running has 10): task shares 4 / (2 * 4) and
+    # 1 / (2 * 2); salvaged shares 1 / 2 and 2 / 2.
+    done = jnp.array([True, False, True])
+    metrics = SimpleNamespace(salvaged=jnp.array([1, 2, 2]),
+                              task_reward=jnp.array([4.0, 7.0, 1.0]))
+    params = SimpleNamespace(scenario=SimpleNamespace(
+        target_emergency=jnp.array([[1.0, 3.0], [5.0, 5.0], [2.0, 0.0]])))
+    template = SimpleNamespace(num_auvs=2, num_targets=2)
+    got = {k: float(v) for k, v in finished_totals(done, metrics, params, template).items()}
+    assert got == pytest.approx({"episodes": 2.0, "salvage_rate": 1.5, "task_fraction": 0.75})

@@ -134,6 +134,20 @@ class Rollout:
     """What the learner's ``act`` returned beside the action (PPO: logits and values)."""
 
 
+def finished_totals(done, metrics, params: EnvParams, template: EnvParams) -> dict:
+    """Sums over the episodes of a step's ``E`` environments that ended (``done``): their
+    count, their salvaged shares of the ``N_m`` targets, and their task rewards as shares of
+    the largest, ``N_u`` times the scenario's summed emergencies (each environment its own)."""
+    return {
+        "episodes": jnp.sum(done.astype(jnp.float32)),
+        "salvage_rate": jnp.sum(jnp.where(done, metrics.salvaged / template.num_targets, 0.0)),
+        "task_fraction": jnp.sum(jnp.where(
+            done, metrics.task_reward / (template.num_auvs
+                                         * jnp.sum(params.scenario.target_emergency, -1)),
+            0.0)),
+    }
+
+
 def _select(flag, new, old):
     """Per episode (leading axis) ``where(flag, new, old)`` over pytrees."""
     return jax.tree.map(
@@ -258,14 +272,7 @@ class GeneralistTrain:
             size_state = learner.observe(size_state, nstate, env_reward, info, params, done)
             next_obs = (jax.vmap(entity_observation)(nstate, params)
                         if learner.needs_next_obs else None)
-            m = nstate.metrics
-            finished = {
-                "episodes": jnp.sum(done.astype(jnp.float32)),
-                "salvage_rate": jnp.sum(jnp.where(done, m.salvaged / template.num_targets, 0.0)),
-                "task_fraction": jnp.sum(jnp.where(
-                    done, m.task_reward / (template.num_auvs
-                                           * jnp.sum(params.scenario.target_emergency, -1)), 0.0)),
-            }
+            finished = finished_totals(done, nstate.metrics, params, template)
             stepped = Envs(params=params, state=nstate)
             # Fresh scenarios only on steps where some episode ended (most steps have none).
             # The selection below keeps the same scenarios either way; only XLA's rounding
