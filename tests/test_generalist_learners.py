@@ -558,3 +558,16 @@ def test_finished_totals_by_hand_each_environment_its_own_emergencies():
     template = SimpleNamespace(num_auvs=2, num_targets=2)
     got = {k: float(v) for k, v in finished_totals(done, metrics, params, template).items()}
     assert got == pytest.approx({"episodes": 2.0, "salvage_rate": 1.5, "task_fraction": 0.75})
+
+
+def test_masked_epsilon_greedy_explores_row_by_row():
+    # 2000 rows, two valid choices of three, the greedy one is choice 0: each row explores
+    # on its own draw (probability 0.5) and then picks either valid choice, so about a
+    # quarter of the rows (not all or none) take choice 2; the masked choice 1 never.
+    rows = 2000
+    preference = jnp.tile(jnp.array([1.0, 5.0, 0.0]), (rows, 1))
+    valid = jnp.tile(jnp.array([True, False, True]), (rows, 1))
+    a = np.asarray(epsilon_greedy_masked(jax.random.PRNGKey(7), preference, valid, 0.5))
+    assert set(np.unique(a)) <= {0, 2}
+    share = float(np.mean(a == 2))
+    assert 0.2 < share < 0.3, share
