@@ -213,6 +213,29 @@ def test_load_generalist_names_a_malformed_config_and_gives_float32_weights(tiny
     assert str(err.value) == f"'{bad / 'config.json'}' is not a generalist run config ('config')"
 
 
+def test_load_generalist_refuses_weights_of_another_shape_for_every_seed(tiny_runs, tmp_path):
+    """Weights files whose arrays are twice as wide as the config's network (both the first
+    seed's file and the stacked seeds') are refused, naming the shapes, for seed 0 and 1."""
+    import shutil
+
+    from flax import serialization
+
+    from apaa_jax.training.checkpoint import CheckpointError
+    from apaa_jax.training.generalist_loop import PARAMS_FILE, SEED_PARAMS_FILE
+
+    _, root, *_ = tiny_runs
+    run = tmp_path / "two"
+    shutil.copytree(root / "two", run)
+    for name in (PARAMS_FILE, SEED_PARAMS_FILE):
+        tree = serialization.msgpack_restore((run / name).read_bytes())
+        wider = jax.tree.map(lambda x: np.concatenate([x, x], axis=-1), tree)
+        (run / name).write_bytes(serialization.msgpack_serialize(wider))
+    for seed in (0, 1):
+        with pytest.raises(CheckpointError, match=r"holds an array of shape \(.*\) where the "
+                                                   r"network of its config.json has \("):
+            load_generalist(run, seed=seed)
+
+
 def test_run_directory_and_resume_is_exact(tiny_runs):
     config, root, full, part, resumed = tiny_runs
     assert part["stopped"] == "time limit" and not part["finished"]
