@@ -47,13 +47,14 @@ def main(argv=None) -> int:
     import numpy as np
 
     from apaa_jax.env.entities import entity_observation
-    from apaa_jax.named_policies import _weights
+    from apaa_jax.named_policies import PRETRAINED_DIRS
     from apaa_jax.planning import improve as new
     from apaa_jax.play.evaluation import evaluate_batch, evaluation_scenarios
     from apaa_jax.training.generalist import network_policy, size_template
+    from apaa_jax.training.generalist_loop import load_generalist
 
     old = _old_module()
-    _, network, net = _weights("learned")
+    _, network, net = load_generalist(PRETRAINED_DIRS["learned"])
 
     def policy(mod):
         def candidates(s, p):

@@ -2,7 +2,8 @@
 refusal of a record by its whole message, a generalist run's fingerprint, the seeds chosen,
 the setup line logged before training, the verdicts' reasons and the printed table; and
 ``train_and_report`` (:mod:`apaa_jax.workflows.train`): its placement, its label and its
-refusal to overwrite a run. Nothing here trains but the last two tests (4 episodes each)."""
+refusal to overwrite a run. Only two tests train (4 episodes each): ``train_and_report``'s
+and the replay's."""
 
 from __future__ import annotations
 
