@@ -11,6 +11,7 @@ import shutil
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -619,6 +620,25 @@ def test_a_restore_error_quotes_orbax_on_one_line_cut_at_400_characters(tmp_path
     assert str(err.value) == (
         f"checkpoint 3 in '{tmp_path / 'ck'}' is corrupt or does not match this run's "
         f"configuration (ValueError: {quoted}); nothing was restarted")
+
+
+def test_a_sharded_restore_keeps_the_templates_sharding_and_a_plain_one_does_not(tmp_path):
+    # A multi-process run restores every array with its template's sharding (its own seeds
+    # only); one process gets plain local arrays. The saved array is a plain one, so only the
+    # template can give the restored one a NamedSharding over the seeds axis.
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    ckpt = Checkpointer(tmp_path / "ck")
+    ckpt.save(0, {"w": jnp.arange(4.0)})
+    seeds = NamedSharding(Mesh(np.array(jax.devices()[:1]), ("seeds",)), PartitionSpec("seeds"))
+    template = {"w": jax.device_put(jnp.zeros(4), seeds)}
+    kept = ckpt.restore(template, keep_sharding=True)["w"]
+    assert isinstance(kept.sharding, NamedSharding)
+    assert kept.sharding.spec == PartitionSpec("seeds")
+    assert kept.tolist() == [0.0, 1.0, 2.0, 3.0]
+    plain = ckpt.restore(template)["w"]
+    assert not isinstance(plain.sharding, NamedSharding)
+    assert plain.tolist() == [0.0, 1.0, 2.0, 3.0]
 
 
 def test_a_results_agent_state_takes_a_seed_of_the_run_only():
