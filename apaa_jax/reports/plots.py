@@ -45,7 +45,8 @@ def _nice(x: float) -> float:
     for m in (5.0, 2.0, 1.0):
         if m * 10**k <= x:
             return float(m * 10**k)
-    return float(10**k)
+    # log10 rounded up (x just below 10^k, e.g. 999.9999999999999): the decade below's 5.
+    return float(5 * 10 ** (k - 1))
 
 
 SALVAGE_FONT = 7
