@@ -14,6 +14,7 @@ on (:func:`merge_checkpoints`, :func:`merged_result`, :func:`merge_workers`) and
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import os
 import signal
@@ -241,6 +242,7 @@ def test_wait_all_forwards_one_sigint_to_each_live_process(tmp_path, monkeypatch
 
 def test_split_seeds_by_hand():
     assert sweep.split_seeds(7, 3) == [(0, 3), (3, 2), (5, 2)]
+    assert [type(x) for x in sweep.split_seeds(9, 2, block=2)[1]] == [int, int]
     assert sweep.split_seeds(1, 1) == [(0, 1)]
     # 9 seeds in blocks of 2: 5 blocks; 2 workers get 3 and 2 blocks, the last one partial.
     assert sweep.split_seeds(9, 2, block=2) == [(0, 6), (6, 3)]
@@ -261,6 +263,7 @@ def test_split_seeds_tiles_the_seeds_on_block_boundaries(num_seeds, workers, blo
         assert offset == start and count > 0 and offset % block == 0
         start += count
     assert start == num_seeds
+    assert all(type(x) is int for share in shares for x in share)  # they become CLI text
     nblocks = [(count + block - 1) // block for _, count in shares]
     assert max(nblocks) - min(nblocks) <= 1
     assert nblocks == sorted(nblocks, reverse=True)  # the extra blocks go to the first workers
@@ -376,9 +379,30 @@ def test_single_thread_flags_are_joined_by_spaces():
                                    "intra_op_parallelism_threads=1")
 
 
+def affinity(cores):
+    """``os.sched_getaffinity`` of this process only (pid 0)."""
+
+    def read(pid):
+        assert pid == 0 and type(pid) is int
+        return set(cores)
+
+    return read
+
+
+class Stdout(io.StringIO):
+    """``sys.stdout`` that records what was written before each flush."""
+
+    def __init__(self):
+        super().__init__()
+        self.flushed = []
+
+    def flush(self):
+        self.flushed.append(self.getvalue())
+
+
 def test_launch_pins_each_worker_to_its_own_core_round_robin(tmp_path, monkeypatch, started,
                                                              capsys):
-    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {7, 3}, raising=False)
+    monkeypatch.setattr(os, "sched_getaffinity", affinity({7, 3}), raising=False)
     monkeypatch.setenv("XLA_FLAGS", "--xla_old=1")
     monkeypatch.setenv("APAA_PROBE", "seen")
     for name in ("a", "b"):
@@ -407,7 +431,7 @@ def test_launch_pins_each_worker_to_its_own_core_round_robin(tmp_path, monkeypat
 
 def test_launch_without_xla_flags_sets_only_the_single_thread_ones(tmp_path, monkeypatch,
                                                                    started):
-    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    monkeypatch.setattr(os, "sched_getaffinity", affinity({0}), raising=False)
     monkeypatch.delenv("XLA_FLAGS", raising=False)
     _, files = sweep.launch([["x"], ["y"]], [(tmp_path / "a", "w"), (tmp_path / "b", "w")],
                             ["a", "b"])
@@ -419,7 +443,7 @@ def test_launch_without_xla_flags_sets_only_the_single_thread_ones(tmp_path, mon
 
 def test_launch_of_one_command_keeps_all_cores_and_threads(tmp_path, monkeypatch, started,
                                                            capsys):
-    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {1, 2}, raising=False)
+    monkeypatch.setattr(os, "sched_getaffinity", affinity({1, 2}), raising=False)
     monkeypatch.setenv("XLA_FLAGS", "--xla_old=1")
     procs, files = sweep.launch([["x"]], [(tmp_path / "a.log", "w")], ["only"])
     files[0].close()
@@ -439,6 +463,17 @@ def test_launch_where_cores_cannot_be_read_pins_nothing(tmp_path, monkeypatch, s
     assert [c.core for c in started] == [None, None]
     assert [c.env["XLA_FLAGS"] for c in started] == [" ".join(SINGLE_THREAD_FLAGS)] * 2
     assert capsys.readouterr().out == "a\nb\n"
+
+
+def test_launch_flushes_each_label_as_its_worker_starts(tmp_path, monkeypatch, started):
+    monkeypatch.setattr(os, "sched_getaffinity", affinity({0, 1}), raising=False)
+    out = Stdout()
+    monkeypatch.setattr(sys, "stdout", out)
+    _, files = sweep.launch([["x"], ["y"]], [(tmp_path / "a", "w"), (tmp_path / "b", "w")],
+                            ["a", "b"])
+    for f in files:
+        f.close()
+    assert out.flushed == ["a on core 0\n", "a on core 0\nb on core 1\n"]
 
 
 # ------------------------------------------------------------------ run_processes
@@ -712,7 +747,9 @@ def merge_fakes(monkeypatch):
     def generalist_reports(result, say):
         seen["reports"].append(("generalist", result, say("x")))
 
-    monkeypatch.setattr(runs, "program_of", lambda stored: seen["program"])
+    seen["program_of"] = []
+    monkeypatch.setattr(runs, "program_of",
+                        lambda stored: seen["program_of"].append(stored) or seen["program"])
     monkeypatch.setattr(sweep, "merge_checkpoints", merge_checkpoints)
     monkeypatch.setattr(sweep, "merged_result", merged_result)
     monkeypatch.setattr(reports, "write_run_reports", run_reports)
@@ -743,6 +780,7 @@ def test_merge_workers_of_a_paper_sweep(tmp_path, merge_fakes):
                     "wall_s": 13.0, "rows": 6, "seed_episodes_per_s": 3 * 24 / 13.0,
                     "workers_detail": [{"compile_s": 2.0, "env_steps": 10},
                                        {"compile_s": 3.0, "env_steps": 30}]}
+    assert seen["program_of"] == [{"the": "record"}]
     assert seen["checkpoints"] == ([w0, w1], tmp_path, program)
     prog, stored, computed, logs, out = seen["merged"]
     assert (prog, stored, computed, out) == (program, {"the": "record"}, "computed", tmp_path)
@@ -856,6 +894,16 @@ def test_train_member_writer_trains_then_writes_sweep_json(tmp_path, member_fake
         "episodes": 8, "wall_s": 4.0, "compile_s": 1.5, "seed_episodes_per_s": 6.0}
     assert capsys.readouterr().out == ("3 seeds x 8 episodes on 2 process(es), 4 device(s), "
                                        "in 4.0 s\n")
+
+
+def test_train_member_flushes_its_line(tmp_path, member_fakes, monkeypatch):
+    calls, _ = member_fakes
+    out = Stdout()
+    monkeypatch.setattr(sys, "stdout", out)
+    sweep.train_member(config_of("num_seeds=3", "episodes=8"), make_params_of(calls), tmp_path,
+                       "s", coordinator=None, num_processes=None, process_id=None,
+                       resume=False, overwrite=True, progress=False)
+    assert out.flushed == ["3 seeds x 8 episodes on 2 process(es), 4 device(s), in 4.0 s\n"]
 
 
 def test_train_member_without_progress_shows_none(tmp_path, member_fakes, capsys):
