@@ -281,10 +281,11 @@ def test_amendment_statistics_by_hand():
           "metrics": ns(tcr=[10, 30], task_reward=[90, 100], energy_used=[5, 7],
                         collisions=[5, 5], time=[0, 0]),
           "plain": ns(tcr=[0, 10], task_reward=[100, 110], energy_used=[3, 3],
-                      collisions=[1, 1], time=[5, 5])}
-    # tcr absent: unbounded; collisions in [1, 3] (difference in [-2, 2]), time in [0, 2].
+                      collisions=[0, 0], time=[5, 5])}
+    # tcr absent: unbounded; collisions in [1, 3] (difference in [-2, 2]), time in [1, 2]
+    # (difference in [-1, 1]). Values outside them are clipped on both sides.
     bounds = {"task_reward": (0.0, 100.0), "energy_used": (0.0, INF),
-              "collisions": (1.0, 3.0), "time": (0.0, 2.0)}
+              "collisions": (1.0, 3.0), "time": (1.0, 2.0)}
     out = cmp.amendment_statistics(ev, bounds)
     assert out["episode"] == 24
     assert set(out) == {"amended", "plain", "difference", "episode"}
@@ -299,10 +300,11 @@ def test_amendment_statistics_by_hand():
     assert_summary(df["task_reward"], -10, -10, -10, 2, "min-max")
     assert_summary(df["energy_used"], 3, 2, 4, 2, "min-max")  # [2, 4], unbounded width
     assert_summary(am["collisions"], 3, 3, 3, 2, "min-max")  # 5 clipped to 3
-    assert_summary(pl["collisions"], 1, 1, 1, 2, "min-max")
-    assert_summary(df["collisions"], 2, 2, 2, 2, "min-max")  # 4 clipped to 3 - 1
+    assert_summary(pl["collisions"], 1, 1, 1, 2, "min-max")  # 0 clipped to 1
+    assert_summary(df["collisions"], 2, 2, 2, 2, "min-max")  # 5 clipped to 3 - 1
+    assert_summary(am["time"], 1, 1, 1, 2, "min-max")  # 0 clipped to 1
     assert_summary(pl["time"], 2, 2, 2, 2, "min-max")  # 5 clipped to 2
-    assert_summary(df["time"], -2, -2, -2, 2, "min-max")  # -5 clipped to 0 - 2
+    assert_summary(df["time"], -1, -1, -1, 2, "min-max")  # -5 clipped to 1 - 2
 
 
 TERM_BOUNDS = {"task_reward": (0.0, 100.0), "tcr": (-50.0, 100.0)}
@@ -347,6 +349,18 @@ def test_term_statistics_by_hand():
     assert_summary(gap["r_c"], 5, 0, 10, 2, "min-max")
     assert_summary(gap["r_m"], 2, 1, 3, 2, "min-max")
     assert_summary(gap["total"], 9, 6, 12, 2, "min-max")
+
+
+def test_term_statistics_sums_float32_terms_in_float64():
+    # JAX gives float32 terms. 1e8 is a float32 (a multiple of its spacing 8 there), but
+    # 1e8 - 1 is not: summed in float32 the three -1 penalties vanish; in float64 the TCR is
+    # 1e8 - 3 = 99999997.
+    f32 = np.float32
+    terms = {"r_c": np.array([1e8], f32), "r_e": np.array([-1.0], f32),
+             "r_m": np.array([-1.0], f32), "r_o": np.array([-1.0], f32)}
+    out = cmp.term_statistics({"ddqn": {"terms": terms}}, {}, None,
+                              {"task_reward": (0.0, INF), "tcr": (-INF, INF)})
+    assert out["learners"]["ddqn"]["tcr"]["mean"] == 99999997.0
 
 
 def test_term_statistics_without_plan_or_apaa():
