@@ -29,9 +29,10 @@ def params():
 
 
 def _key_policy(key, state, params):
-    """Actions drawn from the key alone (0..16), so a wrong key gives other actions."""
-    del params
-    return jax.random.randint(key, (state.auv_pos.shape[0],), 0, 17).astype(jnp.int32)
+    """Actions drawn from the key (0..16), so a wrong key gives other actions, and shifted by
+    the scenario's step limit, so a policy that is not handed the scenario fails."""
+    drawn = jax.random.randint(key, (state.auv_pos.shape[0],), 0, 17)
+    return ((drawn + params.max_steps) % 17).astype(jnp.int32)
 
 
 def _looped(key, params, num_steps):
@@ -94,6 +95,13 @@ def test_replay_steps_the_given_actions_from_reset(params):
     assert int(final.t) == 3
     np.testing.assert_allclose(np.asarray(final.auv_pos), np.asarray(state.auv_pos), rtol=1e-5)
     np.testing.assert_array_equal(np.asarray(traj.valid), [True, True, True])
+    # The trajectory's states are the states after each step.
+    np.testing.assert_array_equal(np.asarray(traj.state.t), [1, 2, 3])
+    np.testing.assert_array_equal(np.asarray(traj.state.auv_pos[-1]), np.asarray(final.auv_pos))
+    # Integer-valued floats (as a JSON reader may hand them over) are the same actions.
+    _, _, as_floats = replay(params, actions.astype(np.float32))
+    assert as_floats.actions.dtype == jnp.int32
+    np.testing.assert_array_equal(np.asarray(as_floats.reward), np.asarray(traj.reward))
 
 
 def test_replay_of_a_rollouts_actions_reproduces_it(params):
@@ -135,8 +143,9 @@ def test_learned_search_takes_its_budget_or_the_default(monkeypatch):
     seen = []
     monkeypatch.setattr(named, "learned_search_policy", lambda b: seen.append(b) or b)
     assert named.policy_from_spec("learned-search") == SEARCH_BUDGET
-    assert named.policy_from_spec("learned-search", search_budget=3) == 3
-    assert seen == [SEARCH_BUDGET, 3]
+    assert named.policy_from_spec("learned-search", search_budget=SEARCH_BUDGET + 2) == (
+        SEARCH_BUDGET + 2)
+    assert seen == [SEARCH_BUDGET, SEARCH_BUDGET + 2]
 
 
 def test_the_shipped_weights_are_loaded_once_by_name(monkeypatch, tmp_path):
@@ -169,7 +178,8 @@ def test_the_pretrained_policies_are_wired_to_their_weights(monkeypatch):
                         lambda net, w, interface: lambda k, s, p: (net, w, interface, k, s, p))
     monkeypatch.setattr(gen, "search_policy", lambda net, w, budget: (net, w, budget))
     assert named.learned_policy(1, 2, 3) == ("net learned", "w learned", "the interface", 1, 2, 3)
-    assert named.learned_v1_policy(1, 2, 3)[:2] == ("net learned-v1", "w learned-v1")
+    assert named.learned_v1_policy(1, 2, 3) == ("net learned-v1", "w learned-v1",
+                                                 "the interface", 1, 2, 3)
     assert named.pretrained_policy()(0, 0, 0)[0] == "net learned"
     assert named.learned_search_policy() == ("net learned", "w learned", SEARCH_BUDGET)
     assert named.learned_search_policy(4, "learned-v1") == ("net learned-v1", "w learned-v1", 4)
