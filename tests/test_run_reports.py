@@ -1188,3 +1188,35 @@ def test_the_generalization_figure(tmp_path, monkeypatch):
         assert not ax.xaxis.get_gridlines()[0].get_visible()
     monkeypatch.undo()
     plt.close(fig)
+
+
+# Five samples give a Student-t interval (t(0.975, 4) = 2.776), wider than the run: the
+# convergence episodes' interval stops at the run's first and last episodes (1 and 20).
+# [20, 20, 20, 20, 1]: mean 16.2, sd sqrt(72.2) = 8.50, half-width 2.776 * 8.50 / sqrt(5)
+# = 10.55: [5.65, 26.75] -> top 20. [1, 1, 1, 1, 20]: mean 4.8, [-5.75, 15.35] -> bottom 1.
+LATE5, EARLY5 = [20.0, 20.0, 20.0, 20.0, 1.0], [1.0, 1.0, 1.0, 1.0, 20.0]
+
+
+def test_run_statistics_clips_the_convergence_interval_to_the_run(monkeypatch):
+    picks = iter([LATE5, EARLY5])
+    monkeypatch.setattr(training, "episodes_to_fraction", lambda *a, **k: np.array(next(picks)))
+    evals = eval_columns({"tcr": [[1.0]] * 5}, [20])
+    late = training.run_statistics(_run([[1.0] * 20] * 5, evals=evals))["convergence"]
+    assert (late["method"], late["hi"], late["mean"]) == ("t", 20.0, pytest.approx(16.2))
+    assert late["lo"] == pytest.approx(5.65, abs=0.01)
+    early = training.run_statistics(_run([[1.0] * 20] * 5, evals=evals))["convergence"]
+    assert (early["method"], early["lo"], early["mean"]) == ("t", 1.0, pytest.approx(4.8))
+    assert early["hi"] == pytest.approx(15.35, abs=0.01)
+
+
+def test_study_clips_the_convergence_interval_to_the_run(monkeypatch):
+    picks = iter([LATE5, EARLY5])
+    monkeypatch.setattr(study, "episodes_to_settle", lambda *a, **k: np.array(next(picks)))
+    run = _StudyRun([[1.0] * 20] * 5, [[1.0] * 20] * 5, eval_columns({"tcr": [[1.0]] * 5}, [20]))
+    stats = study.study_statistics(["A", "B"], {"A": run, "B": run}, STUDY_BOUNDS)
+    late, early = (stats["per_value"][v]["convergence"] for v in ("A", "B"))
+    assert (late["method"], late["hi"], late["mean"]) == ("t", 20.0, pytest.approx(16.2))
+    assert late["lo"] == pytest.approx(5.65, abs=0.01)
+    assert (early["method"], early["lo"], early["mean"]) == ("t", 1.0, pytest.approx(4.8))
+    assert early["hi"] == pytest.approx(15.35, abs=0.01)
+    assert (late["converged"], late["seeds"]) == (5, 5)
