@@ -174,7 +174,9 @@ with open(log, "a") as out:
         jax.clear_caches()
         watch = Watch()
         t0 = time.time()
-        rc = int(pytest.main([*ids, *opts], plugins=[watch]))
+        # No tracebacks: pytest renders one through the whole mutated module (100,000 lines
+        # for a large one), about 20 s a killed mutant; only the exit code is kept.
+        rc = int(pytest.main([*ids, *opts, "--tb=no"], plugins=[watch]))
         if watch.failed:
             killer[fn] = watch.failed
         out.write(json.dumps({"name": name, "rc": rc, "s": time.time() - t0,
