@@ -238,6 +238,7 @@ def line_style(ln):
 
 def test_trajectory_lines_markers_and_stars_in_order():
     fig, ax = plt.subplots()
+    ax.set_prop_cycle(color=["0.1"])  # any colour left to the cycle would be this grey
     draw_trajectory(ax, field_params(), trajectory(), grid=3)
     lines = ax.get_lines()
     assert len(lines) == 9 + 9 + 2 + 3
@@ -280,6 +281,16 @@ def test_trajectory_lines_markers_and_stars_in_order():
         assert np.allclose(star.get_xydata(), [pos])
         assert (star.get_marker(), star.get_markersize(), star.get_zorder()) == ("*", 15, 5)
         assert same_color(star.get_color(), BLUE) and star.get_markeredgecolor() == "k"
+
+
+def test_dissolved_targets_are_read_from_the_last_state():
+    traj = trajectory()
+    # T3 is salvaged in the last step (its weight 0 then), T4 dissolves in it (0.6 -> 0).
+    traj["steps"][-1]["target_weight"] = [2, 0.0, 0.0, 0.0]
+    fig, ax = plt.subplots()
+    draw_trajectory(ax, field_params(), traj, grid=3)
+    crosses = [ln for ln in ax.get_lines() if ln.get_marker() == "x"]
+    assert [ln.get_xydata().tolist() for ln in crosses] == [[TGT_END[1]], [TGT_END[3]]]
 
 
 def test_trajectory_target_names_axes_and_default_title():
