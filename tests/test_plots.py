@@ -18,6 +18,7 @@ import matplotlib.figure
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from cycler import cycler
 from hypothesis import given
 from hypothesis import strategies as st
 from matplotlib.colors import to_rgba
@@ -50,7 +51,9 @@ BLUE, ORANGE, GREEN, RED = "tab:blue", "tab:orange", "tab:green", "tab:red"
 
 @pytest.fixture(autouse=True)
 def _close_all():
-    yield
+    # A style's colour cycle of one odd colour: every colour the figures fix must be their own.
+    with plt.rc_context({"axes.prop_cycle": cycler(color=["#123456"])}):
+        yield
     plt.close("all")
 
 
@@ -238,7 +241,6 @@ def line_style(ln):
 
 def test_trajectory_lines_markers_and_stars_in_order():
     fig, ax = plt.subplots()
-    ax.set_prop_cycle(color=["0.1"])  # any colour left to the cycle would be this grey
     draw_trajectory(ax, field_params(), trajectory(), grid=3)
     lines = ax.get_lines()
     assert len(lines) == 9 + 9 + 2 + 3
@@ -557,7 +559,7 @@ def test_plot_trajectories_of_two_panels_layout_legend_and_title(saved, monkeypa
     monkeypatch.setattr(plots, "draw_trajectory", draw)
     varying = SimpleNamespace(num_auvs=3, current_model="double_gyre")
     steady = SimpleNamespace(num_auvs=3, current_model="vortex")
-    title = wrapped(70, 30)  # 101 characters: broken at 40 * 2 + 20 = 100
+    title = wrapped(80, 20)  # 101 characters: broken at 40 * 2 + 20 = 100
     plot_trajectories([(varying, "t0", "A"), (steady, "t1", "B")], "all.png", title=title,
                       grid=5)
     (call,) = saved
@@ -568,7 +570,7 @@ def test_plot_trajectories_of_two_panels_layout_legend_and_title(saved, monkeypa
     assert [(c.params, c.traj, c.title, c.grid, c.legend) for c in draw.calls] == [
         (varying, "t0", "A", 5, False), (steady, "t1", "B", 5, False)]
     assert [c.ax for c in draw.calls] == fig.axes and draw.relabeled == fig.axes
-    assert fig._suptitle.get_text() == "a" * 70 + "\n" + "b" * 30
+    assert fig._suptitle.get_text() == "a" * 80 + "\n" + "b" * 20
     assert fig._suptitle.get_fontsize() == 10
     (leg,) = fig.legends
     # The first panel's field changes with time: its legend says when the current is drawn.
