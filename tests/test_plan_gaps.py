@@ -51,7 +51,13 @@ def test_best_plan_reports_the_replay_of_the_plan_and_its_search_time(params, mo
     monkeypatch.setattr(planning, "beam_search", _fake_search(calls))
     clock = itertools.chain([100.0, 102.5], itertools.repeat(103.0))
     monkeypatch.setattr(gaps.time, "perf_counter", lambda: next(clock))
+    # The clock stops after the search's result is ready (dispatch is asynchronous).
+    waited = []
+    ready = jax.block_until_ready
+    monkeypatch.setattr(jax, "block_until_ready", lambda x: waited.append(x) or ready(x))
     plan = gaps.best_plan(params, 3, "task")
+    assert len(waited) == 1 and isinstance(waited[0], PlanResult)
+    np.testing.assert_array_equal(np.asarray(waited[0].actions), np.asarray(ACTIONS))
     assert calls == [(3, "task")]
     assert plan["objective"] == "task" and plan["width"] == 3
     assert plan["search_s"] == 2.5  # 102.5 - 100.0
@@ -81,6 +87,7 @@ def test_the_yardstick_is_one_plan_per_objective_with_their_terms(params, monkey
     calls = []
 
     def plan(p, width, objective, progress):
+        assert p is params
         calls.append((width, objective, progress))
         actions = ACTIONS if objective == "tcr" else task_actions
         return {"metrics": {"tcr": 11.5 if objective == "tcr" else -2.0,
@@ -99,6 +106,8 @@ def test_the_yardstick_is_one_plan_per_objective_with_their_terms(params, monkey
             assert ys["terms"][objective][t] == pytest.approx(want[t], abs=1e-5), (objective, t)
     # The two plans differ, so their terms do: each objective got its own plan's split.
     assert ys["terms"]["tcr"] != ys["terms"]["task_reward"]
+    gaps.yardstick(params, 2)
+    assert calls[2:] == [(2, "tcr", False), (2, "task", False)]  # quiet by default
 
 
 def test_gap_cells_by_hand():
@@ -118,6 +127,7 @@ def test_the_improved_policy_plays_the_improved_choice_as_motion(params, monkeyp
     seen = []
 
     def choice(state, p, candidates, base):
+        assert p is params and int(state.t) == 0
         seen.append((candidates, base))
         return jnp.array([2], jnp.int32)  # the second target
 
@@ -127,6 +137,7 @@ def test_the_improved_policy_plays_the_improved_choice_as_motion(params, monkeyp
         return jnp.zeros(1, jnp.int32)
 
     def candidates(state, p):
+        assert p is params and int(state.t) == 0
         return jnp.array([[0, 1, 2]], jnp.int32)
 
     policy = improved_policy(candidates, base)
@@ -142,3 +153,50 @@ def test_the_improved_policy_plays_the_improved_choice_as_motion(params, monkeyp
     target = np.asarray(params.scenario.target_pos[1])
     before = np.linalg.norm(np.asarray(s0.auv_pos[0]) - target)
     assert np.linalg.norm(np.asarray(s1.auv_pos[0]) - target) < before
+
+
+def test_play_out_hands_the_policy_the_fixed_key(params):
+    """The model ignores keys, so play_out passes PRNGKey(0) at every step: a policy that
+    draws from its key plays the same actions as a loop that hands it that key."""
+    from apaa_jax.planning.improve import play_out
+
+    def drawn(key, state, p):
+        return jax.random.randint(key, (1,), 0, 17).astype(jnp.int32) * (state.t < 3)
+
+    _, s = reset(None, params)
+    final = jax.jit(lambda s: play_out(s, params, drawn))(s)
+    while not bool(s.done):
+        _, s, _, _, _ = step(None, s, drawn(jax.random.PRNGKey(0), s, params), params)
+    assert int(final.t) == int(s.t)
+    np.testing.assert_allclose(np.asarray(final.auv_pos), np.asarray(s.auv_pos), rtol=1e-5)
+
+
+def test_the_improved_choice_is_the_sequential_argmax_by_hand():
+    """AUV 0 first, then AUV 1 given AUV 0's improved choice, each keeping the first of its
+    best trials; written as a loop over the AUVs and candidates. Candidates are integer-valued
+    floats here: they are choices all the same."""
+    from apaa_jax.planning.improve import improve_choice, trial_value
+    from apaa_jax.play.evaluation import evaluation_scenarios
+    from apaa_jax.policies import coalition_policy
+    from apaa_jax.training.generalist import size_template
+
+    scenarios = evaluation_scenarios(size_template(2, 3), 4, 17)
+    candidates = jnp.array([[0, 1, 2, 3], [3, 2, 1, 0]], jnp.float32)
+
+    def both(p):
+        _, s0 = reset(None, p)
+        chosen = improve_choice(s0, p, candidates, coalition_policy)
+        grid = jnp.array([[a, b] for a in range(4) for b in range(4)], jnp.int32)
+        values = jax.vmap(lambda m: trial_value(s0, p, m, coalition_policy))(grid)
+        return chosen, values.reshape(4, 4)
+
+    chosen, values = jax.jit(jax.vmap(both))(scenarios)
+    assert chosen.dtype == jnp.int32
+    moved_first = 0
+    for i in range(4):
+        v = np.asarray(values[i])  # v[a, b]: AUV 0 plays a, AUV 1 plays b
+        a = int(np.argmax(v[[0, 1, 2, 3], 3]))  # AUV 1 at its first candidate, 3
+        b = [3, 2, 1, 0][int(np.argmax(v[a, [3, 2, 1, 0]]))]
+        assert np.asarray(chosen[i]).tolist() == [a, b], (i, v)
+        moved_first += a != 0
+    assert moved_first > 0, "no scenario where AUV 0's improvement matters"
