@@ -51,8 +51,11 @@ BLUE, ORANGE, GREEN, RED = "tab:blue", "tab:orange", "tab:green", "tab:red"
 
 @pytest.fixture(autouse=True)
 def _close_all():
-    # A style's colour cycle of one odd colour: every colour the figures fix must be their own.
-    with plt.rc_context({"axes.prop_cycle": cycler(color=["#123456"])}):
+    # A style of one odd colour cycle, font size and legend place: every colour, size and
+    # place the figures fix must be their own, not the style's.
+    style = {"axes.prop_cycle": cycler(color=["#123456"]), "font.size": 11.0,
+             "legend.loc": "upper right"}
+    with plt.rc_context(style):
         yield
     plt.close("all")
 
@@ -972,3 +975,14 @@ def test_study_of_categories_places_them_side_by_side(saved, labels, rotation):
     assert same_color(ax.get_lines()[-1].get_color(), ORANGE)
     assert tuple(fig.get_size_inches()) == pytest.approx((4.6, 4.0))
     assert fig._suptitle.get_text() == wrapped(30, 29)  # 60 characters fit one panel
+
+
+def test_study_keeps_tied_values_in_their_given_order(saved):
+    # 24 values alternating 2, 1: a stable sort puts the 1s (given 2nd, 4th, ...) first, each
+    # group in the order given; the value's mean is its position, so the line reads it back.
+    labels = ["2", "1"] * 12
+    stats = [stat(float(k), k - 0.5, k + 0.5) for k in range(24)]
+    plot_study("k", labels, [("y", stats, None)], "s.png")
+    (ax,) = saved[0].fig.axes
+    want = [(1.0, k) for k in range(1, 24, 2)] + [(2.0, k) for k in range(0, 24, 2)]
+    assert ax.containers[0].lines[0].get_xydata().tolist() == [list(w) for w in want]
