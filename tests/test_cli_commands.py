@@ -1496,6 +1496,21 @@ def test_evaluate_wires_policies_batches_and_the_result(progress, tmp_path, monk
         assert captured.err == ""
 
 
+def test_evaluate_replaces_an_existing_out_with_overwrite(tmp_path, monkeypatch):
+    batch = NS(scenario=NS(auv_pos=np.zeros((1, 3, 2)), target_pos=np.zeros((1, 5, 2))),
+               forecast=None)
+    monkeypatch.setattr(evaluate_cmd, "scenarios_from_args", lambda args: (batch, "L"))
+    monkeypatch.setattr(evaluate_cmd, "policies_from_specs", lambda *a: {"greedy": "G"})
+    monkeypatch.setattr(evaluate_cmd, "evaluate_policy", lambda *a, **k: "PER")
+    monkeypatch.setattr(evaluate_cmd, "summarize_evaluation", lambda per, b: ({"m": 1}, {"c": 2}))
+    monkeypatch.setattr(evaluate_cmd, "render_table", lambda result: "TABLE")
+    out = tmp_path / "r.json"
+    out.write_text("old")
+    evaluate_cmd.run_evaluate(_args(["evaluate", "--out", str(out), "--policy", "greedy",
+                                     "--overwrite", "--no-progress"]))
+    assert json.loads(out.read_text())["policies"] == {"greedy": {"m": 1}}
+
+
 def test_evaluate_defaults_to_five_policies_and_names_a_refused_one(tmp_path, monkeypatch):
     batch = NS(scenario=NS(auv_pos=np.zeros((1, 3, 2)), target_pos=np.zeros((1, 5, 2))),
                forecast=None)
@@ -2458,6 +2473,7 @@ def test_a_processes_sweep_splits_the_seeds_over_workers(tmp_path, monkeypatch, 
     args = _args(["sweep", "--out", str(out), "--seeds", "5", "--workers", "2", "--episodes",
                   "10", "--seed", "3"])
     info = sweep_cmd.run_sweep(args)
+    assert calls.named("scenario") == [((args,), {})]
     (o, config, params, label, blocks), _ = calls.named("record")[0]
     assert (o, params, label, blocks) == (out, "PARAMS", "paper", [(0, 3), (3, 2)])
     assert config.num_seeds == 5 and config.paper.episodes == 10
@@ -2690,7 +2706,7 @@ def test_a_double_gyre_grid_is_written_with_its_nodes_and_frames(tmp_path, capsy
     assert ds["y"].values.tolist() == [0.0, 2.5, 5.0, 7.5, 10.0]
     assert ds["time"].values.tolist() == [0.0, 2.5]
     assert ds["u"].dims == ("time", "y", "x") and ds["u"].dtype == np.float32
-    assert ds["v"].shape == (2, 5, 5)
+    assert ds["v"].shape == (2, 5, 5) and ds["v"].dtype == np.float32
     # t = 0: f = xi, so u = -pi A sin(pi xi) cos(pi eta), v = pi A cos(pi xi) sin(pi eta), with
     # xi = x / 5 (scale = region / 2), A = 0.1.
     pa = math.pi * 0.1
@@ -2757,6 +2773,8 @@ def test_noise_depth_dates_and_lonlat(tmp_path, capsys):
     b, ds = _read(base), _read(out)
     assert ds["water_u"].dims == ("time", "depth", "latitude", "longitude")
     assert ds["depth"].values.tolist() == [0.0, 10.0] and ds["depth"].attrs == {"units": "m"}
+    assert ds["depth"].dims == ("depth",) and "depth" in ds.indexes
+    assert dict(ds.sizes) == {"time": 2, "depth": 2, "latitude": 5, "longitude": 5}
     assert list(ds["time"].values) == [np.datetime64("2024-01-02T00:00:00", "ns"),
                                        np.datetime64("2024-01-02T00:00:05", "ns")]
     nodes = np.array([-5.0, 0.0, 5.0, 10.0, 15.0])
@@ -2784,6 +2802,7 @@ def test_depth_levels_of_a_steady_field(tmp_path):
     assert mcf.main(argv) == 0
     ds = _read(out)
     assert ds["u"].dims == ("depth", "y", "x") and ds["depth"].values.tolist() == [0., 10., 20.]
+    assert ds["depth"].dims == ("depth",) and dict(ds.sizes) == {"depth": 3, "y": 5, "x": 5}
     np.testing.assert_allclose(ds["u"].values[2], 0.25 * ds["u"].values[0], atol=1e-7)
 
 
