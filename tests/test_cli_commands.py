@@ -919,7 +919,7 @@ def test_compare_settings_record():
     (["--scenario", "paper", "--auvs", "4"],
      "--auvs and --targets size a random scenario; use --scenario random"),
 ])
-def test_compare_refuses_before_anything_is_written(extra, message, tmp_path):
+def test_compare_refuses_before_anything_is_written(extra, message, tmp_path, no_training):
     out = tmp_path / "c"
     text = _refusal(compare_cmd.run_compare, _args(["compare", "--out", str(out), *extra]))
     if message is not None:
@@ -927,7 +927,17 @@ def test_compare_refuses_before_anything_is_written(extra, message, tmp_path):
     assert not out.exists()
 
 
-def test_compare_refuses_algorithms_this_build_lacks(tmp_path, monkeypatch):
+@pytest.fixture
+def no_training(monkeypatch):
+    """A refusal that did not happen fails at once instead of training for real."""
+    def trained(*a, **k):
+        raise AssertionError("trained")
+
+    for module in (compare_cmd, generalize_cmd, study_cmd):
+        monkeypatch.setattr(module, "train_all", trained)
+
+
+def test_compare_refuses_algorithms_this_build_lacks(tmp_path, monkeypatch, no_training):
     monkeypatch.setattr(compare_cmd, "ALGOS", {"ddqn": None, "per": None})
     args = _args(["compare", "--out", str(tmp_path / "c"), "--algos", "apaa", "ppo", "ddqn"])
     assert _refusal(compare_cmd.run_compare, args) == (
@@ -1614,7 +1624,7 @@ def test_size_results_reads_a_finished_size_or_evaluates_and_records_it(tmp_path
      "random scenarios), which sets 'random_scenarios' for this command"),
     (["--policy", "nonsense"], None),
 ])
-def test_generalize_refuses_before_anything_is_written(extra, message, tmp_path):
+def test_generalize_refuses_before_anything_is_written(extra, message, tmp_path, no_training):
     text = _refusal(generalize_cmd.run_generalize, _gen_args(tmp_path, *extra))
     if message is not None:
         assert text == message
@@ -2222,7 +2232,7 @@ def test_references_are_the_random_mean_and_the_best_allocator(monkeypatch):
     assert list(refs) == ["random", "assign (best allocator)"]
 
 
-def test_study_refuses_before_anything_is_written(tmp_path):
+def test_study_refuses_before_anything_is_written(tmp_path, no_training):
     for args in (_args(["study", "--param", "seed", "--values", "1", "2", "--out",
                         str(tmp_path / "s")]),
                  _study_args(tmp_path, values=("0.5",)),
