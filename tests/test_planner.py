@@ -117,6 +117,70 @@ def test_state_key_ignores_velocity_only():
     assert not np.array_equal(np.asarray(state_key(moved)), k)
 
 
+def test_state_key_rounds_to_its_quanta():
+    """Positions to 1e-4, energies to 1e-3 by default: a change of two quanta is another
+    state, a tenth of one is the same; coarser quanta merge what the default tells apart."""
+    _, s = reset(None, _two_auv_params())
+    k = np.asarray(state_key(s))
+
+    def key(**fields):
+        return np.asarray(state_key(s.replace(**fields)))
+
+    assert not np.array_equal(key(auv_energy=s.auv_energy.at[0].add(2e-3)), k)
+    assert np.array_equal(key(auv_energy=s.auv_energy.at[0].add(1e-4)), k)
+    assert not np.array_equal(key(auv_pos=s.auv_pos.at[0, 1].add(2e-4)), k)
+    assert np.array_equal(key(auv_pos=s.auv_pos.at[0, 1].add(1e-5)), k)
+    coarse = s.replace(auv_energy=s.auv_energy.at[0].add(2e-3))
+    assert np.array_equal(np.asarray(state_key(coarse, energy_quantum=1.0)),
+                          np.asarray(state_key(s, energy_quantum=1.0)))
+
+
+def _murmur3_fmix32(h: int) -> int:
+    """murmur3's 32-bit finaliser as its reference C code writes it, on Python ints."""
+    h ^= h >> 16
+    h = (h * 0x85EBCA6B) & 0xFFFFFFFF
+    h ^= h >> 13
+    h = (h * 0xC2B2AE35) & 0xFFFFFFFF
+    return h ^ (h >> 16)
+
+
+def test_the_mixer_is_murmur3s_finaliser():
+    from apaa_jax.planning.beam import _fmix
+
+    words = [0, 1, 2, 0xDEADBEEF, 0xFFFFFFFF, 123456789, 1 << 31]
+    got = np.asarray(_fmix(jnp.asarray(np.array(words, np.uint32))))
+    assert got.dtype == np.uint32
+    assert got.tolist() == [_murmur3_fmix32(w) for w in words]
+    assert _murmur3_fmix32(0) == 0 and _murmur3_fmix32(1) != 1
+
+
+def test_chunks_of_parents_by_hand():
+    from apaa_jax.planning.beam import CHUNK_CANDIDATES, _chunk
+
+    assert CHUNK_CANDIDATES == 32768
+    # target = max(1, min(W, 32768 // n_act)); 32768 // 17 = 1927.
+    assert _chunk(10, 17) == 10  # W itself divides W
+    assert _chunk(3000, 17) == 1500  # the largest divisor <= 1927, at least half of it
+    assert _chunk(2003, 17) == 1927  # 2003 is prime: divisor 1 is under half, so the target
+    assert _chunk(7, 40000) == 1  # 32768 // 40000 = 0 -> at least one parent
+
+
+def test_the_penalty_weight_reaches_the_tcr_search_only(monkeypatch):
+    import apaa_jax.planning.beam as beam
+
+    seen = []
+    monkeypatch.setattr(beam, "_beam_search",
+                        lambda params, weight, width, objective, horizon: seen.append(
+                            (weight, width, objective, horizon)))
+    params = _one_auv_params()
+    beam.beam_search(params, 3)
+    beam.beam_search(params, 3, "tcr", penalty_weight=0.25)
+    beam.beam_search(params, 2, "task", horizon=2, penalty_weight=0.25)
+    assert [(float(w), *rest) for w, *rest in seen] == [
+        (1.0, 3, "tcr", 4), (0.25, 3, "tcr", 4), (0.0, 2, "task", 2)]
+    assert all(w.dtype == jnp.float32 for w, *_ in seen)
+
+
 @pytest.mark.parametrize("fixture", ["one_auv", "two_auv"])
 def test_bound_is_admissible(fixture, request):
     """objective so far + bound >= final objective, on every plan at every step."""
