@@ -165,6 +165,34 @@ def test_assign_leftover_ignores_closed_targets():
     assert np.asarray(COALITION["coalition"](s, p)).tolist() == [0, 0, 0]
 
 
+def test_coalition_plans_no_target_when_every_target_is_closed():
+    # Target A salvaged, target B dissolved (weight 0): nothing is open, so every AUV gets
+    # -1 (none) under both leftover rules, and the policy keeps every AUV still (action 0).
+    from apaa_jax.policies import coalition_policy
+
+    p = params_for([[2.0, 4.0], [8.0, 4.0]], LEFT_TARGETS)
+    s = RESET(KEY, p)[1]
+    s = s.replace(completed=s.completed.at[0].set(True),
+                  target_weight=s.target_weight.at[1].set(0.0))
+    for leftover in ("coalition", "nearest"):
+        assert np.asarray(COALITION[leftover](s, p)).tolist() == [-1, -1]
+    assert np.asarray(jax.jit(coalition_policy)(KEY, s, p)).tolist() == [0, 0]
+
+
+def test_coalition_ties_in_arrival_go_to_the_lower_auv():
+    # Target 0: all three AUVs arrive at t = 1 and one (power 1) covers its weight 1, so the
+    # coalition is the lowest index alone, AUV 0 (stable order on ties), arrival 1.
+    # Target 1 (weight 2): times (3, 2, 5), so AUV 1 then AUV 0 join: arrival 3.
+    from apaa_jax.policies.coalition import _coalitions
+
+    members, arrival, coverable = jax.jit(_coalitions)(
+        np.array([[1.0, 3.0], [1.0, 2.0], [1.0, 5.0]], np.float32), np.ones(3, np.float32),
+        np.array([1.0, 2.0], np.float32), np.ones(3, bool))
+    assert np.asarray(members).tolist() == [[True, True], [False, True], [False, False]]
+    assert np.asarray(arrival).tolist() == [1.0, 3.0]
+    assert np.asarray(coverable).tolist() == [True, True]
+
+
 def test_macro_from_targets_shifts_targets_and_maps_none_to_stay():
     """A plan's target ``j`` is macro action ``1 + j`` and ``-1`` (none) is stay, as int32
     action indices (the generalist's teacher labels index Q-values with them)."""
