@@ -826,7 +826,7 @@ def test_study_report_of_a_reference_without_how_and_a_never_converged_value():
     assert lines[25:29] == [
         "| reference: r | 1.0 | 2.0 | 1.0 | 2.0 | — | — |", "",
         "Reference rows are policies that do not learn, played on the same scenario: their TCR "
-        "and task reward of an episode stand in every reward column. .", ""]
+        "and task reward of an episode stand in every reward column.", ""]  # no "how": no ". ."
 
 
 # ---------------------------------------------------------------- generalize
@@ -843,9 +843,12 @@ def test_summarise_over_scenarios_with_the_first_k_and_bounds():
     assert out["first_k"] == {"tcr": 3.0, "task_reward": 20.0}
     # seed_sd: the population sd of the seeds' means (3 and 5; 20 and 30).
     assert out["tcr"] == approx(stat(4.0, 2.0, 6.0, 3, sd=2.0, over="scenarios", seed_sd=1.0))
-    # The interval is clipped to the bound; the mean is the plain mean over scenarios.
-    assert out["task_reward"] == approx(stat(25.0, 15.0, 20.0, 3, sd=10.0, over="scenarios",
+    # The interval and the mean are clipped to the bound: the plain mean over scenarios, 25,
+    # is past the 20 possible, so the mean is 20, the interval's top.
+    assert out["task_reward"] == approx(stat(20.0, 15.0, 20.0, 3, sd=10.0, over="scenarios",
                                              seed_sd=5.0))
+    low = generalize.summarise(per_seed, bounds={"tcr": (5.0, 100.0)})["tcr"]
+    assert (low["mean"], low["lo"]) == (5.0, 5.0)  # mean 4 below the floor 5
 
 
 def test_summarise_one_scenario_is_over_seeds_or_one_run():

@@ -189,10 +189,10 @@ def render_report(settings: dict, stats: dict) -> str:
         coll = f"{m['collisions']:.2f}" if "collisions" in m else "—"
         lines.append(f"| reference: {name} | {tcr} | {task} | {tcr} | {task} | {coll} | — |")
     if refs:
+        how = "; ".join(m["how"] for m in refs.values() if m.get("how"))
         lines += ["", "Reference rows are policies that do not learn, played on the same "
                   "scenario: their TCR and task reward of an episode stand in every reward "
-                  "column. " + "; ".join(m.get("how", "") for m in refs.values() if m.get("how"))
-                  + "."]
+                  "column." + (f" {how}." if how else "")]
     lines += ["", "## Figure", "", "![study](study.png)", "",
               f"`study.png`: final TCR, greedy-eval task reward and convergence episode "
               f"against `{s.param}`, with the intervals above as error bars and the reference "
