@@ -67,12 +67,9 @@ def summarise(per_seed: list[dict], first: int = 0, bounds: dict | None = None) 
         by_scenario = x.mean(axis=0)
         samples, over = (by_scenario, "scenarios") if by_scenario.size > 1 else (
             x.mean(axis=1), "seeds" if x.shape[0] > 1 else "runs")
-        low, high = bounds.get(k, (-np.inf, np.inf))
-        stat = summarize(samples, low, high)
-        # The mean over scenarios, inside what is possible and inside its own interval (as
-        # summarize keeps it): data past a bound must not carry the mean past it.
-        mean = float(np.clip(by_scenario.mean(), low, high))
-        stat.update(mean=mean, lo=min(stat["lo"], mean), hi=max(stat["hi"], mean))
+        # summarize's mean is the mean over scenarios (of the seeds' means with one), clipped
+        # to what is possible and inside its own interval.
+        stat = summarize(samples, *bounds.get(k, (-np.inf, np.inf)))
         out[k] = {**stat, "over": over,
                   "seed_sd": float(x.mean(axis=1).std()) if x.shape[0] > 1 else None}
     return out
