@@ -5,7 +5,6 @@ their times added, the shares by hand. One AUV, two targets, 4 steps."""
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 
 import jax
@@ -15,23 +14,18 @@ import pytest
 
 import apaa_jax.planning as planning
 from apaa_jax.analysis.terms import TERMS, as_floats, reward_terms
-from apaa_jax.env import EnvParams, make_scenario
 from apaa_jax.env.environment import reset, step
 from apaa_jax.planning import gaps
 from apaa_jax.planning.beam import PlanResult
 from apaa_jax.planning.improve import improved_policy
 from apaa_jax.play.rollout import replay
 from apaa_jax.policies.macro import macro_to_motion
+from tests.test_planner import _one_auv_params
 
 
 @pytest.fixture(scope="module")
 def params():
-    sc = make_scenario(
-        auv_pos=[[5.0, 5.0]], auv_speed=[1.0], auv_power=[3.0], auv_energy=[20.0],
-        target_pos=[[6.2, 5.3], [4.0, 3.6]], target_weight=[2.0, 3.0],
-        target_emergency=[8.0, 9.0], eddy_center=[[5.0, 4.0]], eddy_strength=[0.6],
-    )
-    return dataclasses.replace(EnvParams(scenario=sc), max_steps=4)
+    return _one_auv_params()  # test_planner's exhaustively solved scenario
 
 
 ACTIONS = jnp.array([[5], [5], [2], [0]], jnp.int32)
